@@ -1,0 +1,50 @@
+# Jupyter Book 1 configuration (jupyter-book<2). Build: jupyter-book build . -W --keep-going
+title: "Trust-Nav, executable"
+author: The trustnav developers
+copyright: "2026"
+logo: ""
+
+only_build_toc_files: true
+exclude_patterns:
+  - _build
+  - .venv
+  - venv
+  - trustnav_core
+  - tests
+  - .ci
+  - runs
+  - README.md
+  - .pytest_cache
+  - .git
+  - .github
+  - "*.egg-info"
+  - "**/.ipynb_checkpoints"
+
+execute:
+  # Cached locally (re-runs only changed chapters); a failing cell fails the build.
+  execute_notebooks: cache
+  timeout: 1800
+  allow_errors: false
+  stderr_output: remove-warn
+
+parse:
+  myst_enable_extensions:
+    - amsmath
+    - dollarmath
+    - colon_fence
+    - deflist
+    - substitution
+
+html:
+  use_issues_button: false
+  use_repository_button: false
+
+sphinx:
+  config:
+    nb_execution_raise_on_error: true
+    nb_execution_show_tb: true
+    numfig: true
+    math_numfig: true
+    math_eqref_format: "Eq. {number}"
+    myst_heading_anchors: 3
+    suppress_warnings: ["mystnb.unknown_mime_type"]

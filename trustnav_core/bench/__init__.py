@@ -1,0 +1,26 @@
+"""Benchmarks: ``python -m trustnav_core.bench NAME`` or ``trustnav bench NAME``.
+
+Every benchmark measures its contenders side by side in one run and prints ratios (machines here
+are noisy; absolute times from different runs are not comparable). Benchmarks are never tests.
+Each module in ``BENCHMARKS`` defines ``main(argv: list[str]) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+# name -> (module, one-line description). Subsystems add their own entry.
+BENCHMARKS: dict[str, tuple[str, str]] = {}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("name", choices=sorted(BENCHMARKS) or ["(none yet)"], help="which benchmark")
+    parser.add_argument("rest", nargs=argparse.REMAINDER, help="options passed to the benchmark")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.name not in BENCHMARKS:
+        raise SystemExit(f"unknown benchmark {args.name!r}; choose from {sorted(BENCHMARKS)}")
+    module = importlib.import_module(BENCHMARKS[args.name][0])
+    return int(module.main(list(args.rest)) or 0)

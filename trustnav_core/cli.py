@@ -1,0 +1,43 @@
+"""Command-line interface: ``trustnav <command> ...``.
+
+Each subsystem adds its subcommand with a ``add_parser(subparsers)`` function listed in
+``COMMANDS``; a command module is imported only when its command runs (fast ``--help``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from trustnav_core import __version__
+
+# command name -> module that defines ``add_arguments(parser)`` and ``run(args) -> int``
+COMMANDS: dict[str, tuple[str, str]] = {
+    "bench": ("trustnav_core.bench", "Benchmarks that print side-by-side ratios."),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="trustnav", description="Trust-Nav: train, attack and evaluate agents.")
+    parser.add_argument("--version", action="version", version=f"trustnav {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        cmd = sub.add_parser(name, help=help_text, description=help_text)
+        importlib.import_module(module_name).add_arguments(cmd)
+        cmd.set_defaults(_module=module_name)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    module = importlib.import_module(args._module)
+    return int(module.run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
