@@ -8,8 +8,14 @@ from __future__ import annotations
 
 import gymnasium
 
-# id -> (entry point, default kwargs). Filled in by the world issue; keep ids stable.
-ENV_IDS: dict[str, tuple[str, dict]] = {}
+# id -> (entry point, default kwargs). Keep ids stable: the agents and experiments use them.
+_ENTRY = "trustnav_core.world.env:TurtleBotEnv"
+ENV_IDS: dict[str, tuple[str, dict]] = {
+    "trustnav/TurtleBot-v0": (_ENTRY, {"map": "circuit"}),  # the default map
+    "trustnav/TurtleBotCircuit-v0": (_ENTRY, {"map": "circuit"}),
+    "trustnav/TurtleBotMaze-v0": (_ENTRY, {"map": "maze"}),
+    "trustnav/TurtleBotRoom-v0": (_ENTRY, {"map": "room"}),
+}
 
 
 def register_all() -> None:

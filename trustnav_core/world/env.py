@@ -1,0 +1,268 @@
+"""``trustnav/TurtleBot-v0``: the TurtleBot3 world with EKF-SLAM behind the gymnasium API.
+
+Book chapter 5 (the world) and chapter 6 (the SLAM and the reward).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from trustnav_core.slam.ekf import EKFSLAM
+from trustnav_core.slam.optimality import d_optimality
+from trustnav_core.world.depth import DEPTH_FOV, DEPTH_MAX, DEPTH_WIDTH, DepthStrip
+from trustnav_core.world.lidar import N_BEAMS, RANGE_SIGMA, Lidar
+from trustnav_core.world.maps import MAPS, Map, make_map
+from trustnav_core.world.reward import ZETA, reward
+from trustnav_core.world.robot import ACTIONS, DT, RADIUS, Physics
+from trustnav_core.world.sensors import (
+    LANDMARK_SIGMA_BEARING,
+    LANDMARK_SIGMA_RANGE,
+    LandmarkDetector,
+    odometry_cov,
+    true_increment,
+)
+
+__all__ = ["TurtleBotEnv", "COLLISION_MARGIN", "INITIAL_POSE_SIGMA"]
+
+COLLISION_MARGIN = 0.02  # a collision is clearance < RADIUS + this [m]
+INITIAL_POSE_SIGMA = np.array([0.001, 0.001, 0.001])  # σ of the initial pose estimate (x [m], y [m], θ [rad])
+
+
+class TurtleBotEnv(gymnasium.Env):
+    """A TurtleBot3 Burger in a 2D map, with a LiDAR, odometry, EKF-SLAM and the reward of Eq. 10.
+
+    **Actions** ``Discrete(3)``: 0 forward (0.20 m/s), 1 turn left, 2 turn right (0.05 m/s,
+    ±1 rad/s); one step lasts 0.2 s (see :mod:`trustnav_core.world.robot`).
+
+    **Observation** ``Box(0, 1, (n + 3,), float32)``, laid out as
+
+    ========================  ==================================================================
+    ``obs[..., :n]``          the n = ``n_beams`` (default 360) LiDAR ranges / 3.5 m, beam i at
+                              i·360°/n counter-clockwise from the heading (``observation="lidar"``);
+                              or the ``depth_width`` normalised depths of the depth strip, left
+                              to right (``observation="depth"``)
+    ``obs[..., n:n+3]``       the EKF pose estimate (x̂, ŷ, θ̂): x̂, ŷ normalised by the map's
+                              bounds, θ̂ wrapped to [−π, π) and mapped to (θ̂ + π) / 2π; clipped
+    ========================  ==================================================================
+
+    A network splits it as ``obs[..., :n]`` (1D-conv trunk) and ``obs[..., n:]`` (pose, joins before
+    the dense head). The paper's state (§4.1) is exactly "LiDAR (360° range readings) and robot pose
+    estimates, all normalised to [0, 1]".
+
+    **Reward** Eq. 10: −100 on collision (then ``terminated=True``), else 1 (forward) or −0.1
+    (turn) plus ``tanh(ζ / f_D(Σ_s))``, with Σ_s the EKF's pose block (``fd_cov="pose"``, default)
+    or its full state covariance (``fd_cov="full"``). Episodes are truncated at 1500 steps by the
+    registered ``TimeLimit``.
+
+    **Info** (every step): ``collision`` (bool), ``pose`` (true x, y, θ), ``pose_estimate`` (EKF),
+    ``pose_cov`` (3×3), ``f_d``, ``n_landmarks`` (mapped), ``visible`` (ids seen this step),
+    ``nis`` and ``nis_dof`` (the update's normalised innovation squared; 0 and 0 without update),
+    ``landmark_ids`` and ``landmark_estimates`` ``[L, 2]``. ``reset`` adds ``map`` (the true
+    segments, poles and landmarks).
+
+    Parameters
+    ----------
+    map : ``"circuit"`` (default), ``"maze"`` or ``"room"`` (random obstacles from the seed).
+    n_beams : LiDAR beams (360 is the contract the agents rely on).
+    observation : ``"lidar"`` or ``"depth"``; depth_width, depth_fov [rad] configure the strip.
+    zeta : ζ of Eq. 10 (default 0.01, the authors' value). fd_cov : ``"pose"`` or ``"full"``.
+    lidar_sigma : LiDAR range noise σ [m]. odometry_scale, landmark_sigma : true noise levels
+        (σ multiplier of :func:`~trustnav_core.world.sensors.odometry_cov`; (σ_r [m], σ_b [rad])).
+    filter_noise_scale : (odometry, landmark) σ multipliers of the noise the *filter assumes*
+        relative to the truth; (1, 1) is an honest filter, anything else a mis-specified one (used
+        to show that the NEES/NIS checks can fail).
+    collision_margin : [m]. render_mode : ``None`` or ``"rgb_array"``. room_obstacles : (boxes,
+        poles) for the room map.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1 / DT))}
+
+    def __init__(
+        self,
+        map: str = "circuit",  # noqa: A002  (the issue's public name)
+        n_beams: int = N_BEAMS,
+        observation: str = "lidar",
+        depth_width: int = DEPTH_WIDTH,
+        depth_fov: float = DEPTH_FOV,
+        zeta: float = ZETA,
+        fd_cov: str = "pose",
+        lidar_sigma: float = RANGE_SIGMA,
+        odometry_scale: float = 1.0,
+        landmark_sigma: tuple[float, float] = (LANDMARK_SIGMA_RANGE, LANDMARK_SIGMA_BEARING),
+        filter_noise_scale: tuple[float, float] = (1.0, 1.0),
+        collision_margin: float = COLLISION_MARGIN,
+        render_mode: str | None = None,
+        room_obstacles: tuple[int, int] = (4, 5),
+    ) -> None:
+        if map not in MAPS:
+            raise ValueError(f"unknown map {map!r}; choose one of {sorted(MAPS)}")
+        if observation not in ("lidar", "depth"):
+            raise ValueError(f"observation must be 'lidar' or 'depth', got {observation!r}")
+        if fd_cov not in ("pose", "full"):
+            raise ValueError(f"fd_cov must be 'pose' or 'full', got {fd_cov!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        if zeta < 0 or odometry_scale < 0 or collision_margin < 0:
+            raise ValueError("zeta, odometry_scale and collision_margin must be >= 0")
+        self.map_name = map
+        self.observation = observation
+        self.zeta = float(zeta)
+        self.fd_cov = fd_cov
+        self.collision_margin = float(collision_margin)
+        self.odometry_scale = float(odometry_scale)
+        self.landmark_sigma = (float(landmark_sigma[0]), float(landmark_sigma[1]))
+        self.filter_noise_scale = (float(filter_noise_scale[0]), float(filter_noise_scale[1]))
+        self.room_obstacles = tuple(int(n) for n in room_obstacles)
+        self.render_mode = render_mode
+        self.lidar = Lidar(n_beams=n_beams, sigma=lidar_sigma)
+        self.depth = DepthStrip(width=depth_width, fov=depth_fov) if observation == "depth" else None
+        n = self.lidar.n_beams if observation == "lidar" else self.depth.width
+        self.n_ranges = n
+        self.action_space = spaces.Discrete(3)
+        self.observation_space = spaces.Box(0.0, 1.0, shape=(n + 3,), dtype=np.float32)
+        # Odometry covariances per action: the truth draws with these, the filter assumes a scaled copy.
+        self._odom_cov = [odometry_cov(v, w, DT, self.odometry_scale) for v, w in ACTIONS]
+        self._odom_chol = [np.linalg.cholesky(m) for m in self._odom_cov]
+        self._odom_cov_filter = [m * self.filter_noise_scale[0] ** 2 for m in self._odom_cov]
+        self.map: Map | None = None
+        self._static_map: Map | None = None
+        self.physics: Physics | None = None
+        self.slam: EKFSLAM | None = None
+        self._trajectory: list[np.ndarray] = []
+        self._estimates: list[np.ndarray] = []
+        self._last_ranges: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        if self.map_name == "room":
+            self.map = make_map("room", rng) if self.room_obstacles == (4, 5) else MAPS["room"](
+                rng, n_boxes=self.room_obstacles[0], n_poles=self.room_obstacles[1]
+            )
+        else:
+            if self._static_map is None:
+                self._static_map = make_map(self.map_name, rng)
+            self.map = self._static_map
+        m = self.map
+        self.scene = m.scene()
+        self.detector = LandmarkDetector(m.landmarks, m.landmark_slack, *self.landmark_sigma)
+        options = options or {}
+        if "pose" in options:
+            pose = np.asarray(options["pose"], dtype=np.float64).reshape(3)
+            if self.scene.clearance(pose[:2]) <= RADIUS + self.collision_margin:
+                raise ValueError(f"start pose {pose.tolist()} is inside or touching an obstacle")
+        else:
+            start = m.starts[rng.integers(len(m.starts))]
+            pose = np.array([start[0], start[1], rng.uniform(-np.pi, np.pi)])
+        self.physics = Physics(m.segments, m.poles, pose)
+        estimate = pose + INITIAL_POSE_SIGMA * rng.standard_normal(3)
+        obs_cov = self.detector.cov * self.filter_noise_scale[1] ** 2
+        self.slam = EKFSLAM(estimate, np.diag(INITIAL_POSE_SIGMA**2), obs_cov)
+        ids, z = self.detector.read(self.scene, pose, rng)
+        self.slam.add_landmarks(ids, z)
+        self._visible = ids
+        self._steps = 0
+        self._trajectory = [pose.copy()]
+        self._estimates = [self.slam.pose]
+        obs = self._observe(pose)
+        info = self._info(pose, collision=False, f_d=self._f_d())
+        info["map"] = {
+            "name": m.name,
+            "segments": m.segments.copy(),
+            "poles": m.poles.copy(),
+            "landmarks": m.landmarks.copy(),
+            "bounds": np.array(m.bounds),
+        }
+        return obs, info
+
+    def step(self, action):
+        a = self._check_action(action)
+        if self.physics is None:
+            raise RuntimeError("call reset() before step()")
+        rng = self.np_random
+        v, w = ACTIONS[a]
+        pose0 = self.physics.pose
+        self.physics.step(v, w)
+        pose = self.physics.pose
+        delta = true_increment(pose0, pose) + self._odom_chol[a] @ rng.standard_normal(3)
+        collision = bool(self.scene.clearance(pose[:2]) < RADIUS + self.collision_margin)
+        obs_ranges = self._observe(pose)
+        ids, z = self.detector.read(self.scene, pose, rng)
+        self.slam.step(delta, self._odom_cov_filter[a], ids, z)
+        self._visible = ids
+        self._steps += 1
+        self._trajectory.append(pose)
+        self._estimates.append(self.slam.pose)
+        f_d = self._f_d()
+        r = reward(collision, a, f_d, self.zeta)
+        info = self._info(pose, collision, f_d)
+        return obs_ranges, r, collision, False, info
+
+    def render(self):
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; create the env with render_mode='rgb_array'")
+            return None
+        from trustnav_core.world.render import render_frame
+
+        return render_frame(self)
+
+    # ------------------------------------------------------------------ helpers
+    def _check_action(self, action) -> int:
+        if isinstance(action, (bool, np.bool_)):
+            raise TypeError(f"action must be an integer 0, 1 or 2, got the bool {action!r}")
+        if isinstance(action, np.ndarray):
+            if action.shape != () or not np.issubdtype(action.dtype, np.integer):
+                raise TypeError(f"action must be a scalar integer 0, 1 or 2, got an array {action.dtype} {action.shape}")
+            action = action.item()
+        if not isinstance(action, (int, np.integer)):
+            raise TypeError(f"action must be an integer 0 (forward), 1 (left) or 2 (right), got {type(action).__name__} {action!r}")
+        if not 0 <= int(action) <= 2:
+            raise ValueError(f"action must be 0 (forward), 1 (left) or 2 (right), got {int(action)}")
+        return int(action)
+
+    def _observe(self, pose: np.ndarray) -> np.ndarray:
+        n = self.n_ranges
+        obs = np.empty(n + 3, dtype=np.float32)
+        if self.depth is None:
+            ranges = self.lidar.scan(self.scene, pose, self.np_random)
+            obs[:n] = ranges / self.lidar.range_max
+        else:
+            ranges = self.depth.depths(self.scene, pose, self.np_random)
+            obs[:n] = ranges / DEPTH_MAX
+        self._last_ranges = ranges
+        x, y, th = self.slam.x[:3, 0].tolist()
+        xmin, ymin, xmax, ymax = self.map.bounds
+        # Ranges are in [0, 1] by construction; only the pose estimate can leave its box.
+        obs[n] = min(max((x - xmin) / (xmax - xmin), 0.0), 1.0)
+        obs[n + 1] = min(max((y - ymin) / (ymax - ymin), 0.0), 1.0)
+        obs[n + 2] = ((th + math.pi) % (2 * math.pi)) / (2 * math.pi)
+        return obs
+
+    def _f_d(self) -> float:
+        return d_optimality(self.slam.covariance(self.fd_cov))
+
+    def _info(self, pose: np.ndarray, collision: bool, f_d: float) -> dict[str, Any]:
+        slam = self.slam
+        est = slam.x[:3, 0].copy()
+        est[2] = (est[2] + math.pi) % (2 * math.pi) - math.pi
+        true = pose.copy()
+        true[2] = (true[2] + math.pi) % (2 * math.pi) - math.pi
+        return {
+            "collision": collision,
+            "pose": true,
+            "pose_estimate": est,
+            "pose_cov": slam.P[:3, :3].copy(),
+            "f_d": f_d,
+            "n_landmarks": slam.n_landmarks,
+            "visible": self._visible.copy(),
+            "nis": slam.nis,
+            "nis_dof": slam.nis_dof,
+            "landmark_ids": np.array(slam.landmark_ids, dtype=np.int64),
+            "landmark_estimates": slam.x[3:, 0].reshape(-1, 2).copy(),
+        }
