@@ -11,7 +11,9 @@ import argparse
 import importlib
 
 # name -> (module, one-line description). Subsystems add their own entry.
-BENCHMARKS: dict[str, tuple[str, str]] = {}
+BENCHMARKS: dict[str, tuple[str, str]] = {
+    "env": ("trustnav_core.bench.env", "env steps/s with 360 beams and the EKF vs the bare 360-beam cast"),
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

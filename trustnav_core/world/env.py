@@ -60,10 +60,11 @@ class TurtleBotEnv(gymnasium.Env):
     registered ``TimeLimit``.
 
     **Info** (every step): ``collision`` (bool), ``pose`` (true x, y, θ), ``pose_estimate`` (EKF),
-    ``pose_cov`` (3×3), ``f_d``, ``n_landmarks`` (mapped), ``visible`` (ids seen this step),
-    ``nis`` and ``nis_dof`` (the update's normalised innovation squared; 0 and 0 without update),
-    ``landmark_ids`` and ``landmark_estimates`` ``[L, 2]``. ``reset`` adds ``map`` (the true
-    segments, poles and landmarks).
+    ``pose_cov`` (3×3), ``f_d``, ``n_landmarks`` (mapped so far), ``nis`` and ``nis_dof`` (the
+    update's normalised innovation squared and its dof; 0 and 0 without update), and, indexed by
+    landmark id so that their shapes stay fixed (vector envs stack them): ``visible`` (bool ``[L]``,
+    seen this step), ``mapped`` (bool ``[L]``) and ``landmark_estimates`` (``[L, 2]``, zero where
+    not mapped). ``reset`` adds ``map`` (the true segments, poles and landmarks).
 
     Parameters
     ----------
@@ -161,16 +162,17 @@ class TurtleBotEnv(gymnasium.Env):
             start = m.starts[rng.integers(len(m.starts))]
             pose = np.array([start[0], start[1], rng.uniform(-np.pi, np.pi)])
         self.physics = Physics(m.segments, m.poles, pose)
+        self._clear_lb = self.scene.clearance(pose[:2])
         estimate = pose + INITIAL_POSE_SIGMA * rng.standard_normal(3)
         obs_cov = self.detector.cov * self.filter_noise_scale[1] ** 2
         self.slam = EKFSLAM(estimate, np.diag(INITIAL_POSE_SIGMA**2), obs_cov)
-        ids, z = self.detector.read(self.scene, pose, rng)
+        ranges, ids, z = self._sense(pose)
         self.slam.add_landmarks(ids, z)
         self._visible = ids
         self._steps = 0
         self._trajectory = [pose.copy()]
         self._estimates = [self.slam.pose]
-        obs = self._observe(pose)
+        obs = self._observation(ranges)
         info = self._info(pose, collision=False, f_d=self._f_d())
         info["map"] = {
             "name": m.name,
@@ -191,10 +193,16 @@ class TurtleBotEnv(gymnasium.Env):
         self.physics.step(v, w)
         pose = self.physics.pose
         delta = true_increment(pose0, pose) + self._odom_chol[a] @ rng.standard_normal(3)
-        collision = bool(self.scene.clearance(pose[:2]) < RADIUS + self.collision_margin)
-        obs_ranges = self._observe(pose)
-        ids, z = self.detector.read(self.scene, pose, rng)
+        # Clearance is 1-Lipschitz in position: it drops by at most the distance moved, so the
+        # exact point-to-wall distances are needed only once this lower bound nears the margin.
+        self._clear_lb -= math.hypot(pose[0] - pose0[0], pose[1] - pose0[1])
+        limit = RADIUS + self.collision_margin
+        if self._clear_lb < limit:
+            self._clear_lb = self.scene.clearance(pose[:2])
+        collision = bool(self._clear_lb < limit)
+        ranges, ids, z = self._sense(pose)
         self.slam.step(delta, self._odom_cov_filter[a], ids, z)
+        obs_ranges = self._observation(ranges)  # after the update: the obs carries this step's estimate
         self._visible = ids
         self._steps += 1
         self._trajectory.append(pose)
@@ -226,16 +234,40 @@ class TurtleBotEnv(gymnasium.Env):
             raise ValueError(f"action must be 0 (forward), 1 (left) or 2 (right), got {int(action)}")
         return int(action)
 
-    def _observe(self, pose: np.ndarray) -> np.ndarray:
+    def _sense(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One sensor sweep from the true ``pose``: the range reading (LiDAR or depth strip) and the
+        landmark readings ``(ids, z)``. The landmarks' line-of-sight rays ride along in the LiDAR's
+        cast (one numpy pass instead of two). Noise is drawn in a fixed order: ranges, then landmarks."""
+        rng = self.np_random
+        cand, dx, dy, dist = self.detector.candidates(pose)
+        k = len(cand)
+        if self.depth is None:
+            lidar = self.lidar
+            n = lidar.n_beams
+            dirs = lidar.directions(pose[2])  # [n, 2] view of a [2, n] buffer
+            if k:
+                both = np.empty((2, n + k))
+                both[:, :n] = dirs.T
+                np.divide(dx, dist, out=both[0, n:])
+                np.divide(dy, dist, out=both[1, n:])
+                hit = self.scene.cast(pose[:2], both.T)
+                r, los = hit[:n], hit[n:]
+            else:
+                r, los = self.scene.cast(pose[:2], dirs), dist
+            np.putmask(r, r > lidar.range_max, np.inf)  # beyond range: no return
+            ranges = lidar.add_noise(r, rng)
+        else:
+            ranges = self.depth.depths(self.scene, pose, rng)
+            los = self.scene.cast(pose[:2], np.stack([dx / dist, dy / dist]).T) if k else dist
+        ids, z = self.detector.select(cand, dx, dy, dist, los, pose, rng)
+        self._last_ranges = ranges
+        return ranges, ids, z
+
+    def _observation(self, ranges: np.ndarray) -> np.ndarray:
+        """``obs`` = (ranges / max range, normalised EKF pose estimate), float32 ``[n + 3]``."""
         n = self.n_ranges
         obs = np.empty(n + 3, dtype=np.float32)
-        if self.depth is None:
-            ranges = self.lidar.scan(self.scene, pose, self.np_random)
-            obs[:n] = ranges / self.lidar.range_max
-        else:
-            ranges = self.depth.depths(self.scene, pose, self.np_random)
-            obs[:n] = ranges / DEPTH_MAX
-        self._last_ranges = ranges
+        np.divide(ranges, self.lidar.range_max if self.depth is None else DEPTH_MAX, out=obs[:n])
         x, y, th = self.slam.x[:3, 0].tolist()
         xmin, ymin, xmax, ymax = self.map.bounds
         # Ranges are in [0, 1] by construction; only the pose estimate can leave its box.
@@ -249,6 +281,15 @@ class TurtleBotEnv(gymnasium.Env):
 
     def _info(self, pose: np.ndarray, collision: bool, f_d: float) -> dict[str, Any]:
         slam = self.slam
+        n_lm = len(self.map.landmarks)
+        visible = np.zeros(n_lm, dtype=bool)
+        visible[self._visible] = True
+        mapped = np.zeros(n_lm, dtype=bool)
+        estimates = np.zeros((n_lm, 2))
+        if slam.landmark_ids:
+            ids = np.asarray(slam.landmark_ids)
+            mapped[ids] = True
+            estimates[ids] = slam.x[3:, 0].reshape(-1, 2)
         est = slam.x[:3, 0].copy()
         est[2] = (est[2] + math.pi) % (2 * math.pi) - math.pi
         true = pose.copy()
@@ -260,9 +301,9 @@ class TurtleBotEnv(gymnasium.Env):
             "pose_cov": slam.P[:3, :3].copy(),
             "f_d": f_d,
             "n_landmarks": slam.n_landmarks,
-            "visible": self._visible.copy(),
             "nis": slam.nis,
             "nis_dof": slam.nis_dof,
-            "landmark_ids": np.array(slam.landmark_ids, dtype=np.int64),
-            "landmark_estimates": slam.x[3:, 0].reshape(-1, 2).copy(),
+            "visible": visible,
+            "mapped": mapped,
+            "landmark_estimates": estimates,
         }

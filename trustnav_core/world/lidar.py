@@ -76,6 +76,18 @@ class Lidar:
         d[1] += s * self._cos
         return d.T
 
+    def add_noise(self, r: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """Turns true first-hit distances ``r`` ``[n_beams]`` (``inf`` = no return; modified in
+        place) into a reading: Gaussian noise from ``rng``, then clipped to the sensor's range, so
+        that no return and hits beyond ``range_max`` read exactly ``range_max``."""
+        if rng is not None and self.sigma > 0:
+            noise = rng.standard_normal(self.n_beams)
+            noise *= self.sigma
+            r += noise
+        np.minimum(r, self.range_max, out=r)  # inf + noise = inf: no return reads range_max
+        np.maximum(r, self.range_min, out=r)
+        return r
+
     def true_ranges(self, scene: Scene, pose: np.ndarray) -> np.ndarray:
         """Noise-free first-hit distances ``[n_beams]`` [m], ``inf`` beyond ``range_max``."""
         return scene.cast(pose[:2], self.directions(pose[2]), self.range_max)
@@ -85,11 +97,4 @@ class Lidar:
 
         Noise is drawn from ``rng`` (the env's ``np_random``); ``rng=None`` gives the noise-free scan.
         """
-        r = self.true_ranges(scene, pose)  # inf for no return within range_max
-        if rng is not None and self.sigma > 0:
-            noise = rng.standard_normal(self.n_beams)
-            noise *= self.sigma
-            r += noise
-        np.minimum(r, self.range_max, out=r)  # no return (inf + noise = inf) reads exactly range_max
-        np.maximum(r, self.range_min, out=r)
-        return r
+        return self.add_noise(self.true_ranges(scene, pose), rng)

@@ -201,7 +201,9 @@ def room(
 ) -> Map:
     """A square room of side ``size`` [m] with ``n_boxes`` rotated boxes and ``n_poles`` poles
     placed at random from ``rng`` (rejection sampling keeps 0.6 m free between obstacles so the
-    robot can pass everywhere)."""
+    robot can pass everywhere). Always exactly ``4 + 4 n_boxes + n_poles`` landmarks, so that the
+    env's per-landmark info arrays keep their shape from reset to reset; raises ``ValueError`` if
+    the obstacles do not fit."""
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"room() needs a numpy Generator (the env's np_random), got {type(rng).__name__}")
     corners = np.array([[0.0, 0.0], [size, 0.0], [size, size], [0.0, size]])
@@ -216,9 +218,10 @@ def room(
             return False
         return all(np.linalg.norm(centre - c) > radius + r + gap for c, r in placed)
 
+    attempts = 2000  # per obstacle; far more than a 6 m room with the defaults ever needs
     boxes = []
     for _ in range(n_boxes):
-        for _attempt in range(200):
+        for _attempt in range(attempts):
             w, h = rng.uniform(0.3, 0.9, size=2)
             centre = rng.uniform(0.0, size, size=2)
             radius = 0.5 * float(np.hypot(w, h))
@@ -231,13 +234,15 @@ def room(
                 boxes.append(pts)
                 placed.append((centre, radius))
                 break
+        else:
+            raise ValueError(f"could not place {n_boxes} boxes and {n_poles} poles in a {size} m room")
     for pts in boxes:
         segments.extend(_polyline_segments(pts))
         landmarks.extend(pts)
         slack.extend([0.01] * 4)
     poles = []
     for _ in range(n_poles):
-        for _attempt in range(200):
+        for _attempt in range(attempts):
             radius = rng.uniform(0.04, 0.1)
             centre = rng.uniform(0.0, size, size=2)
             if free(centre, radius):
@@ -246,6 +251,8 @@ def room(
                 landmarks.append(centre)
                 slack.append(radius + 0.01)
                 break
+        else:
+            raise ValueError(f"could not place {n_boxes} boxes and {n_poles} poles in a {size} m room")
     segments = np.array(segments, dtype=np.float64)
     poles_arr = np.array(poles, dtype=np.float64).reshape(-1, 3)
     # Start candidates: a grid of points at least START_CLEARANCE from everything.

@@ -40,7 +40,7 @@ MAX_LINEAR = 0.22  # Burger maximum linear speed [m/s]
 MAX_ANGULAR = 2.84  # Burger maximum angular speed [rad/s]
 MASS = 1.0  # Burger mass [kg]
 DT = 0.2  # env step = one LDS-01 revolution at 5 Hz [s]
-SUBSTEPS = 5  # physics substeps per env step (8 mm of travel each at full speed)
+SUBSTEPS = 4  # physics substeps per env step (1 cm of travel each at full speed, a tenth of the radius)
 PULL_FORCE = 20.0  # pivot joint force limit: enough to reach 0.2 m/s in one substep [N]
 PULL_TORQUE = 1.0  # gear joint torque limit [N m]
 COLLISION_SLOP = 0.001  # allowed shape overlap; pymunk's default 0.1 assumes pixels, not metres [m]
@@ -107,15 +107,21 @@ class Physics:
     def step(self, v: float, omega: float) -> None:
         """Drives the robot for ``DT`` with commanded (v [m/s], ω [rad/s]).
 
-        In each substep the control body moves along the robot's heading *at the middle of the
-        substep* (θ + ω h / 2), so that the chord of the whole step points exactly along θ + Δθ/2 —
-        the unicycle motion model of the SLAM (chapter 6) then has no lateral error to absorb.
+        pymunk integrates positions *before* it solves the joints, so the velocity the joints give
+        the robot in one substep moves it in the next (a one-substep actuation lag, 50 ms). The
+        control body therefore moves along the heading the robot will have in the middle of that
+        next substep, θ + ω_now h + ω h / 2, at the arc's chord speed: in steady driving every
+        substep ends on the commanded arc and the step's increment equals :func:`~trustnav_core.slam.models.unicycle_increment`
+        (a test checks it). After an action change the first substep still carries the old command;
+        the odometry measures whatever the robot really did, so the filter never sees the lag.
         """
         h = DT / SUBSTEPS
         body, control, space = self.body, self.control, self.space
         control.angular_velocity = omega
         half = 0.5 * omega * h
+        # Chord speed: a substep's straight chord of the arc is shorter than the arc by sinc(ω h / 2).
+        chord = v * (math.sin(half) / half if half != 0.0 else 1.0)
         for _ in range(SUBSTEPS):
-            heading = body.angle + half
-            control.velocity = (v * math.cos(heading), v * math.sin(heading))
+            heading = body.angle + body.angular_velocity * h + half
+            control.velocity = (chord * math.cos(heading), chord * math.sin(heading))
             space.step(h)

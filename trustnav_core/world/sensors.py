@@ -75,34 +75,41 @@ class LandmarkDetector:
         """Reading covariance ``R`` ``[2, 2]`` ([m²], [rad²])."""
         return np.diag(self.sigma**2)
 
-    def _visible(self, scene: Scene, pose: np.ndarray):
-        """Visible ids ``[k]`` with their offsets ``dx, dy`` and distances ``[k]`` (one pass, for speed)."""
+    def candidates(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Landmarks within ``[range_min, range_max]`` of ``pose``: ids ``[k]``, offsets ``dx, dy``
+        ``[k]`` [m] and distances ``[k]`` [m]. Their line of sight is tested by a cast along
+        ``(dx, dy) / dist`` (:meth:`select`), which the env folds into the LiDAR's cast."""
         lm = self.landmarks
         dx = lm[:, 0] - pose[0]
         dy = lm[:, 1] - pose[1]
         dist = np.sqrt(dx * dx + dy * dy)
         cand = np.flatnonzero((dist >= self.range_min) & (dist <= self.range_max))
-        if len(cand):
-            dx, dy, dist = dx[cand], dy[cand], dist[cand]
-            dirs = np.empty((2, len(cand)))
-            np.divide(dx, dist, out=dirs[0])
-            np.divide(dy, dist, out=dirs[1])
-            seen = scene.cast(pose[:2], dirs.T) >= dist - self.slack[cand]
-            cand, dx, dy, dist = cand[seen], dx[seen], dy[seen], dist[seen]
-        return cand, dx, dy, dist
+        return cand, dx[cand], dy[cand], dist[cand]
+
+    def select(self, cand, dx, dy, dist, hit, pose, rng):
+        """Keeps the candidates whose ray ``hit`` ``[k]`` (first-hit distance towards them) does not
+        stop more than the landmark's slack before them, and reads them: ``(ids [k'], z [k', 2])``."""
+        seen = hit >= dist - self.slack[cand]
+        ids = cand[seen]
+        z = np.empty((len(ids), 2))
+        z[:, 0] = dist[seen]
+        z[:, 1] = (np.arctan2(dy[seen], dx[seen]) - pose[2] + np.pi) % (2 * np.pi) - np.pi
+        if rng is not None and len(ids):
+            z += self.sigma * rng.standard_normal((len(ids), 2))
+        return ids, z
 
     def visible(self, scene: Scene, pose: np.ndarray) -> np.ndarray:
         """Ids ``[k]`` of the landmarks within ``[range_min, range_max]`` and in line of sight from ``pose``."""
-        return self._visible(scene, pose)[0]
+        return self.read(scene, pose, None)[0]
 
     def read(self, scene: Scene, pose: np.ndarray, rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray]:
         """``(ids [k], z [k, 2])``: visible landmarks and their noisy (range [m], bearing [rad]);
         noise-free when ``rng`` is None. Bearings are wrapped to [−π, π) before the noise is added.
         Equal to :func:`trustnav_core.slam.models.observe` on the visible landmarks plus noise."""
-        ids, dx, dy, dist = self._visible(scene, pose)
-        z = np.empty((len(ids), 2))
-        z[:, 0] = dist
-        z[:, 1] = (np.arctan2(dy, dx) - pose[2] + np.pi) % (2 * np.pi) - np.pi
-        if rng is not None and len(ids):
-            z += self.sigma * rng.standard_normal((len(ids), 2))
-        return ids, z
+        cand, dx, dy, dist = self.candidates(pose)
+        if len(cand):
+            dirs = np.stack([dx / dist, dy / dist])  # [2, k]
+            hit = scene.cast(pose[:2], dirs.T)
+        else:
+            hit = dist
+        return self.select(cand, dx, dy, dist, hit, pose, rng)

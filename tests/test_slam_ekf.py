@@ -1,0 +1,173 @@
+"""EKF-SLAM: Jacobians against finite differences, filterpy's Joseph form, augmentation, NEES/NIS."""
+
+from __future__ import annotations
+
+import copy
+import inspect
+
+import numpy as np
+import pytest
+from filterpy.kalman import ExtendedKalmanFilter
+
+from trustnav_core.checks import CheckResult, sample_moments
+from trustnav_core.checks.slam import jacobian_check, nees_check, nis_check, run_consistency, chi2_band
+from trustnav_core.slam import EKFSLAM
+from trustnav_core.slam.models import (
+    inverse_observe,
+    inverse_observe_jacobians,
+    motion,
+    motion_jacobians,
+    observe,
+    observe_jacobians,
+    observe_stacked,
+)
+
+POSE = np.array([1.2, -0.7, 2.9])  # near ±π on purpose: wrapping must not leak into Jacobians
+DELTA = np.array([0.04, 0.003, 0.15])
+LANDMARKS = np.array([[2.0, 0.5], [-0.3, -1.9], [1.0, 1.1]])
+R = np.diag([0.02**2, 0.01**2])
+
+
+def _jacobian_checks(motion_fn=motion_jacobians, observe_fn=observe_jacobians, inverse_fn=inverse_observe_jacobians):
+    F, G = motion_fn(POSE, DELTA)
+    yield jacobian_check("motion dF/dx", lambda x: motion(x, DELTA), POSE, F)
+    yield jacobian_check("motion dF/ddelta", lambda d: motion(POSE, d), DELTA, G)
+    for m in LANDMARKS:
+        Hx, Hm = observe_fn(POSE, m[None])
+        yield jacobian_check("observe dh/dx", lambda x: observe(x, m[None])[0], POSE, Hx[0])
+        yield jacobian_check("observe dh/dm", lambda mm: observe(POSE, mm[None])[0], m, Hm[0])
+        z = observe(POSE, m[None])[0]
+        Gx, Gz = inverse_fn(POSE, z[None])
+        yield jacobian_check("inverse dg/dx", lambda x: inverse_observe(x, z[None])[0], POSE, Gx[0])
+        yield jacobian_check("inverse dg/dz", lambda zz: inverse_observe(POSE, zz[None])[0], z, Gz[0])
+
+
+def test_motion_observation_and_inverse_jacobians_match_finite_differences():
+    results = list(_jacobian_checks())
+    assert len(results) == 14
+    for result in results:
+        assert result.passed, result.summary()
+
+
+def test_jacobian_check_fails_for_a_wrong_jacobian():
+    def wrong_motion(pose, delta):
+        F, G = motion_jacobians(pose, delta)
+        F = F.copy()
+        F[0, 2] = -F[0, 2]  # the classic sign slip in ∂x'/∂θ
+        return F, G
+
+    def wrong_observe(pose, m):
+        Hx, Hm = observe_jacobians(pose, m)
+        return Hx, Hm.transpose(0, 2, 1)  # the landmark block transposed (it is not symmetric)
+
+    results = list(_jacobian_checks(motion_fn=wrong_motion, observe_fn=wrong_observe))
+    assert not results[0].passed
+    assert not results[3].passed
+
+
+def test_stacked_jacobian_over_the_whole_state_matches_finite_differences(rng):
+    state = np.concatenate([POSE, rng.uniform(-2, 2, size=10)])
+    slots = np.array([9, 3, 11])
+    hx, H = observe_stacked(state, slots)
+    check = jacobian_check("stacked dh/ds", lambda s: observe_stacked(s, slots)[0], state, H)
+    assert check.passed, check.summary()
+    lm = np.stack([state[slots], state[slots + 1]], axis=1)
+    np.testing.assert_allclose(np.angle(np.exp(1j * hx[1::2])), observe(POSE, lm)[:, 1], atol=1e-12)
+
+
+def _filter_with_landmarks():
+    f = EKFSLAM(POSE, np.diag([1e-4, 2e-4, 1e-4]), R)
+    f.add_landmarks(np.array([4, 7, 1]), observe(POSE, LANDMARKS))
+    f.predict(DELTA, np.diag([1e-5, 1e-6, 4e-6]))
+    return f
+
+
+def test_filterpy_update_is_the_joseph_form():
+    src = inspect.getsource(ExtendedKalmanFilter.update)
+    assert "dot(I_KH, self.P).dot(I_KH.T) + dot(self.K, R).dot(self.K.T)" in src
+
+
+def test_stacked_update_equals_the_textbook_kalman_update():
+    f = _filter_with_landmarks()
+    x0, P0 = f.x[:, 0].copy(), f.P.copy()
+    ids = np.array([7, 1])
+    z = observe(POSE, LANDMARKS[1:]) + np.array([[0.01, -0.005], [-0.02, 0.01]])
+    f.update_landmarks(ids, z)
+    slots = np.array([f._slot[7], f._slot[1]])
+    hx, H = observe_stacked(x0, slots)
+    Rk = np.kron(np.eye(2), R)
+    S = H @ P0 @ H.T + Rk
+    K = P0 @ H.T @ np.linalg.inv(S)
+    y = z.reshape(-1) - hx
+    y[1::2] = (y[1::2] + np.pi) % (2 * np.pi) - np.pi
+    np.testing.assert_allclose(f.x[:, 0], x0 + K @ y, atol=1e-12)
+    np.testing.assert_allclose(f.P, P0 - K @ S @ K.T, atol=1e-14)
+    assert f.nis == pytest.approx(y @ np.linalg.solve(S, y)) and f.nis_dof == 4
+
+
+def test_block_predict_equals_filterpy_dense_predict():
+    block = _filter_with_landmarks()
+    dense = copy.deepcopy(block)
+    dense.block_predict = False
+    M = np.diag([2e-5, 1e-6, 5e-6])
+    block.predict(DELTA, M)
+    dense.predict(DELTA, M)
+    np.testing.assert_allclose(block.P, dense.P, atol=1e-16)
+    np.testing.assert_allclose(block.x, dense.x, atol=1e-15)
+
+
+def test_state_augmentation_matches_monte_carlo(rng):
+    """New landmark blocks (Σ_mm = G_x Σ_xx G_xᵀ + G_z R G_zᵀ, Σ_m· = G_x Σ_x·) against samples of
+    (pose, old landmark, new landmark) in a small-noise regime where g is nearly linear."""
+    f = EKFSLAM(POSE, np.diag([4e-4, 2e-4, 1e-4]), R)
+    f.add_landmarks(np.array([0]), observe(POSE, LANDMARKS[:1]))
+    z_new = observe(POSE, LANDMARKS[1:2])
+    prior_mean, prior_cov = f.x[:, 0].copy(), f.P.copy()
+    f.add_landmarks(np.array([5]), z_new)
+    n = 400_000
+    s = rng.multivariate_normal(prior_mean, prior_cov, size=n)
+    zs = z_new + rng.multivariate_normal(np.zeros(2), R, size=n)
+    a = s[:, 2] + zs[:, 1]
+    new = np.stack([s[:, 0] + zs[:, 0] * np.cos(a), s[:, 1] + zs[:, 0] * np.sin(a)], axis=1)
+    m = sample_moments(np.concatenate([s, new], axis=1))
+    result = CheckResult("augmented covariance", f.P, m["cov"], m["cov_se"], n_samples=n)
+    assert result.passed, result.summary()
+    # Dropping the cross-covariances (a common bug) must fail the same check.
+    wrong = f.P.copy()
+    wrong[5:, :5] = 0.0
+    wrong[:5, 5:] = 0.0
+    assert not CheckResult("no cross-covariance", wrong, m["cov"], m["cov_se"]).passed
+
+
+def test_state_grows_with_ids_and_refuses_duplicates():
+    f = _filter_with_landmarks()
+    assert f.dim_x == 9 and f.landmark_ids == [4, 7, 1] and f._I.shape == (9, 9)
+    ids, pos, cov = f.landmark_estimates()
+    np.testing.assert_allclose(pos, LANDMARKS, atol=1e-9)
+    assert cov.shape == (3, 2, 2) and np.all(np.linalg.eigvalsh(cov) > 0)
+    with pytest.raises(ValueError, match="already"):
+        f.add_landmarks(np.array([7]), observe(POSE, LANDMARKS[1:2]))
+    with pytest.raises(ValueError, match="pose_cov"):
+        EKFSLAM(POSE, np.eye(2), R)
+
+
+@pytest.fixture(scope="module")
+def honest_runs():
+    return run_consistency(n_runs=60, n_steps=80, seed=100, map="room")
+
+
+def test_pose_nees_and_nis_are_consistent(honest_runs):
+    nees, nis = nees_check(honest_runs), nis_check(honest_runs)
+    assert nees.passed, nees.summary()
+    assert nis.passed, nis.summary()
+    assert chi2_band(honest_runs, "nees")["coverage"] > 0.85
+
+
+def test_nees_fails_for_a_filter_that_assumes_half_the_odometry_noise():
+    runs = run_consistency(n_runs=60, n_steps=80, seed=100, map="room", filter_noise_scale=(0.5, 1.0))
+    assert not nees_check(runs).passed
+
+
+def test_nis_fails_for_a_filter_that_assumes_half_the_landmark_noise():
+    runs = run_consistency(n_runs=30, n_steps=40, seed=100, map="room", filter_noise_scale=(1.0, 0.5))
+    assert not nis_check(runs).passed

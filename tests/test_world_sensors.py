@@ -1,0 +1,111 @@
+"""Physics, ray casts, LiDAR, odometry and the landmark detector."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from trustnav_core.checks import CheckResult
+from trustnav_core.slam.models import observe, unicycle_increment
+from trustnav_core.world.env import TurtleBotEnv
+from trustnav_core.world.geometry import Scene, cast_pymunk
+from trustnav_core.world.lidar import RANGE_MAX, RANGE_MIN, Lidar
+from trustnav_core.world.maps import MAPS, make_map
+from trustnav_core.world.robot import ACTIONS, DT, RADIUS, Physics
+from trustnav_core.world.sensors import LandmarkDetector, odometry_cov, true_increment
+
+
+@pytest.mark.parametrize("name", sorted(MAPS))
+def test_numpy_cast_agrees_with_pymunk_segment_queries(name):
+    env = TurtleBotEnv(map=name)
+    n_hits = 0
+    for seed in range(8):
+        env.reset(seed=seed)
+        pose = env.physics.pose
+        dirs = env.lidar.directions(pose[2]).copy()
+        ours = env.scene.cast(pose[:2], dirs, RANGE_MAX)
+        theirs = cast_pymunk(env.physics.space, pose[:2], dirs, RANGE_MAX, env.physics.ray_filter)
+        np.testing.assert_array_equal(np.isfinite(ours), np.isfinite(theirs))
+        hit = np.isfinite(ours)
+        np.testing.assert_allclose(ours[hit], theirs[hit], atol=1e-9, rtol=0)
+        n_hits += hit.sum()
+    assert n_hits > 1000
+
+
+def test_rays_start_at_the_centre_and_ignore_the_robot():
+    import pymunk
+
+    m = make_map("circuit", None)
+    ph = Physics(m.segments, m.poles, np.array([2.0, 0.0, 0.0]))
+    d = np.array([[0.0, -1.0]])  # straight at the wall y = -0.5
+    mine = cast_pymunk(ph.space, [2.0, 0.0], d, RANGE_MAX, ph.ray_filter)
+    unfiltered = cast_pymunk(ph.space, [2.0, 0.0], d, RANGE_MAX, pymunk.ShapeFilter())
+    assert mine[0] == pytest.approx(0.5) and unfiltered[0] < RADIUS + 1e-9  # the filter is what skips the body
+    assert m.scene().cast(np.array([2.0, 0.0]), d)[0] == pytest.approx(0.5)
+
+
+def test_cast_handles_poles_parallel_rays_and_misses():
+    scene = Scene(np.array([[[1.0, -1.0], [1.0, 1.0]], [[0.0, 2.0], [3.0, 2.0]]]), np.array([[-2.0, 0.0, 0.5]]))
+    d = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+    r = scene.cast(np.zeros(2), d)
+    np.testing.assert_allclose(r, [1.0, 1.5, np.inf, 2.0])  # wall, pole surface, miss, a wall's end point
+    inside = scene.cast(np.array([-2.0, 0.1]), np.array([[1.0, 0.0]]))
+    assert inside[0] == pytest.approx(3.0)  # a sensor inside a pole does not see it
+    assert scene.clearance(np.zeros(2)) == pytest.approx(1.0)
+    assert scene.cast(np.zeros(2), d, max_range=1.2)[1] == np.inf
+
+
+def test_lidar_noise_is_unbiased_with_sigma_one_centimetre():
+    m = make_map("circuit", None)
+    scene, lidar = m.scene(), Lidar()
+    pose = np.array([2.0, 0.1, 0.3])
+    true = lidar.true_ranges(scene, pose)
+    inside = np.isfinite(true) & (true > RANGE_MIN + 0.05) & (true < RANGE_MAX - 0.05)
+    rng = np.random.default_rng(0)
+    res = np.concatenate([(lidar.scan(scene, pose, rng) - true)[inside] for _ in range(200)])
+    n = res.size
+    mean_check = CheckResult("lidar noise mean", 0.0, res.mean(), res.std(ddof=1) / np.sqrt(n))
+    var_se = np.std(res**2, ddof=1) / np.sqrt(n)
+    var_check = CheckResult("lidar noise variance", 0.01**2, np.mean(res**2), var_se)
+    assert mean_check.passed and var_check.passed
+    assert not CheckResult("wrong sigma", 0.02**2, np.mean(res**2), var_se).passed
+    scan = lidar.scan(scene, pose, rng)
+    assert scan.min() >= RANGE_MIN and scan.max() <= RANGE_MAX
+    assert np.all(scan[~np.isfinite(true)] == RANGE_MAX)  # no return reads the maximum exactly
+
+
+def test_robot_cannot_tunnel_through_a_thin_wall():
+    wall = np.array([[[1.0, -1.0], [1.0, 1.0]]])
+    ph = Physics(wall, np.zeros((0, 3)), np.array([0.5, 0.0, 0.0]))
+    for _ in range(200):  # keep pushing at full speed for 40 s
+        ph.step(ACTIONS[0][0], 0.0)
+        assert ph.pose[0] < 1.0 - RADIUS + 5e-3  # a few mm of contact softness, never through
+
+
+def test_steady_drive_follows_the_unicycle_arc():
+    ph = Physics(np.zeros((0, 2, 2)), np.zeros((0, 3)), np.array([0.0, 0.0, 0.4]))
+    for a in (0, 1, 2):
+        v, w = ACTIONS[a]
+        ph.step(v, w)  # one step to settle the one-substep actuation lag
+        p0 = ph.pose
+        ph.step(v, w)
+        np.testing.assert_allclose(true_increment(p0, ph.pose), unicycle_increment(v, w, DT), atol=1e-12)
+
+
+def test_odometry_covariance_grows_with_motion():
+    still = odometry_cov(0.0, 0.0, DT)
+    fwd = odometry_cov(*ACTIONS[0], DT)
+    turn = odometry_cov(*ACTIONS[1], DT)
+    assert np.all(np.diag(fwd) >= np.diag(still)) and turn[2, 2] > still[2, 2]
+    np.testing.assert_allclose(odometry_cov(*ACTIONS[0], DT, scale=2.0), 4 * fwd)
+
+
+def test_landmark_detector_respects_occlusion_and_range():
+    scene = Scene(np.array([[[1.0, -0.5], [1.0, 0.5]]]))
+    lms = np.array([[2.0, 0.0], [0.0, 2.0], [0.05, 0.0], [0.0, 5.0], [1.0, 0.5]])
+    det = LandmarkDetector(lms, np.full(5, 0.01))
+    pose = np.array([0.0, 0.0, 0.3])
+    ids, z = det.read(scene, pose, None)
+    # 0 behind the wall, 2 closer than 0.12 m, 3 beyond 3.5 m; 4 is the wall's own end point (visible).
+    assert ids.tolist() == [1, 4]
+    np.testing.assert_allclose(z, observe(pose, lms[ids]), atol=1e-12)
