@@ -12,6 +12,7 @@ exclude_patterns:
   - trustnav_core
   - tests
   - .ci
+  - _ext
   - runs
   - README.md
   - .pytest_cache
@@ -40,6 +41,9 @@ html:
   use_repository_button: false
 
 sphinx:
+  # _ext/paper_equation_numbers.py: an equation labelled eq-N shows the paper's number N.
+  local_extensions:
+    paper_equation_numbers: _ext/
   config:
     nb_execution_raise_on_error: true
     nb_execution_show_tb: true
