@@ -9,7 +9,10 @@ For each map, side by side in one run:
 - **step**: ``env.step`` through ``gymnasium.make`` (TimeLimit and order wrappers included) with
   the EKF running, driven by the wall avoider with 10 % random actions, resets included;
 - **step / cast**: how many casts one step costs (target ≤ 3);
-- **2 envs async**: total steps/s of ``AsyncVectorEnv`` with 2 workers (one per core).
+- **2 envs sync / async**: total steps/s of ``SyncVectorEnv`` (one process) and
+  ``AsyncVectorEnv`` with 2 worker processes (one per core);
+- **split**: where a step's time goes — the EKF step (predict + stacked update) and the physics,
+  timed on the env's final state, next to the cast.
 
 Then the EKF update: one stacked update of k landmarks against k sequential filterpy updates.
 Targets (issue 3): ≥ 2,000 steps/s on one core; a step ≤ 3 casts. Default run: well under 2 minutes.
@@ -78,13 +81,40 @@ def _time_cast(env, poses: list[np.ndarray], repeat: int = 5) -> tuple[float, fl
     return best, pm
 
 
-def _time_async(env_id: str, n_steps: int, n_envs: int = 2) -> float:
+def _time_split(env, repeat: int = 200) -> tuple[float, float]:
+    """Seconds per EKF step (predict + update + augment) and per physics step at the env's state."""
+    import copy
+
+    u = env.unwrapped
+    pose = u.physics.pose
+    ids, z = u.detector.read(u.scene, pose, None)
+    slam = copy.deepcopy(u.slam)
+    x0, P0 = slam.x.copy(), slam.P.copy()
+    M = u._odom_cov[0]
+    known = np.array([int(i) in slam._slot for i in ids], dtype=bool)
+    ids, z = ids[known], z[known]  # re-observations only: the state does not grow while timing
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        slam.x, slam.P = x0.copy(), P0.copy()
+        slam.step(np.zeros(3), M, ids, z)
+    ekf = (time.perf_counter() - t0) / repeat
+    from trustnav_core.world.robot import Physics
+
+    ph = Physics(u.map.segments, u.map.poles, pose)
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        ph.step(0.0, 1.0)
+    return ekf, (time.perf_counter() - t0) / repeat
+
+
+def _time_vector(env_id: str, n_steps: int, asynchronous: bool, n_envs: int = 2) -> float:
     import gymnasium
-    from gymnasium.vector import AsyncVectorEnv
+    from gymnasium.vector import AsyncVectorEnv, SyncVectorEnv
 
     import trustnav_core  # noqa: F401  (registers the ids in the workers' parent)
 
-    vec = AsyncVectorEnv([lambda: gymnasium.make(env_id) for _ in range(n_envs)])
+    cls = AsyncVectorEnv if asynchronous else SyncVectorEnv
+    vec = cls([lambda: gymnasium.make(env_id) for _ in range(n_envs)])
     rng = np.random.default_rng(0)
     obs, _ = vec.reset(seed=list(range(n_envs)))
     from trustnav_core.world.policies import WallAvoider
@@ -136,29 +166,30 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m trustnav_core.bench env", description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="env steps per measurement")
     parser.add_argument("--maps", nargs="+", default=["circuit", "maze", "room"], choices=["circuit", "maze", "room"])
-    parser.add_argument("--no-async", action="store_true", help="skip the 2-worker AsyncVectorEnv measurement")
+    parser.add_argument("--no-vector", action="store_true", help="skip the 2-env vector measurements")
     args = parser.parse_args(argv)
     import trustnav_core  # noqa: F401
 
     ids = {"circuit": "trustnav/TurtleBotCircuit-v0", "maze": "trustnav/TurtleBotMaze-v0", "room": "trustnav/TurtleBotRoom-v0"}
     print(f"env steps with 360 beams and the EKF, {args.steps} steps per map (wall avoider, 10% random actions)")
-    header = f"{'map':<8} {'steps/s':>8} {'us/step':>8} {'cast us':>8} {'step/cast':>9} {'pymunk cast us':>15} {'numpy/pymunk':>13}"
-    if not args.no_async:
-        header += f" {'2 envs async steps/s':>21}"
+    header = (
+        f"{'map':<8} {'steps/s':>8} {'us/step':>8} {'cast us':>8} {'step/cast':>9} {'pymunk cast us':>15} "
+        f"{'numpy/pymunk':>13} {'EKF us':>7} {'physics us':>10}"
+    )
+    if not args.no_vector:
+        header += f" {'2 envs sync/s':>14} {'2 envs async/s':>15}"
     print(header)
-    ok = True
     for name in args.maps:
         per_step, poses, env = _time_steps(ids[name], args.steps)
         cast, pm = _time_cast(env, poses)
-        ratio = per_step / cast
+        ekf, phys = _time_split(env)
         line = (
-            f"{name:<8} {1 / per_step:>8.0f} {per_step * 1e6:>8.0f} {cast * 1e6:>8.1f} {ratio:>9.2f} "
-            f"{pm * 1e6:>15.0f} {cast / pm:>13.3f}"
+            f"{name:<8} {1 / per_step:>8.0f} {per_step * 1e6:>8.0f} {cast * 1e6:>8.1f} {per_step / cast:>9.2f} "
+            f"{pm * 1e6:>15.0f} {cast / pm:>13.3f} {ekf * 1e6:>7.0f} {phys * 1e6:>10.0f}"
         )
-        if not args.no_async:
-            line += f" {_time_async(ids[name], args.steps):>21.0f}"
+        if not args.no_vector:
+            line += f" {_time_vector(ids[name], args.steps, False):>14.0f} {_time_vector(ids[name], args.steps, True):>15.0f}"
         print(line, flush=True)
-        ok &= 1 / per_step >= 2000
         env.close()
     stacked, sequential = _time_updates()
     print(

@@ -33,6 +33,24 @@ def _small_cholesky_fd(rows: list[list[float]], d: int) -> float | None:
     and raises the right error) when an entry is non-finite, the matrix is not symmetric to
     ``SYMMETRY_RTOL``, or a pivot is not positive.
     """
+    if d == 3:  # the pose block, every env step: the same factorisation, unrolled
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = rows
+        scale = max(abs(a00), abs(a01), abs(a02), abs(a10), abs(a11), abs(a12), abs(a20), abs(a21), abs(a22))
+        if not math.isfinite(scale) or max(abs(a01 - a10), abs(a02 - a20), abs(a12 - a21)) > SYMMETRY_RTOL * scale:
+            return None
+        if not a00 > 0.0:
+            return None
+        l00 = math.sqrt(a00)
+        l10, l20 = 0.5 * (a01 + a10) / l00, 0.5 * (a02 + a20) / l00
+        s11 = a11 - l10 * l10
+        if not s11 > 0.0:
+            return None
+        l11 = math.sqrt(s11)
+        l21 = (0.5 * (a12 + a21) - l20 * l10) / l11
+        s22 = a22 - l20 * l20 - l21 * l21
+        if not s22 > 0.0:
+            return None
+        return math.exp((2.0 / 3.0) * (math.log(l00) + math.log(l11) + 0.5 * math.log(s22)))
     scale = 0.0
     for i in range(d):
         for j in range(d):

@@ -56,8 +56,12 @@ class TurtleBotEnv(gymnasium.Env):
 
     **Reward** Eq. 10: −100 on collision (then ``terminated=True``), else 1 (forward) or −0.1
     (turn) plus ``tanh(ζ / f_D(Σ_s))``, with Σ_s the EKF's pose block (``fd_cov="pose"``, default)
-    or its full state covariance (``fd_cov="full"``). Episodes are truncated at 1500 steps by the
-    registered ``TimeLimit``.
+    or its full state covariance (``fd_cov="full"``). The pose block is untouched when a landmark
+    is first mapped and shrinks when known landmarks are re-observed; the full-state f_D jumps up
+    whenever the map grows (two new eigenvalues of about the initialisation variance) and decays
+    between joins (book chapter 6, "Which covariance feeds the reward?"). With the default ζ = 0.01
+    the bonus is saturated at 1 for this robot (f_D ~ 1e-5); choose ζ of the order of f_D for an
+    informative bonus. Episodes are truncated at 1500 steps by the registered ``TimeLimit``.
 
     **Info** (every step): ``collision`` (bool), ``pose`` (true x, y, θ), ``pose_estimate`` (EKF),
     ``pose_cov`` (3×3), ``f_d``, ``n_landmarks`` (mapped so far), ``nis`` and ``nis_dof`` (the
