@@ -8,7 +8,7 @@ One concept: the geometry every sensor and the collision test share. A :class:`S
 - :meth:`Scene.clearance`: the distance from a point to the nearest obstacle surface (collision).
 
 :func:`cast_pymunk` does the same cast with pymunk's segment queries, so the two can be checked
-against each other; the numpy cast is the one the env uses because it is ~15× faster for 360
+against each other; the numpy cast is the one the env uses because it is ~30–60× faster for 360
 beams (``python -m trustnav_core.bench env`` prints both). See book chapter 5, "The LiDAR".
 """
 
