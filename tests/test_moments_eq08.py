@@ -1,0 +1,124 @@
+"""Eq. 8: the first-order (Taylor) rule through activations, its limit, its error, softmax rank."""
+
+import numpy as np
+import pytest
+import torch
+
+from trustnav_core.checks.moments import check_eq08_small_noise, random_spd, report_eq08
+from trustnav_core.moments import (BlockGaussian, DiagGaussian, ELU, Gaussian, MomentRule, MonteCarloRule, ReLU,
+                                   Sigmoid, Softmax, Tanh, register_rule)
+from trustnav_core.moments.rules import RULES
+
+F64 = torch.float64
+ACTIVATIONS = [ReLU, ELU, Tanh, Sigmoid, Softmax]
+
+
+@pytest.mark.parametrize("act", ACTIVATIONS, ids=lambda a: a.__name__)
+def test_eq08_taylor_matches_monte_carlo_in_the_small_noise_limit(act):
+    result = check_eq08_small_noise(act())
+    assert result.passed, result.summary()
+
+
+class TanhWithoutSquare(Tanh):
+    def derivative(self, x):  # wrong: 1 − tanh instead of 1 − tanh²
+        return 1.0 - torch.tanh(x)
+
+
+class SigmoidWithoutComplement(Sigmoid):
+    def derivative(self, x):  # wrong: s instead of s (1 − s)
+        return torch.sigmoid(x)
+
+
+class SoftmaxDiagonalJacobian(Softmax):
+    def jacobian(self, x):  # wrong: drops −p pᵀ
+        return torch.diag_embed(torch.softmax(x, -1))
+
+
+@pytest.mark.parametrize("wrong", [TanhWithoutSquare, SigmoidWithoutComplement, SoftmaxDiagonalJacobian],
+                         ids=lambda a: a.__name__)
+def test_eq08_small_noise_check_fails_with_a_wrong_jacobian(wrong):
+    result = check_eq08_small_noise(wrong())
+    assert not result.passed, result.summary()
+
+
+def test_eq08_taylor_error_is_real_at_large_noise_and_small_at_small_noise():
+    gen = torch.Generator().manual_seed(0)
+    mean = torch.tensor([0.5, -0.8, 1.2], dtype=F64)
+    corr = random_spd(3, gen)
+    corr = corr / torch.sqrt(torch.diagonal(corr)[:, None] * torch.diagonal(corr)[None, :])
+    small = report_eq08(Tanh(), mean, 0.01**2 * corr, regime="σ = 0.01")
+    large = report_eq08(Tanh(), mean, 1.0**2 * corr, regime="σ = 1")
+    assert large.error_to_noise > 10, large.summary()  # the first-order error is not sampling noise
+    assert large.rel_error > 0.1
+    assert small.rel_error < 0.02, small.summary()
+
+
+def test_eq08_softmax_covariance_is_singular_with_rank_at_most_k_minus_1():
+    gen = torch.Generator().manual_seed(1)
+    for k in (2, 3, 5):
+        g = Gaussian(torch.randn(k, generator=gen, dtype=F64), random_spd(k, gen))
+        out = Softmax()(g)
+        torch.testing.assert_close(out.cov @ torch.ones(k, dtype=F64), torch.zeros(k, dtype=F64), atol=1e-14, rtol=0)
+        evals = torch.linalg.eigvalsh(out.cov)
+        assert evals[0].abs() < 1e-14 * evals[-1].abs().clamp_min(1e-300) + 1e-16
+        assert torch.linalg.matrix_rank(out.cov, rtol=1e-10) == k - 1
+
+
+def test_eq08_elementwise_rule_is_consistent_across_moment_types():
+    gen = torch.Generator().manual_seed(2)
+    mean = torch.randn(2, 3, 4, generator=gen, dtype=F64)
+    var = torch.rand(2, 3, 4, generator=gen, dtype=F64)
+    for act in (ReLU(), ELU(), Tanh(), Sigmoid()):
+        d = act(DiagGaussian(mean, var))
+        b = act(DiagGaussian(mean, var).to_block())
+        f = act(DiagGaussian(mean.flatten(-2), var.flatten(-2)).to_full())
+        torch.testing.assert_close(b.var, d.var)
+        torch.testing.assert_close(f.var, d.var.flatten(-2))
+        torch.testing.assert_close(d.mean, act.f(mean))
+        torch.testing.assert_close(d.var, var * act.derivative(mean) ** 2)
+
+
+def test_eq08_derivatives_match_autograd():
+    x = torch.linspace(-3, 3, 61, dtype=F64).add(1e-3).requires_grad_(True)  # avoid ReLU's kink at 0
+    for act in (ReLU(), ELU(alpha=0.7), Tanh(), Sigmoid()):
+        (grad,) = torch.autograd.grad(act.f(x).sum(), x)
+        torch.testing.assert_close(act.derivative(x.detach()), grad)
+    z = torch.randn(4, dtype=F64)
+    jac = torch.autograd.functional.jacobian(lambda t: torch.softmax(t, -1), z)
+    torch.testing.assert_close(Softmax().jacobian(z), jac)
+
+
+def test_eq08_monte_carlo_rule_is_the_reference():
+    gen = torch.Generator().manual_seed(3)
+    g = Gaussian(torch.tensor([0.3, -0.4], dtype=F64), torch.tensor([[0.5, 0.2], [0.2, 0.4]], dtype=F64))
+    mc = Tanh(rule=MonteCarloRule(200_000, generator=gen))(g)
+    samples = torch.tanh(g.sample(200_000, torch.Generator().manual_seed(4)))
+    ref_cov = torch.cov(samples.T)
+    # two independent MC estimates of the same quantity agree to their sampling error (~0.3 %)
+    assert (mc.cov - ref_cov).abs().max() < 6 * np.sqrt(2.0 / 200_000) * ref_cov.abs().max()
+    assert isinstance(Softmax(rule=MonteCarloRule(1000))(DiagGaussian(g.mean, g.var)), Gaussian)
+    assert isinstance(ReLU(rule="mc")(DiagGaussian(g.mean, g.var)), DiagGaussian)
+    assert isinstance(ReLU(rule="mc")(BlockGaussian(g.mean[None], g.cov[None])), BlockGaussian)
+
+
+def test_eq08_rules_are_pluggable_and_named():
+    class Doubling(MomentRule):
+        name = "doubling"
+
+        def elementwise(self, act, g):
+            return DiagGaussian(act.f(g.mean), 2 * g.var)
+
+    register_rule("doubling", Doubling)
+    try:
+        out = ReLU(rule="doubling")(DiagGaussian(torch.ones(2), torch.ones(2)))
+        assert torch.equal(out.var, 2 * torch.ones(2))
+    finally:
+        RULES.pop("doubling")
+    with pytest.raises(ValueError, match="unknown moment rule"):
+        Tanh(rule="unscented-not-yet")
+    with pytest.raises(TypeError, match="rule must be"):
+        Tanh(rule=3)
+    with pytest.raises(TypeError, match="Gaussian or DiagGaussian"):
+        Softmax()(BlockGaussian(torch.zeros(2, 3), torch.zeros(2, 3, 3)))
+    with pytest.raises(TypeError, match="expects a Tensor"):
+        ReLU()([1.0, 2.0])

@@ -1,0 +1,487 @@
+"""Numerical checks of the moment-propagation core (Eq. 4, 5–7, 8, 13, 16).
+
+Every exact identity is checked against Monte Carlo in float64 with a fixed seed and returns a
+:class:`~trustnav_core.checks.result.CheckResult` (analytic, estimate, standard error, z). The
+first-order rule of Eq. 8 is an approximation: :func:`report_eq08` measures its error as an
+:class:`~trustnav_core.checks.result.ApproximationReport`; :func:`check_eq08_small_noise` checks
+the one thing that *is* exact about it — agreement with Monte Carlo in the small-noise limit,
+where its O(σ²) relative error falls below the sampling noise. Inequalities (Eq. 2, 13 and the
+direction of Eq. 16) return a :class:`BoundResult`.
+
+Each check takes an optional wrong formula (``cov_fn``, ``moments_fn``, ``kl_fn``,
+``activation``, ``loglik_fn``) so that the tests can show it fails on the printed form.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import torch
+
+from trustnav_core.checks.result import ApproximationReport, CheckResult, sample_moments
+from trustnav_core.moments.activations import MomentActivation, Softmax, Tanh
+from trustnav_core.moments.container import MomentSequential
+from trustnav_core.moments.conv import VariationalConv1d
+from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian
+from trustnav_core.moments.likelihood import gaussian_log_likelihood, simplex_basis
+from trustnav_core.moments.linear import VariationalLinear
+from trustnav_core.moments.printed import printed_eq7_cov
+from trustnav_core.moments.product import product_moments
+from trustnav_core.moments.rules import TaylorRule
+
+__all__ = [
+    "BoundResult", "random_spd", "random_correlated_rows",
+    "check_eq07_product", "check_linear_layer", "printed_linear_moments", "check_conv_layer",
+    "check_eq04_kl", "kl_torch_reference",
+    "check_eq08_small_noise", "report_eq08", "report_depth",
+    "check_eq16_plane_entropy", "small_policy", "ObservationModel", "likelihood_terms",
+    "check_eq13_jensen", "check_eq16_direction", "check_eq02_evidence_bound",
+]
+
+F64 = torch.float64
+
+
+@dataclass(frozen=True)
+class BoundResult:
+    """A claimed inequality ``lower ≤ upper`` between two (noisy) estimates.
+
+    ``gap = upper − lower`` with standard error ``stderr``; ``z = gap / stderr``. Passes when there
+    is no significant violation (``z ≥ −k``); ``strict`` says the gap is significantly positive
+    (``z > k``), i.e. the data would reject the reversed claim.
+    """
+
+    name: str
+    lower: float
+    upper: float
+    stderr: float
+    k: float = 5.0
+    notes: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.stderr) and self.stderr > 0):
+            raise ValueError(f"{self.name}: stderr must be finite and positive, got {self.stderr}")
+
+    @property
+    def gap(self) -> float:
+        return float(self.upper - self.lower)
+
+    @property
+    def z(self) -> float:
+        return self.gap / self.stderr
+
+    @property
+    def passed(self) -> bool:
+        return self.z >= -self.k
+
+    @property
+    def strict(self) -> bool:
+        return self.z > self.k
+
+    def reversed(self) -> "BoundResult":
+        """The opposite claim ``upper ≤ lower`` (fails when the bound is strict)."""
+        return BoundResult(f"{self.name} (reversed)", self.upper, self.lower, self.stderr, self.k)
+
+    def summary(self) -> str:
+        verdict = "PASS" if self.passed else "FAIL"
+        return (f"{verdict} {self.name}: lower {self.lower:.4f} ≤ upper {self.upper:.4f}; gap {self.gap:.4f} "
+                f"± {self.stderr:.2g} (z = {self.z:.1f}, k={self.k:g})")
+
+    def __repr__(self) -> str:
+        return self.summary()
+
+
+# --------------------------------------------------------------------------- random cases
+def _gen(seed: int) -> torch.Generator:
+    return torch.Generator().manual_seed(int(seed))
+
+
+def random_spd(n: int, gen: torch.Generator, scale: float = 1.0, ridge: float = 0.1) -> torch.Tensor:
+    """A random SPD ``[n, n]`` with strong correlations: ``scale (A Aᵀ / n + ridge I)``."""
+    a = torch.randn(n, n, generator=gen, dtype=F64)
+    return scale * (a @ a.T / n + ridge * torch.eye(n, dtype=F64))
+
+
+def random_correlated_rows(n: int, d: int, gen: torch.Generator):
+    """``M^(x) [n, d]`` and a joint covariance ``[n d, n d]`` with correlated rows (C_ii' ≠ 0)."""
+    return torch.randn(n, d, generator=gen, dtype=F64), random_spd(n * d, gen, scale=0.5)
+
+
+def _mvn_samples(mean: torch.Tensor, cov: torch.Tensor, n: int, gen: torch.Generator) -> torch.Tensor:
+    chol = torch.linalg.cholesky(cov)
+    return mean + torch.randn(n, mean.numel(), generator=gen, dtype=F64) @ chol.T
+
+
+def _moment_check(name, mean, cov, samples: torch.Tensor, mask=None, k=5.0, notes="") -> CheckResult:
+    """CheckResult over the mean and the covariance entries (optionally only where ``mask``)."""
+    m = sample_moments(samples.detach().numpy())
+    mean = mean.detach().numpy().ravel()
+    cov = cov.detach().numpy()
+    keep = np.ones_like(cov, dtype=bool) if mask is None else mask
+    analytic = np.concatenate([mean, cov[keep]])
+    estimate = np.concatenate([m["mean"], m["cov"][keep]])
+    stderr = np.concatenate([m["mean_se"], m["cov_se"][keep]])
+    # An entry that no sample varies (e.g. ReLU of a clearly negative input) has SE 0: it must
+    # match exactly, which a tiny SE enforces (z = 0 if equal, astronomically large otherwise).
+    stderr = np.where(stderr > 0, stderr, 1e-300)
+    return CheckResult(name, analytic, estimate, stderr, k=k, n_samples=samples.shape[0], notes=notes)
+
+
+# --------------------------------------------------------------------------- Eq. 5–7
+def check_eq07_product(n: int = 3, d: int = 3, m: int = 3, n_samples: int = 200_000, seed: int = 0,
+                       cov_fn: Callable | None = None, k: float = 5.0) -> CheckResult:
+    """Eq. 6–7: mean and every covariance entry of ``vec(XW)`` (Fig. 1 order) against MC.
+
+    Correlated input rows (``C_ii' ≠ 0``), several outputs, random σ_j. ``cov_fn(mean_x, cov_x,
+    mean_w, var_w)`` replaces the covariance formula (e.g. ``printed_eq7_cov``).
+    """
+    gen = _gen(seed)
+    mean_x, cov_x = random_correlated_rows(n, d, gen)
+    mean_w = torch.randn(d, m, generator=gen, dtype=F64)
+    var_w = 0.2 + 0.8 * torch.rand(m, generator=gen, dtype=F64)
+    mean_z, cov_z = product_moments(mean_x, cov_x, mean_w, var_w)
+    if cov_fn is not None:
+        cov_z = cov_fn(mean_x, cov_x, mean_w, var_w)
+    x = _mvn_samples(mean_x.reshape(-1), cov_x, n_samples, gen).reshape(n_samples, n, d)
+    w = mean_w + var_w.sqrt() * torch.randn(n_samples, d, m, generator=gen, dtype=F64)
+    z = (x @ w).reshape(n_samples, n * m)  # row-major vec: (i, j) -> i m + j
+    label = "Eq. 7 (corrected)" if cov_fn is None else f"Eq. 7 via {getattr(cov_fn, '__name__', 'cov_fn')}"
+    return _moment_check(f"{label}: moments of vec(XW), n={n}, d={d}, m={m}", mean_z, cov_z, z, k=k)
+
+
+def printed_linear_moments(layer: VariationalLinear, g: Gaussian) -> Gaussian:
+    """A dense layer's output moments if the printed Eq. 7 were used (bias as a constant input)."""
+    d = layer.in_features
+    mean_x = torch.cat([g.mean, torch.ones_like(g.mean[..., :1])], -1).unsqueeze(-2)  # [..., 1, d+1]
+    cov_x = torch.nn.functional.pad(g.cov, (0, 1, 0, 1))
+    mean_w = torch.cat([layer.weight_mean, layer.bias_mean[:, None]], 1).T  # [d+1, m]
+    mean_z = (mean_x @ mean_w).squeeze(-2)
+    return Gaussian(mean_z, printed_eq7_cov(mean_x, cov_x, mean_w, layer.weight_var))
+
+
+def check_linear_layer(in_features: int = 4, out_features: int = 3, n_samples: int = 200_000, seed: int = 1,
+                       moments_fn: Callable | None = None, k: float = 5.0) -> CheckResult:
+    """``VariationalLinear`` (full output) on a correlated Gaussian input, against sampling the
+    input and the weights (the layer's own ``.sampled``). ``moments_fn(layer, g)`` replaces the
+    layer's moment forward."""
+    gen = _gen(seed)
+    layer = VariationalLinear(in_features, out_features, output_cov="full", dtype=F64)
+    with torch.no_grad():
+        layer.weight_mean.normal_(0.0, 1.0, generator=gen)
+        layer.bias_mean.normal_(0.0, 1.0, generator=gen)
+        layer.weight_rho.copy_(torch.log(torch.expm1(0.1 + 0.4 * torch.rand(out_features, generator=gen, dtype=F64))))
+    g = Gaussian(torch.randn(in_features, generator=gen, dtype=F64), random_spd(in_features, gen))
+    with torch.no_grad():
+        out = layer(g) if moments_fn is None else moments_fn(layer, g)
+        xs = _mvn_samples(g.mean, g.cov, n_samples, gen)
+        ys = layer.sampled(xs, gen)
+    return _moment_check(f"VariationalLinear {in_features}→{out_features} (Eq. 7, n = 1)", out.mean, out.cov, ys, k=k)
+
+
+def check_conv_layer(cov: str = "full", in_channels: int = 2, out_channels: int = 3, length: int = 8,
+                     kernel_size: int = 3, stride: int = 2, padding: int = 1, n_samples: int = 200_000,
+                     seed: int = 2, moments_fn: Callable | None = None, k: float = 5.0) -> CheckResult:
+    """``VariationalConv1d`` against MC, for the entries its mode keeps.
+
+    The input is drawn with the structure the mode assumes — a correlated full Gaussian over the
+    whole map (``"full"``), independent channels with correlated positions (``"channel"``) or
+    independent entries (``"diag"``) — so each mode is exact for what it keeps. ``moments_fn(layer,
+    g)`` replaces the moment forward; its result is compared as a full ``Gaussian``.
+    """
+    gen = _gen(seed)
+    layer = VariationalConv1d(in_channels, out_channels, kernel_size, stride=stride, padding=padding, cov=cov, dtype=F64)
+    with torch.no_grad():
+        layer.weight_mean.normal_(0.0, 1.0, generator=gen)
+        layer.bias_mean.normal_(0.0, 1.0, generator=gen)
+        layer.weight_rho.copy_(torch.log(torch.expm1(0.05 + 0.2 * torch.rand(out_channels, generator=gen, dtype=F64))))
+    c, n_in = in_channels, in_channels * length
+    mean = torch.randn(c, length, generator=gen, dtype=F64)
+    if cov == "full":
+        g = Gaussian(mean.reshape(n_in), random_spd(n_in, gen, scale=0.5))
+    elif cov == "channel":
+        g = BlockGaussian(mean, torch.stack([random_spd(length, gen, scale=0.5) for _ in range(c)]))
+    elif cov == "diag":
+        g = DiagGaussian(mean, 0.1 + 0.5 * torch.rand(c, length, generator=gen, dtype=F64))
+    else:
+        raise ValueError(f"cov must be 'full', 'channel' or 'diag', got {cov!r}")
+    with torch.no_grad():
+        out = layer(g) if moments_fn is None else moments_fn(layer, g)
+        if isinstance(out, DiagGaussian):  # variances of a [C, L'] map
+            out_full = Gaussian(out.mean.flatten(-2), torch.diag_embed(out.var.flatten(-2)))
+        else:
+            out_full = out.to_full()
+        xs = g.sample(n_samples, gen).reshape(n_samples, c, length)
+        ys = layer.sampled(xs, gen).flatten(-2)
+    l_out = layer.output_length(length)
+    n_out = out_channels * l_out
+    if cov == "full":
+        mask = np.ones((n_out, n_out), dtype=bool)
+    elif cov == "channel":
+        ch = np.repeat(np.arange(out_channels), l_out)
+        mask = ch[:, None] == ch[None, :]
+    else:
+        mask = np.eye(n_out, dtype=bool)
+    return _moment_check(f"VariationalConv1d cov={cov!r} {in_channels}→{out_channels}, L={length}, k={kernel_size}, "
+                         f"s={stride}", out_full.mean, out_full.cov, ys, mask=mask, k=k)
+
+
+# --------------------------------------------------------------------------- Eq. 4
+def kl_torch_reference(layer) -> torch.Tensor:
+    """Σ KL of the layer's augmented weights by ``torch.distributions.kl_divergence``."""
+    from torch.distributions import Normal, kl_divergence
+
+    mean = layer.weight_mean.flatten(1)
+    if layer.has_bias:
+        mean = torch.cat([mean, layer.bias_mean[:, None]], 1)
+    std = layer.weight_var.sqrt()[:, None].expand_as(mean)
+    prior = Normal(torch.zeros_like(mean), torch.full_like(mean, math.sqrt(layer.prior_var)))
+    return kl_divergence(Normal(mean, std), prior).sum()
+
+
+def check_eq04_kl(prior_var: float = 2.0, in_features: int = 5, out_features: int = 3, n_samples: int = 200_000,
+                  seed: int = 3, kl_fn: Callable | None = None, k: float = 5.0) -> CheckResult:
+    """Eq. 4: the layer's closed-form KL against the MC estimate ``E_q[log q(w) − log p(w)]``.
+
+    ``kl_fn(layer)`` replaces the closed form (e.g. the printed Eq. 4, wrong for c ≠ 1).
+    """
+    gen = _gen(seed)
+    layer = VariationalLinear(in_features, out_features, prior_var=prior_var, dtype=F64)
+    with torch.no_grad():
+        layer.weight_mean.normal_(0.0, 1.0, generator=gen)
+        layer.bias_mean.normal_(0.0, 1.0, generator=gen)
+        layer.weight_rho.copy_(torch.log(torch.expm1(0.2 + torch.rand(out_features, generator=gen, dtype=F64))))
+        analytic = layer.kl() if kl_fn is None else kl_fn(layer)
+        mean = torch.cat([layer.weight_mean, layer.bias_mean[:, None]], 1)  # [m, D]
+        var = layer.weight_var[:, None].expand_as(mean)
+        total = torch.empty(n_samples, dtype=F64)
+        chunk = 20_000
+        for start in range(0, n_samples, chunk):
+            s = min(chunk, n_samples - start)
+            eps = torch.randn(s, *mean.shape, generator=gen, dtype=F64)
+            w = mean + var.sqrt() * eps
+            log_q = (-0.5 * (eps.pow(2) + torch.log(2 * math.pi * var))).sum((1, 2))
+            log_p = (-0.5 * (w.pow(2) / prior_var + math.log(2 * math.pi * prior_var))).sum((1, 2))
+            total[start:start + s] = log_q - log_p
+    est = total.mean().item()
+    se = total.std().item() / math.sqrt(n_samples)
+    label = "Eq. 4 (corrected)" if kl_fn is None else f"Eq. 4 via {getattr(kl_fn, '__name__', 'kl_fn')}"
+    return CheckResult(f"{label}: KL[q‖N(0,{prior_var:g} I)], {in_features}→{out_features}", float(analytic), est, se,
+                       k=k, n_samples=n_samples)
+
+
+# --------------------------------------------------------------------------- Eq. 8
+def _act_samples(act: MomentActivation, g: Gaussian, n_samples: int, gen) -> torch.Tensor:
+    return act.f(_mvn_samples(g.mean, g.cov, n_samples, gen))
+
+
+def check_eq08_small_noise(activation: MomentActivation | None = None, n: int = 4, noise: float = 1e-3,
+                           n_samples: int = 200_000, seed: int = 4, k: float = 5.0) -> CheckResult:
+    """Eq. 8 in its exact limit: for σ = ``noise`` × (input scale 1) the first-order moments agree
+    with MC to within sampling error (their error is O(σ²) relative; MC's is O(N^-½)).
+
+    Input: means ``N(0, 1)`` pushed away from ReLU's kink (|μ| ≥ 0.3), correlated covariance
+    ``noise² R``. A wrong Jacobian (``activation`` with a bad ``derivative``/``jacobian``) fails.
+    """
+    act = activation if activation is not None else Tanh()
+    gen = _gen(seed)
+    mean = torch.randn(n, generator=gen, dtype=F64)
+    mean = torch.sign(mean) * (0.3 + mean.abs())
+    g = Gaussian(mean, random_spd(n, gen, scale=noise**2))
+    out = TaylorRule().vector(act, g) if not act.elementwise else TaylorRule().elementwise(act, g)
+    ys = _act_samples(act, g, n_samples, gen)
+    return _moment_check(f"Eq. 8 small-noise limit, {type(act).__name__}, σ≈{noise:g}", out.mean, out.cov, ys, k=k)
+
+
+def report_eq08(activation: MomentActivation, mean: torch.Tensor, cov: torch.Tensor, n_samples: int = 100_000,
+                seed: int = 5, what: str = "cov", regime: str = "") -> ApproximationReport:
+    """First-order (Eq. 8) output ``mean`` or ``cov`` against MC, with MC's own standard error."""
+    gen = _gen(seed)
+    g = Gaussian(mean.to(F64), cov.to(F64))
+    out = TaylorRule().elementwise(activation, g) if activation.elementwise else TaylorRule().vector(activation, g)
+    ys = _act_samples(activation, g, n_samples, gen)
+    m = sample_moments(ys.numpy())
+    if what == "cov":
+        return ApproximationReport(f"Eq. 8 {type(activation).__name__} covariance", out.cov.numpy(), m["cov"],
+                                   m["cov_se"], regime=regime)
+    if what == "mean":
+        return ApproximationReport(f"Eq. 8 {type(activation).__name__} mean", out.mean.numpy(), m["mean"],
+                                   m["mean_se"], regime=regime)
+    raise ValueError("what must be 'cov' or 'mean'")
+
+
+def report_depth(net: MomentSequential, x: torch.Tensor, n_samples: int = 20_000, seed: int = 6,
+                 regime: str = "") -> ApproximationReport:
+    """The whole network's first-order output covariance against weight-sampling MC."""
+    with torch.no_grad():
+        out = net.moment_forward(x).to_full()
+        ys = net.sample_forward(x, n_samples, generator=_gen(seed))
+    m = sample_moments(ys.reshape(n_samples, -1).numpy())
+    return ApproximationReport(f"depth {len(net.variational_layers())} output covariance", out.cov.reshape(m["cov"].shape).numpy(),
+                               m["cov"], m["cov_se"], regime=regime)
+
+
+# --------------------------------------------------------------------------- Eq. 16
+def _softmax_gaussian(k: int, gen, scale: float = 0.5) -> Gaussian:
+    z = Gaussian(torch.randn(k, generator=gen, dtype=F64), random_spd(k, gen, scale=scale))
+    return Softmax()(z)
+
+
+def check_eq16_plane_entropy(n_actions: int = 3, n_samples: int = 200_000, seed: int = 7, jitter: float = 1e-6,
+                             loglik_fn: Callable | None = None, k: float = 5.0) -> CheckResult:
+    """The softmax-covariance likelihood is a normalised density on the probability plane.
+
+    For ``g`` = first-order softmax moments (rank K − 1) and ``a ~ g`` (on the plane),
+    ``E[log N_plane(a)] = −½ (k log 2π + log|S_ε| + tr(S_ε⁻¹ S))`` with ``S = Uᵀ Σ U``,
+    ``S_ε = S + ε I``, ``k = K − 1``. ``loglik_fn(a, g)`` replaces
+    :func:`gaussian_log_likelihood` (e.g. one that counts K dimensions).
+    """
+    gen = _gen(seed)
+    g = _softmax_gaussian(n_actions, gen)
+    u = simplex_basis(n_actions)
+    s = u.T @ g.cov @ u
+    s_eps = s + jitter * torch.eye(n_actions - 1, dtype=F64)
+    kdim = n_actions - 1
+    analytic = -0.5 * (kdim * math.log(2 * math.pi) + torch.logdet(s_eps) + torch.trace(torch.linalg.solve(s_eps, s)))
+    a = g.sample(n_samples, gen)
+    fn = loglik_fn or (lambda t, gg: gaussian_log_likelihood(t, gg, jitter=jitter))
+    ll = fn(a, g)
+    return CheckResult(f"Eq. 16 likelihood on the simplex plane, K={n_actions}", analytic.item(), ll.mean().item(),
+                       ll.std().item() / math.sqrt(n_samples), k=k, n_samples=n_samples)
+
+
+# --------------------------------------------------------------------------- Eq. 2, 11, 13, 16 on a small network
+def small_policy(seed: int = 8, n_inputs: int = 4, hidden: int = 8, n_actions: int = 3, weight_var: float = 0.1,
+                 prior_var: float = 1.0) -> MomentSequential:
+    """A small variational policy ``Linear → Tanh → Linear → Softmax`` with noticeable weight
+    uncertainty (σ_j = ``weight_var``), float64 — the test bed of book chapter 4."""
+    gen = _gen(seed)
+    net = MomentSequential(VariationalLinear(n_inputs, hidden, prior_var=prior_var, dtype=F64), Tanh(),
+                           VariationalLinear(hidden, n_actions, prior_var=prior_var, dtype=F64), Softmax())
+    with torch.no_grad():
+        for layer in net.variational_layers():
+            layer.weight_mean.normal_(0.0, 1.0 / math.sqrt(layer.fan_in), generator=gen).mul_(2.0)
+            layer.bias_mean.normal_(0.0, 0.3, generator=gen)
+            layer.weight_rho.fill_(math.log(math.expm1(weight_var)))
+    return net
+
+
+@dataclass(frozen=True)
+class ObservationModel:
+    """``p(a | s, W) = N(a; f_W(s), r² I_K)``: makes the likelihood of Eq. 2/11/13 well defined.
+
+    For fixed weights the network output ``f_W(s)`` (softmax probabilities) is deterministic, so
+    ``p(a|s,W)`` needs an observation noise; ``r`` is its standard deviation [probability units].
+    """
+
+    r: float = 0.2
+
+    def log_prob(self, a: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
+        k = f.shape[-1]
+        return -0.5 * (k * math.log(2 * math.pi * self.r**2) + (a - f).pow(2).sum(-1) / self.r**2)
+
+
+def likelihood_terms(net: MomentSequential, s: torch.Tensor, a: torch.Tensor, obs: ObservationModel,
+                     n_samples: int = 200_000, seed: int = 9) -> dict:
+    """MC estimates (with SEs) and closed forms of the chapter-4 quantities for one (s, a).
+
+    Returns a dict with ``elbo_term`` = E_q[log p(a|W)] (Eq. 13 right side), ``log_pi`` =
+    log E_q[p(a|W)] (Eq. 11), ``gap_13`` = log_pi − elbo_term (Jensen gap), their SEs, and the
+    moment forms ``eq16_obs`` = log N(a; μ_a, Σ_a + r² I) and ``eq16_printed`` = log N(a; μ_a, Σ_a)
+    (plane density) from the first-order propagated moments.
+    """
+    with torch.no_grad():
+        f = net.sample_forward(s, n_samples, generator=_gen(seed))  # [N, K]
+        lp = obs.log_prob(a, f)
+        n = lp.shape[0]
+        elbo = lp.mean().item()
+        elbo_se = lp.std().item() / math.sqrt(n)
+        mx = lp.max()
+        w = torch.exp(lp - mx)  # p / max p
+        wbar = w.mean()
+        log_pi = (mx + torch.log(wbar)).item()
+        log_pi_se = (w.std() / wbar).item() / math.sqrt(n)
+        infl = w / wbar - lp  # influence function of log(mean p) − mean(log p)
+        gap_se = infl.std().item() / math.sqrt(n)
+        g = net.moment_forward(s)
+        k = g.n
+        eq16_obs = gaussian_log_likelihood(a, Gaussian(g.mean, g.cov + obs.r**2 * torch.eye(k, dtype=g.dtype)),
+                                           subspace="full").item()
+        eq16_printed = gaussian_log_likelihood(a, g).item()
+        # the same Gaussian forms with MC moments of f (what exact propagation would give)
+        mc_mean = f.mean(0)
+        mc_cov = torch.cov(f.T)
+        eq16_obs_mc = gaussian_log_likelihood(a, Gaussian(mc_mean, mc_cov + obs.r**2 * torch.eye(k, dtype=f.dtype)),
+                                              subspace="full").item()
+    return {"elbo_term": elbo, "elbo_term_se": elbo_se, "log_pi": log_pi, "log_pi_se": log_pi_se,
+            "gap_13": log_pi - elbo, "gap_13_se": gap_se, "eq16_obs": eq16_obs, "eq16_obs_mc_moments": eq16_obs_mc,
+            "eq16_printed": eq16_printed, "n_samples": n}
+
+
+def check_eq13_jensen(net: MomentSequential | None = None, s: torch.Tensor | None = None, a: torch.Tensor | None = None,
+                      obs: ObservationModel = ObservationModel(), n_samples: int = 200_000, seed: int = 9,
+                      k: float = 5.0) -> BoundResult:
+    """Eq. 13: ``E_q[log p(a|s,W)] ≤ log π(a|s)`` (Jensen), both by MC from the same samples."""
+    net, s, a = _defaults(net, s, a)
+    t = likelihood_terms(net, s, a, obs, n_samples, seed)
+    return BoundResult("Eq. 13: E_q[log p(a|W)] ≤ log π(a|s)", t["elbo_term"], t["log_pi"], t["gap_13_se"], k=k,
+                       extra=t)
+
+
+def check_eq16_direction(net: MomentSequential | None = None, s: torch.Tensor | None = None, a: torch.Tensor | None = None,
+                         obs: ObservationModel = ObservationModel(), n_samples: int = 200_000, seed: int = 9,
+                         k: float = 5.0) -> BoundResult:
+    """The direction of Eq. 16 under the observation model: ``E_q[log p(a|W)] ≤ log N(a; μ_a, Σ_a + r² I)``.
+
+    With exact moments this holds always (gap ``½ Σ (λ − log(1+λ))`` + a quadratic ≥ 0, book
+    chapter 4); here ``μ_a, Σ_a`` are first-order propagated. So the moment likelihood is an
+    *upper* estimate of the ELBO term, not a lower bound of ``log π``.
+    """
+    net, s, a = _defaults(net, s, a)
+    t = likelihood_terms(net, s, a, obs, n_samples, seed)
+    return BoundResult("Eq. 16 direction: E_q[log p(a|W)] ≤ log N(a; μ_a, Σ_a + r²I)", t["elbo_term"], t["eq16_obs"],
+                       t["elbo_term_se"], k=k, extra=t)
+
+
+def check_eq02_evidence_bound(net: MomentSequential | None = None, s: torch.Tensor | None = None,
+                              a: torch.Tensor | None = None, obs: ObservationModel = ObservationModel(),
+                              n_samples: int = 200_000, seed: int = 10, k: float = 5.0) -> BoundResult:
+    """Eq. 2: ELBO = E_q[log p(a|W)] − KL[q‖p] ≤ log ∫ p(a|W) p(W) dW (evidence under the prior).
+
+    The evidence is estimated by sampling weights from the prior N(0, c I) (same network shape).
+    """
+    net, s, a = _defaults(net, s, a)
+    t = likelihood_terms(net, s, a, obs, n_samples, seed)
+    elbo = t["elbo_term"] - net.kl().item()
+    prior_net = _prior_copy(net)
+    with torch.no_grad():
+        f = prior_net.sample_forward(s, n_samples, generator=_gen(seed + 1))
+        lp = obs.log_prob(a, f)
+        mx = lp.max()
+        w = torch.exp(lp - mx)
+        log_ev = (mx + torch.log(w.mean())).item()
+        se = math.hypot((w.std() / w.mean()).item() / math.sqrt(n_samples), t["elbo_term_se"])
+    return BoundResult("Eq. 2: ELBO ≤ log evidence", elbo, log_ev, se, k=k, extra={**t, "kl": net.kl().item()})
+
+
+def _prior_copy(net: MomentSequential) -> MomentSequential:
+    import copy
+
+    prior = copy.deepcopy(net)
+    with torch.no_grad():
+        for layer in prior.variational_layers():
+            layer.weight_mean.zero_()
+            if layer.has_bias:
+                layer.bias_mean.zero_()
+            layer.weight_rho.fill_(math.log(math.expm1(layer.prior_var)))
+    return prior
+
+
+def _defaults(net, s, a):
+    net = small_policy() if net is None else net
+    n_in = net.variational_layers()[0].fan_in
+    s = torch.linspace(-1.0, 1.0, n_in, dtype=F64) if s is None else s
+    a = torch.nn.functional.one_hot(torch.tensor(0), net.variational_layers()[-1].weight_mean.shape[0]).to(F64) if a is None else a
+    return net, s, a

@@ -1,0 +1,121 @@
+"""Moment-propagating activations (Eq. 8; book chapter 2).
+
+Each activation maps a plain tensor to ``f(x)`` (deterministic-mean mode) and a moment type to
+output moments through its ``rule`` (default ``"taylor"``, the first-order rule of Eq. 8; see
+:mod:`trustnav_core.moments.rules`). Elementwise activations (ReLU, ELU, Tanh, Sigmoid) accept
+and return every moment type unchanged in kind; :class:`Softmax` acts on the last dimension of a
+``Gaussian`` or ``DiagGaussian`` and returns a full ``Gaussian`` whose covariance
+``J Σ Jᵀ``, ``J = diag(p) − p pᵀ``, is singular: ``J 1 = 0``, so ``Σ_y 1 = 0`` and its rank is at
+most K − 1 (the probabilities sum to one). We return it as is; the likelihood
+(:func:`trustnav_core.moments.likelihood.gaussian_log_likelihood`) says how it handles it.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from trustnav_core.moments.gaussian import is_moments
+from trustnav_core.moments.rules import resolve_rule
+
+__all__ = ["MomentActivation", "ReLU", "ELU", "Tanh", "Sigmoid", "Softmax"]
+
+
+class MomentActivation(nn.Module):
+    """Base class. Subclasses define ``f(x)`` and, if elementwise, ``derivative(x) = f'(x)``;
+    vector maps define ``jacobian(x) [..., K, K]`` and set ``elementwise = False``."""
+
+    elementwise = True
+
+    def __init__(self, rule="taylor"):
+        super().__init__()
+        self.rule = resolve_rule(rule)
+
+    def f(self, x: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def derivative(self, x: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def forward(self, x):
+        """Tensor → ``f(x)``; a moment type → moments by ``self.rule`` (Eq. 8 by default)."""
+        if isinstance(x, torch.Tensor):
+            return self.f(x)
+        if not is_moments(x):
+            raise TypeError(f"{type(self).__name__} expects a Tensor or a Gaussian moment type, got {type(x).__name__}")
+        return self.rule.elementwise(self, x) if self.elementwise else self.rule.vector(self, x)
+
+    def sampled(self, x: torch.Tensor, generator=None) -> torch.Tensor:
+        """Samples ``[S, ...]`` → ``f`` applied (used by weight-sampling forwards)."""
+        return self.f(x)
+
+    def extra_repr(self) -> str:
+        return f"rule={self.rule!r}"
+
+
+class ReLU(MomentActivation):
+    """``max(0, x)``; ``f'(x) = 1[x > 0]`` (0 at x = 0). Taylor: zero variance wherever μ ≤ 0."""
+
+    def f(self, x):
+        return torch.relu(x)
+
+    def derivative(self, x):
+        return (x > 0).to(x.dtype)
+
+
+class ELU(MomentActivation):
+    """``x`` for x > 0, ``α (eˣ − 1)`` otherwise (the authors' code used ELU); ``f' = 1`` or ``α eˣ``."""
+
+    def __init__(self, alpha: float = 1.0, rule="taylor"):
+        super().__init__(rule)
+        if not (isinstance(alpha, (int, float)) and alpha > 0):
+            raise ValueError(f"alpha must be a positive number, got {alpha!r}")
+        self.alpha = float(alpha)
+
+    def f(self, x):
+        return torch.nn.functional.elu(x, alpha=self.alpha)
+
+    def derivative(self, x):
+        # exp of min(x, 0) so the unused branch cannot overflow for large positive x.
+        return torch.where(x > 0, torch.ones_like(x), self.alpha * torch.exp(torch.clamp(x, max=0.0)))
+
+    def extra_repr(self) -> str:
+        return f"alpha={self.alpha:g}, rule={self.rule!r}"
+
+
+class Tanh(MomentActivation):
+    """``tanh x``; ``f' = 1 − tanh² x``."""
+
+    def f(self, x):
+        return torch.tanh(x)
+
+    def derivative(self, x):
+        return 1.0 - torch.tanh(x).pow(2)
+
+
+class Sigmoid(MomentActivation):
+    """``1 / (1 + e⁻ˣ)``; ``f' = s (1 − s)``."""
+
+    def f(self, x):
+        return torch.sigmoid(x)
+
+    def derivative(self, x):
+        s = torch.sigmoid(x)
+        return s * (1.0 - s)
+
+
+class Softmax(MomentActivation):
+    """Softmax over the last dimension; Jacobian ``diag(p) − p pᵀ`` (symmetric, ``J 1 = 0``).
+
+    Moments: ``Gaussian``/``DiagGaussian`` ``[..., K]`` in, full ``Gaussian [..., K]`` out with a
+    rank ≤ K − 1 covariance (Taylor). Cost O(K³) per batch element.
+    """
+
+    elementwise = False
+
+    def f(self, x):
+        return torch.softmax(x, dim=-1)
+
+    def jacobian(self, x):
+        p = torch.softmax(x, dim=-1)
+        return torch.diag_embed(p) - p.unsqueeze(-1) * p.unsqueeze(-2)

@@ -1,0 +1,104 @@
+"""Shared machinery of the variational layers: Gaussian weights, positive variances, KL.
+
+Every variational layer holds, per output neuron / filter ``j``, a weight vector
+``w_j ~ N(μ_j, σ_j I)`` (Σ_wj = σ_j I, Section 3.1 of the paper) and, if ``bias=True``, a bias
+``b_j`` that we treat as one more weight on a constant input ``1``: ``[w_j; b_j] ~ N([μ_j; β_j],
+σ_j I)``. So the bias is Gaussian, shares its neuron's variance σ_j, and is covered by the KL
+(D = fan-in + 1). The alternative (a deterministic bias) would make the KL ignore a parameter
+the likelihood depends on; this choice keeps "Σ_wj = σ_j I" literally true for the augmented
+vector and costs one term (σ_j · 1) in the output variance.
+
+σ_j is ``softplus(ρ_j) + VAR_FLOOR``: positive for every real ρ_j, with gradients that do not
+vanish for small variances (softplus(ρ) ≈ e^ρ there).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from trustnav_core.moments.kl import kl_isotropic
+
+__all__ = ["VariationalLayer", "VAR_FLOOR", "inverse_softplus"]
+
+VAR_FLOOR = 1e-12  # smallest weight variance [weight units²]; keeps log σ_j finite in the KL
+
+
+def inverse_softplus(y: torch.Tensor) -> torch.Tensor:
+    """ρ with softplus(ρ) = y for y > 0 (stable for tiny y)."""
+    return y + torch.log(-torch.expm1(-y))
+
+
+class VariationalLayer(nn.Module):
+    """Base class: Gaussian weights ``[out, *in_shape]`` with one variance per output.
+
+    Attributes
+    ----------
+    weight_mean : Parameter ``[out, *in_shape]`` (``[out, in]`` dense, ``[out, C_in, k]`` conv).
+    bias_mean : Parameter ``[out]`` or None.
+    weight_rho : Parameter ``[out]``; ``weight_var = softplus(weight_rho) + VAR_FLOOR``.
+    prior_var : float, c of the prior N(0, c I).
+    """
+
+    def __init__(self, out_features: int, in_shape: tuple[int, ...], *, prior_var: float, bias: bool,
+                 init_var: float | None, dtype: torch.dtype | None, device=None):
+        super().__init__()
+        if not (isinstance(prior_var, (int, float)) and math.isfinite(prior_var) and prior_var > 0):
+            raise ValueError(f"prior_var must be a positive finite number, got {prior_var!r}")
+        if not isinstance(bias, bool):
+            raise TypeError(f"bias must be True or False, got {bias!r}")
+        fan_in = math.prod(in_shape)
+        if init_var is None:
+            init_var = 0.01 / fan_in  # weight std ≈ 0.17 × the std of the uniform mean init
+        if not (isinstance(init_var, (int, float)) and init_var > 0):
+            raise ValueError(f"init_var must be a positive number, got {init_var!r}")
+        factory = {"dtype": dtype or torch.get_default_dtype(), "device": device}
+        self.prior_var = float(prior_var)
+        self.fan_in = fan_in
+        bound = 1.0 / math.sqrt(fan_in)  # the default init of torch.nn.Linear / Conv1d
+        self.weight_mean = nn.Parameter(torch.empty(out_features, *in_shape, **factory).uniform_(-bound, bound))
+        self.bias_mean = nn.Parameter(torch.empty(out_features, **factory).uniform_(-bound, bound)) if bias else None
+        rho0 = inverse_softplus(torch.tensor(float(init_var), dtype=torch.float64)).item()
+        self.weight_rho = nn.Parameter(torch.full((out_features,), rho0, **factory))
+
+    @property
+    def has_bias(self) -> bool:
+        return self.bias_mean is not None
+
+    @property
+    def weight_var(self) -> torch.Tensor:
+        """σ_j, ``[out]``, positive: the variance of every entry of ``[w_j; b_j]``."""
+        return F.softplus(self.weight_rho) + VAR_FLOOR
+
+    @property
+    def dim_per_output(self) -> int:
+        """D: entries of one augmented weight vector (fan-in, plus 1 with a bias)."""
+        return self.fan_in + int(self.has_bias)
+
+    def mean_sq_norm(self) -> torch.Tensor:
+        """‖μ_j‖² of the augmented weight vectors, ``[out]``."""
+        sq = self.weight_mean.flatten(1).pow(2).sum(1)
+        if self.has_bias:
+            sq = sq + self.bias_mean.pow(2)
+        return sq
+
+    def kl(self) -> torch.Tensor:
+        """Exact KL[q ‖ N(0, c I)] of this layer's weights and biases, summed (Eq. 4, corrected)."""
+        return kl_isotropic(self.mean_sq_norm(), self.weight_var, self.dim_per_output, self.prior_var)
+
+    def sample_weights(self, n_samples: int, generator: torch.Generator | None = None):
+        """Draw ``n_samples`` weight sets from q: ``W [S, out, *in_shape]``, ``b [S, out]`` or None."""
+        if not isinstance(n_samples, int) or n_samples < 1:
+            raise ValueError(f"n_samples must be a positive int, got {n_samples!r}")
+        std = self.weight_var.sqrt()
+        shape = (n_samples, *self.weight_mean.shape)
+        eps = torch.randn(shape, dtype=self.weight_mean.dtype, device=self.weight_mean.device, generator=generator)
+        w = self.weight_mean + std.view(-1, *([1] * (self.weight_mean.ndim - 1))) * eps
+        b = None
+        if self.has_bias:
+            eps_b = torch.randn(n_samples, self.weight_mean.shape[0], dtype=w.dtype, device=w.device, generator=generator)
+            b = self.bias_mean + std * eps_b
+        return w, b

@@ -1,0 +1,224 @@
+"""Variational 1D convolution: Eq. 7 through an im2col view, with selectable covariance structure.
+
+A conv layer is ``Z = X W`` (Eq. 5–7) where row ``i`` of ``X`` is the input patch under output
+position ``i`` (im2col: ``x_i = vec(x[:, s i − p : s i − p + k]) ∈ R^{C_in k}``) and column ``j``
+of ``W`` is filter ``j``. Overlapping patches make the rows correlated, so the cross-covariance
+blocks ``C_{ii'}`` of the corrected Eq. 7 matter (book chapter 3, "A conv layer is a matmul")::
+
+    Cov(z_ij, z_i'j') = μ_jᵀ C_{ii'} μ_j'  +  δ_jj' σ_j ( tr C_{i'i} + μ_{x_i}ᵀ μ_{x_i'} + 1 )
+
+The first term is the input covariance seen through the mean filters (``K Σ Kᵀ`` with ``K`` the
+conv operator); the second, the weight noise, lives entirely inside each output channel ``j``
+(filter ``j`` is shared by every position) and couples *all* positions of that channel.
+
+Modes (``cov=``), with time and memory per batch element (``C = max(C_in, C_out)``, ``L`` the
+input length, ``L'`` the output length, ``k`` the kernel):
+
+===========  ===================  ===========================  ==========================  ============
+``cov``      returns              keeps                         time                        memory
+===========  ===================  ===========================  ==========================  ============
+``"diag"``   ``DiagGaussian``     variances only                O(C_in C_out k L')          O(C L)
+``"channel"`` ``BlockGaussian``   per-channel L'×L' blocks      O(C_in C_out k² L'²)        O(C L²)
+``"full"``   ``Gaussian``         every covariance (exact)      O(C_in C_out k L L'(C_in+C_out)) O(C² L²)
+===========  ===================  ===========================  ==========================  ============
+
+Each mode is exact *given the structure of its input* (it treats correlations the input does not
+carry as zero) and then drops what its output type cannot hold: ``"diag"`` drops every
+covariance (what the authors' code did in its conv trunk), ``"channel"`` drops only
+cross-channel ones — and for a deterministic input it is exact, because the weight noise is
+block-diagonal by channel. ``"full"`` is for small sizes (checks, chapter 3 comparisons).
+A plain tensor input gives the deterministic-mean forward ``F.conv1d(x, μ_W, β)``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from trustnav_core.moments.base import VariationalLayer
+from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian
+
+__all__ = ["VariationalConv1d", "CONV_COVS", "conv_output_length"]
+
+CONV_COVS = ("diag", "channel", "full")
+
+
+def conv_output_length(length: int, kernel_size: int, stride: int, padding: int) -> int:
+    """``floor((L + 2p − k) / s) + 1``."""
+    return (length + 2 * padding - kernel_size) // stride + 1
+
+
+def _flat_batch(t: torch.Tensor, event_dims: int):
+    batch = t.shape[: t.ndim - event_dims]
+    return t.reshape(-1, *t.shape[t.ndim - event_dims:]), batch
+
+
+class VariationalConv1d(VariationalLayer):
+    """1D conv layer with Gaussian filters, one learnable variance per filter (Eq. 5–7 via im2col).
+
+    Parameters
+    ----------
+    in_channels, out_channels, kernel_size, stride : as ``torch.nn.Conv1d``.
+    padding : int ≥ 0 (zeros) or ``"same"`` (stride 1, odd kernel).
+    prior_var : c of the prior N(0, c I) for :meth:`kl`.
+    bias : a Gaussian bias sharing σ_j (see :mod:`trustnav_core.moments.base`).
+    cov : ``"diag"`` | ``"channel"`` | ``"full"`` — output covariance structure (module docstring).
+    init_var : initial σ_j (default 0.01 / (in_channels · kernel_size)).
+
+    Shapes: ``DiagGaussian``/``BlockGaussian`` maps are ``[..., C, L]``; a full ``Gaussian`` holds
+    the channel-major flattened map ``[..., C L]`` (L is inferred as n / in_channels).
+    Attributes ``weight_mean [out, in, k]``, ``weight_var [out]``.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1,
+                 padding: int | str = 0, prior_var: float = 1.0, bias: bool = True, cov: str = "diag", *,
+                 init_var: float | None = None, dtype: torch.dtype | None = None, device=None):
+        for name, v in (("in_channels", in_channels), ("out_channels", out_channels),
+                        ("kernel_size", kernel_size), ("stride", stride)):
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"{name} must be a positive int, got {v!r}")
+        if padding == "same":
+            if stride != 1 or kernel_size % 2 == 0:
+                raise ValueError("padding='same' needs stride 1 and an odd kernel_size")
+            padding = (kernel_size - 1) // 2
+        if not isinstance(padding, int) or isinstance(padding, bool) or padding < 0:
+            raise ValueError(f"padding must be a non-negative int or 'same', got {padding!r}")
+        if cov not in CONV_COVS:
+            raise ValueError(f"cov must be one of {CONV_COVS}, got {cov!r}")
+        super().__init__(out_channels, (in_channels, kernel_size), prior_var=prior_var, bias=bias,
+                         init_var=init_var, dtype=dtype, device=device)
+        self.in_channels = in_channels
+        self.out_channels = out_channels
+        self.kernel_size = kernel_size
+        self.stride = stride
+        self.padding = padding
+        self.cov = cov
+
+    def extra_repr(self) -> str:
+        return (f"{self.in_channels}, {self.out_channels}, kernel_size={self.kernel_size}, stride={self.stride}, "
+                f"padding={self.padding}, bias={self.has_bias}, prior_var={self.prior_var:g}, cov={self.cov!r}")
+
+    def output_length(self, length: int) -> int:
+        out = conv_output_length(length, self.kernel_size, self.stride, self.padding)
+        if out < 1:
+            raise ValueError(f"input length {length} is too short for kernel {self.kernel_size} with padding {self.padding}")
+        return out
+
+    # ------------------------------------------------------------------ helpers
+    def _conv(self, x: torch.Tensor, weight: torch.Tensor, bias=None) -> torch.Tensor:
+        return F.conv1d(x, weight, bias, stride=self.stride, padding=self.padding)
+
+    def _check_map(self, mean: torch.Tensor):
+        if mean.ndim < 2 or mean.shape[-2] != self.in_channels:
+            raise ValueError(f"VariationalConv1d expects a map [..., {self.in_channels}, L], got {tuple(mean.shape)}")
+        self.output_length(mean.shape[-1])
+
+    def _noise_second_moment(self, sbar: torch.Tensor) -> torch.Tensor:
+        """G_ii' + 1: the patch Gram ``Σ_{c,t} E[x_c(si+t) x_c(si'+t)]`` (+1 for the bias).
+
+        ``sbar [N, L, L]`` is ``Σ_c E[x_c xᵀ_c]``; the patch sum along both axes at once is a 2D
+        convolution with the identity kernel ``I_k`` (stride s, padding p).
+        """
+        eye = torch.eye(self.kernel_size, dtype=sbar.dtype, device=sbar.device)[None, None]
+        g = F.conv2d(sbar.unsqueeze(1), eye, stride=self.stride, padding=self.padding).squeeze(1)
+        return g + (1.0 if self.has_bias else 0.0)
+
+    # ------------------------------------------------------------------ forward
+    def forward(self, x):
+        """Tensor ``[..., C_in, L]`` → Tensor (mean weights); moment types → moments per ``cov``."""
+        if isinstance(x, torch.Tensor):
+            self._check_map(x)
+            flat, batch = _flat_batch(x, 2)
+            y = self._conv(flat, self.weight_mean, self.bias_mean)
+            return y.reshape(*batch, *y.shape[-2:])
+        if isinstance(x, Gaussian):
+            if x.n % self.in_channels:
+                raise ValueError(f"a full Gaussian input must hold a flattened map of {self.in_channels} channels; n = {x.n}")
+        elif not isinstance(x, (DiagGaussian, BlockGaussian)):
+            raise TypeError(f"VariationalConv1d expects a Tensor, DiagGaussian, BlockGaussian or Gaussian, got {type(x).__name__}")
+        if self.cov == "diag":
+            return self._forward_diag(x.to_diag() if not isinstance(x, Gaussian) else self._full_to_diag(x))
+        if self.cov == "channel":
+            return self._forward_channel(x.to_block(self.in_channels) if isinstance(x, Gaussian) else x.to_block())
+        return self._forward_full(x if isinstance(x, Gaussian) else x.to_full() if isinstance(x, BlockGaussian)
+                                  else Gaussian(x.mean.flatten(-2), torch.diag_embed(x.var.flatten(-2))))
+
+    def _full_to_diag(self, x: Gaussian) -> DiagGaussian:
+        length = x.n // self.in_channels
+        return DiagGaussian(x.mean.unflatten(-1, (self.in_channels, length)), x.var.unflatten(-1, (self.in_channels, length)))
+
+    def _forward_diag(self, x: DiagGaussian) -> DiagGaussian:
+        """Variances only: ``var_j(i) = Σ (μ_j² + σ_j) * v  +  σ_j (Σ_c μ_c² * 1_k + 1)``. O(C_in C_out k L')."""
+        self._check_map(x.mean)
+        mu, batch = _flat_batch(x.mean, 2)
+        v, _ = _flat_batch(x.var, 2)
+        sig = self.weight_var
+        mean = self._conv(mu, self.weight_mean, self.bias_mean)
+        var = self._conv(v, self.weight_mean.pow(2) + sig[:, None, None])
+        ones = torch.ones(1, 1, self.kernel_size, dtype=mu.dtype, device=mu.device)
+        patch_sq = self._conv(mu.pow(2).sum(1, keepdim=True), ones)  # [N, 1, L'] Σ_{c,t} μ²
+        var = var + sig[:, None] * (patch_sq + (1.0 if self.has_bias else 0.0))
+        return DiagGaussian(mean.reshape(*batch, *mean.shape[-2:]), var.reshape(*batch, *var.shape[-2:]))
+
+    def _forward_channel(self, x: BlockGaussian) -> BlockGaussian:
+        """Per-channel blocks: ``Σ_c K_jc Σ_c K_jcᵀ + σ_j (G + 1)``; ``K Σ Kᵀ`` is a 2D conv with
+        the kernel ``μ_jc ⊗ μ_jc``. O(C_in C_out k² L'²) time, O(C L²) memory."""
+        self._check_map(x.mean)
+        mu, batch = _flat_batch(x.mean, 2)
+        cov, _ = _flat_batch(x.cov, 3)
+        m_w = self.weight_mean
+        mean = self._conv(mu, m_w, self.bias_mean)
+        kernel2 = m_w.unsqueeze(-1) * m_w.unsqueeze(-2)  # [C_out, C_in, k, k]
+        mixed = F.conv2d(cov, kernel2, stride=self.stride, padding=self.padding)
+        sbar = cov.sum(1) + torch.einsum("ncl,nck->nlk", mu, mu)  # Σ_c E[x_c x_cᵀ]
+        noise = self._noise_second_moment(sbar)  # [N, L', L']
+        out = mixed + self.weight_var[:, None, None] * noise.unsqueeze(1)
+        out = 0.5 * (out + out.transpose(-1, -2))
+        return BlockGaussian(mean.reshape(*batch, *mean.shape[-2:]), out.reshape(*batch, *out.shape[-3:]))
+
+    def _forward_full(self, x: Gaussian) -> Gaussian:
+        """Every covariance: ``K Σ Kᵀ + diag(σ) ⊗ (G + 1)``. O(C_in C_out k L L' (C_in + C_out)) time,
+        O((C L)²) memory."""
+        c_in = self.in_channels
+        length = x.n // c_in
+        l_out = self.output_length(length)
+        mu, batch = _flat_batch(x.mean, 1)
+        cov, _ = _flat_batch(x.cov, 2)
+        nb, n_in = mu.shape
+        m_w = self.weight_mean
+        mean = self._conv(mu.view(nb, c_in, length), m_w, self.bias_mean)  # [N, C_out, L']
+        n_out = self.out_channels * l_out
+        # K Σ Kᵀ: convolve the columns, then the rows.
+        half = self._conv(cov.reshape(nb * n_in, c_in, length), m_w).reshape(nb, n_in, n_out)
+        mixed = self._conv(half.transpose(1, 2).reshape(nb * n_out, c_in, length), m_w).reshape(nb, n_out, n_out)
+        blocks = torch.diagonal(cov.view(nb, c_in, length, c_in, length), dim1=1, dim2=3).sum(-1)  # Σ_c Σ_cc
+        sbar = blocks + torch.einsum("ncl,nck->nlk", mu.view(nb, c_in, length), mu.view(nb, c_in, length))
+        noise = self._noise_second_moment(sbar)  # [N, L', L']
+        eye = torch.eye(self.out_channels, dtype=mu.dtype, device=mu.device)
+        noise_full = torch.einsum("j,jJ,nab->njaJb", self.weight_var, eye, noise).reshape(nb, n_out, n_out)
+        out = mixed + noise_full
+        out = 0.5 * (out + out.transpose(-1, -2))
+        return Gaussian(mean.reshape(*batch, n_out), out.reshape(*batch, n_out, n_out))
+
+    # ------------------------------------------------------------------ sampling
+    def sampled(self, x: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Run ``S`` filter sets drawn from q on ``x [S, ..., C_in, L]`` (im2col + batched matmul)."""
+        self._check_map(x)
+        s = x.shape[0]
+        w, b = self.sample_weights(s, generator)
+        w = w.reshape(s, self.out_channels, -1)  # [S, C_out, C_in k]
+        k, st, p = self.kernel_size, self.stride, self.padding
+        shared = x.stride(0) == 0  # the same input for every weight set (a deterministic state)
+        src = x[0] if shared else x
+        patches = F.pad(src, (p, p)).unfold(-1, k, st)  # [..., C_in, L', k]
+        patches = patches.movedim(-3, -2).flatten(-2)  # [..., L', C_in k]
+        if shared:
+            y = patches @ w.reshape(s * self.out_channels, -1).T  # [..., L', S C_out]
+            y = y.unflatten(-1, (s, self.out_channels)).movedim(-2, 0)  # [S, ..., L', C_out]
+        else:
+            flat = patches.reshape(s, -1, patches.shape[-1])
+            y = (flat @ w.transpose(1, 2)).reshape(*patches.shape[:-1], self.out_channels)
+        y = y.transpose(-1, -2)  # [S, ..., C_out, L']
+        if b is not None:
+            y = y + b.view(s, *([1] * (y.ndim - 3)), self.out_channels, 1)
+        return y

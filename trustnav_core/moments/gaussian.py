@@ -1,0 +1,314 @@
+"""Gaussian moment types carried through a moment-propagating network.
+
+Three structures, from richest to cheapest (book chapter 1, {ref}`ch1-types`):
+
+=================  ==========================================  ==========================
+type               tensors                                     memory per batch element
+=================  ==========================================  ==========================
+``Gaussian``       ``mean [..., n]``, ``cov [..., n, n]``       O(n²)   full covariance
+``BlockGaussian``  ``mean [..., C, L]``, ``cov [..., C, L, L]`` O(C L²) per-channel blocks
+``DiagGaussian``   ``mean [...]``, ``var [...]`` (same shape)   O(n)    variances only
+=================  ==========================================  ==========================
+
+``Gaussian`` is the public form (GUIDE §3) that dense layers, activations and the likelihood
+accept and return. ``BlockGaussian`` keeps the spatial correlations inside each channel of a 1D
+feature map and drops those between channels; ``DiagGaussian`` keeps variances only (what the
+authors' code did in its conv layers). A feature map ``[C, L]`` flattened into a vector uses the
+channel-major order of ``torch.flatten`` (index ``c * L + t``).
+
+A deterministic input is a Gaussian with zero (co)variance: :meth:`Gaussian.deterministic`,
+:meth:`DiagGaussian.deterministic`. Batch dimensions broadcast: the constructor expands
+``mean`` and ``cov`` to a common batch shape (views, no copies).
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["Gaussian", "DiagGaussian", "BlockGaussian", "GaussianLike", "as_moments", "is_moments"]
+
+
+def _check_tensor(name: str, t) -> torch.Tensor:
+    if not isinstance(t, torch.Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(t).__name__}")
+    if not t.is_floating_point():
+        raise TypeError(f"{name} must be a floating-point tensor (float32 or float64), got {t.dtype}")
+    return t
+
+
+def _sqrt_psd(cov: torch.Tensor) -> torch.Tensor:
+    """A factor ``A`` with ``A Aᵀ = cov`` for a PSD (possibly singular) ``cov [..., n, n]``.
+
+    Eigen-decomposition with negative round-off eigenvalues clipped to zero, so singular
+    covariances (softmax outputs, deterministic inputs) can be sampled. Computed in float64.
+    """
+    c64 = 0.5 * (cov + cov.transpose(-1, -2)).to(torch.float64)
+    evals, evecs = torch.linalg.eigh(c64)
+    return (evecs * evals.clamp_min(0.0).sqrt().unsqueeze(-2)).to(cov.dtype)
+
+
+class _MomentsBase:
+    """Shared helpers; not public."""
+
+    mean: torch.Tensor
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.mean.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self.mean.device
+
+
+class Gaussian(_MomentsBase):
+    """A Gaussian with full covariance: ``mean [..., n]``, ``cov [..., n, n]``.
+
+    Parameters
+    ----------
+    mean : Tensor ``[..., n]``
+    cov : Tensor ``[..., n, n]``, symmetric PSD; batch dims broadcast against ``mean``'s.
+    """
+
+    __slots__ = ("mean", "cov")
+
+    def __init__(self, mean: torch.Tensor, cov: torch.Tensor):
+        _check_tensor("mean", mean)
+        _check_tensor("cov", cov)
+        if mean.ndim < 1:
+            raise ValueError(f"mean must have shape [..., n], got a scalar")
+        if cov.ndim < 2 or cov.shape[-1] != cov.shape[-2]:
+            raise ValueError(f"cov must have shape [..., n, n], got {tuple(cov.shape)}")
+        if cov.shape[-1] != mean.shape[-1]:
+            raise ValueError(f"mean [..., {mean.shape[-1]}] and cov [..., {cov.shape[-2]}, {cov.shape[-1]}] disagree on n")
+        if mean.dtype != cov.dtype:
+            raise TypeError(f"mean ({mean.dtype}) and cov ({cov.dtype}) must share a dtype")
+        try:
+            batch = torch.broadcast_shapes(mean.shape[:-1], cov.shape[:-2])
+        except RuntimeError as err:
+            raise ValueError(f"batch shapes of mean {tuple(mean.shape[:-1])} and cov {tuple(cov.shape[:-2])} do not broadcast") from err
+        n = mean.shape[-1]
+        self.mean = mean.expand(*batch, n)
+        self.cov = cov.expand(*batch, n, n)
+
+    @classmethod
+    def deterministic(cls, x: torch.Tensor) -> "Gaussian":
+        """A point mass at ``x [..., n]``: zero covariance ``[..., n, n]``."""
+        _check_tensor("x", x)
+        if x.ndim < 1:
+            raise ValueError("x must have shape [..., n]")
+        return cls(x, x.new_zeros(*x.shape, x.shape[-1]))
+
+    @property
+    def n(self) -> int:
+        return self.mean.shape[-1]
+
+    @property
+    def batch_shape(self) -> torch.Size:
+        return self.mean.shape[:-1]
+
+    @property
+    def var(self) -> torch.Tensor:
+        """Marginal variances ``[..., n]`` (the diagonal of ``cov``)."""
+        return torch.diagonal(self.cov, dim1=-2, dim2=-1)
+
+    def to_full(self) -> "Gaussian":
+        return self
+
+    def to_diag(self) -> "DiagGaussian":
+        """Drop the off-diagonal covariances."""
+        return DiagGaussian(self.mean, self.var)
+
+    def to_block(self, channels: int) -> "BlockGaussian":
+        """Read ``n = C L`` as a channel-major map ``[C, L]`` and keep the per-channel blocks."""
+        if self.n % channels:
+            raise ValueError(f"n = {self.n} is not a multiple of channels = {channels}")
+        length = self.n // channels
+        c5 = self.cov.reshape(*self.batch_shape, channels, length, channels, length)
+        blocks = torch.diagonal(c5, dim1=-4, dim2=-2).movedim(-1, -3)  # [..., C, L, L]
+        return BlockGaussian(self.mean.reshape(*self.batch_shape, channels, length), blocks)
+
+    def sample(self, n_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Draw ``[n_samples, ..., n]`` samples (works for singular covariances)."""
+        a = _sqrt_psd(self.cov)
+        eps = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
+        return self.mean + torch.einsum("...ij,s...j->s...i", a, eps)
+
+    def to(self, dtype: torch.dtype) -> "Gaussian":
+        return Gaussian(self.mean.to(dtype), self.cov.to(dtype))
+
+    def detach(self) -> "Gaussian":
+        return Gaussian(self.mean.detach(), self.cov.detach())
+
+    def _scale(self, new_mean: torch.Tensor, d: torch.Tensor) -> "Gaussian":
+        """Elementwise first-order map: mean → new_mean, cov → diag(d) cov diag(d)."""
+        return Gaussian(new_mean, self.cov * d.unsqueeze(-1) * d.unsqueeze(-2))
+
+    def __repr__(self) -> str:
+        return f"Gaussian(batch={tuple(self.batch_shape)}, n={self.n}, dtype={self.dtype})"
+
+
+class DiagGaussian(_MomentsBase):
+    """Independent Gaussian entries: ``mean`` and ``var`` of one shape ``[...]``.
+
+    Layers read the last dimension as features (dense layers, softmax) or the last two as
+    ``[C, L]`` (conv layers). Memory O(n); the cheapest structure, exact only for independent
+    entries.
+    """
+
+    __slots__ = ("mean", "var")
+
+    def __init__(self, mean: torch.Tensor, var: torch.Tensor):
+        _check_tensor("mean", mean)
+        _check_tensor("var", var)
+        if mean.dtype != var.dtype:
+            raise TypeError(f"mean ({mean.dtype}) and var ({var.dtype}) must share a dtype")
+        try:
+            shape = torch.broadcast_shapes(mean.shape, var.shape)
+        except RuntimeError as err:
+            raise ValueError(f"mean {tuple(mean.shape)} and var {tuple(var.shape)} do not broadcast") from err
+        if len(shape) < 1:
+            raise ValueError("DiagGaussian needs at least one dimension")
+        self.mean = mean.expand(shape)
+        self.var = var.expand(shape)
+
+    @classmethod
+    def deterministic(cls, x: torch.Tensor) -> "DiagGaussian":
+        """A point mass at ``x``: zero variance, same shape."""
+        _check_tensor("x", x)
+        return cls(x, torch.zeros_like(x))
+
+    @property
+    def shape(self) -> torch.Size:
+        return self.mean.shape
+
+    @property
+    def n(self) -> int:
+        return self.mean.shape[-1]
+
+    @property
+    def batch_shape(self) -> torch.Size:
+        return self.mean.shape[:-1]
+
+    def to_full(self) -> "Gaussian":
+        """Full Gaussian over the last dimension (``[..., n, n]`` diagonal covariance)."""
+        return Gaussian(self.mean, torch.diag_embed(self.var))
+
+    def to_diag(self) -> "DiagGaussian":
+        return self
+
+    def to_block(self) -> "BlockGaussian":
+        """Read the last two dims as ``[C, L]``: diagonal per-channel blocks."""
+        if self.mean.ndim < 2:
+            raise ValueError("to_block needs a map [..., C, L]")
+        return BlockGaussian(self.mean, torch.diag_embed(self.var))
+
+    def sample(self, n_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        eps = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
+        return self.mean + self.var.clamp_min(0.0).sqrt() * eps
+
+    def to(self, dtype: torch.dtype) -> "DiagGaussian":
+        return DiagGaussian(self.mean.to(dtype), self.var.to(dtype))
+
+    def detach(self) -> "DiagGaussian":
+        return DiagGaussian(self.mean.detach(), self.var.detach())
+
+    def _scale(self, new_mean: torch.Tensor, d: torch.Tensor) -> "DiagGaussian":
+        return DiagGaussian(new_mean, self.var * d * d)
+
+    def __repr__(self) -> str:
+        return f"DiagGaussian(shape={tuple(self.shape)}, dtype={self.dtype})"
+
+
+class BlockGaussian(_MomentsBase):
+    """A 1D feature map with per-channel spatial covariance blocks.
+
+    ``mean [..., C, L]``, ``cov [..., C, L, L]``: positions within a channel are correlated,
+    different channels are treated as uncorrelated. Memory O(C L²).
+    """
+
+    __slots__ = ("mean", "cov")
+
+    def __init__(self, mean: torch.Tensor, cov: torch.Tensor):
+        _check_tensor("mean", mean)
+        _check_tensor("cov", cov)
+        if mean.ndim < 2:
+            raise ValueError(f"mean must have shape [..., C, L], got {tuple(mean.shape)}")
+        if cov.ndim < 3 or cov.shape[-1] != cov.shape[-2] or cov.shape[-3:-1] != mean.shape[-2:]:
+            raise ValueError(f"cov must have shape [..., C, L, L] matching mean {tuple(mean.shape)}, got {tuple(cov.shape)}")
+        if mean.dtype != cov.dtype:
+            raise TypeError(f"mean ({mean.dtype}) and cov ({cov.dtype}) must share a dtype")
+        try:
+            batch = torch.broadcast_shapes(mean.shape[:-2], cov.shape[:-3])
+        except RuntimeError as err:
+            raise ValueError("batch shapes of mean and cov do not broadcast") from err
+        c, length = mean.shape[-2:]
+        self.mean = mean.expand(*batch, c, length)
+        self.cov = cov.expand(*batch, c, length, length)
+
+    @classmethod
+    def deterministic(cls, x: torch.Tensor) -> "BlockGaussian":
+        _check_tensor("x", x)
+        return cls(x, x.new_zeros(*x.shape, x.shape[-1]))
+
+    @property
+    def shape(self) -> torch.Size:
+        return self.mean.shape
+
+    @property
+    def batch_shape(self) -> torch.Size:
+        return self.mean.shape[:-2]
+
+    @property
+    def var(self) -> torch.Tensor:
+        return torch.diagonal(self.cov, dim1=-2, dim2=-1)
+
+    def to_full(self) -> "Gaussian":
+        """Flatten channel-major to ``[..., C L]`` with a block-diagonal ``[..., C L, C L]`` cov."""
+        c, length = self.mean.shape[-2:]
+        eye = torch.eye(c, dtype=self.dtype, device=self.device)
+        full = torch.einsum("...cij,cd->...cidj", self.cov, eye).reshape(*self.batch_shape, c * length, c * length)
+        return Gaussian(self.mean.reshape(*self.batch_shape, c * length), full)
+
+    def to_diag(self) -> "DiagGaussian":
+        return DiagGaussian(self.mean, self.var)
+
+    def to_block(self) -> "BlockGaussian":
+        return self
+
+    def sample(self, n_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        a = _sqrt_psd(self.cov)
+        eps = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
+        return self.mean + torch.einsum("...ij,s...j->s...i", a, eps)
+
+    def to(self, dtype: torch.dtype) -> "BlockGaussian":
+        return BlockGaussian(self.mean.to(dtype), self.cov.to(dtype))
+
+    def detach(self) -> "BlockGaussian":
+        return BlockGaussian(self.mean.detach(), self.cov.detach())
+
+    def _scale(self, new_mean: torch.Tensor, d: torch.Tensor) -> "BlockGaussian":
+        return BlockGaussian(new_mean, self.cov * d.unsqueeze(-1) * d.unsqueeze(-2))
+
+    def __repr__(self) -> str:
+        return f"BlockGaussian(shape={tuple(self.shape)}, dtype={self.dtype})"
+
+
+GaussianLike = (Gaussian, DiagGaussian, BlockGaussian)
+
+
+def is_moments(x) -> bool:
+    """True for any of the Gaussian moment types."""
+    return isinstance(x, GaussianLike)
+
+
+def as_moments(x) -> "Gaussian | DiagGaussian | BlockGaussian":
+    """A moment type unchanged, or a plain tensor as a zero-variance :class:`DiagGaussian`.
+
+    Zero variance is exact for every layer (a point mass has no correlations to drop).
+    """
+    if is_moments(x):
+        return x
+    if isinstance(x, torch.Tensor):
+        return DiagGaussian.deterministic(x)
+    raise TypeError(f"expected a Tensor or a Gaussian moment type, got {type(x).__name__}")
