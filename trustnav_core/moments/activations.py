@@ -37,6 +37,10 @@ class MomentActivation(nn.Module):
     def derivative(self, x: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
+    def f_and_derivative(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(f(x), f'(x))``; subclasses share work between the two (one pass fewer)."""
+        return self.f(x), self.derivative(x)
+
     def forward(self, x):
         """Tensor → ``f(x)``; a moment type → moments by ``self.rule`` (Eq. 8 by default)."""
         if isinstance(x, torch.Tensor):
@@ -62,6 +66,12 @@ class ReLU(MomentActivation):
     def derivative(self, x):
         return (x > 0).to(x.dtype)
 
+    def f_and_derivative(self, x):
+        if type(self).derivative is not ReLU.derivative:  # a subclass redefined f'
+            return super().f_and_derivative(x)
+        d = (x > 0).to(x.dtype)
+        return x * d, d
+
 
 class ELU(MomentActivation):
     """``x`` for x > 0, ``α (eˣ − 1)`` otherwise (the authors' code used ELU); ``f' = 1`` or ``α eˣ``."""
@@ -79,6 +89,14 @@ class ELU(MomentActivation):
         # exp of min(x, 0) so the unused branch cannot overflow for large positive x.
         return torch.where(x > 0, torch.ones_like(x), self.alpha * torch.exp(torch.clamp(x, max=0.0)))
 
+    def f_and_derivative(self, x):
+        if type(self).derivative is not ELU.derivative:  # a subclass redefined f'
+            return super().f_and_derivative(x)
+        y = torch.nn.functional.elu(x, alpha=self.alpha)
+        if self.alpha == 1.0:  # f' = min(f + 1, 1): eˣ ≤ 1 for x ≤ 0, x + 1 > 1 for x > 0
+            return y, (y + 1.0).clamp(max=1.0)
+        return y, torch.where(x > 0, 1.0, y + self.alpha)  # α eˣ = f(x) + α for x ≤ 0
+
     def extra_repr(self) -> str:
         return f"alpha={self.alpha:g}, rule={self.rule!r}"
 
@@ -92,6 +110,12 @@ class Tanh(MomentActivation):
     def derivative(self, x):
         return 1.0 - torch.tanh(x).pow(2)
 
+    def f_and_derivative(self, x):
+        if type(self).derivative is not Tanh.derivative:  # a subclass redefined f'
+            return super().f_and_derivative(x)
+        t = torch.tanh(x)
+        return t, 1.0 - t.square()
+
 
 class Sigmoid(MomentActivation):
     """``1 / (1 + e⁻ˣ)``; ``f' = s (1 − s)``."""
@@ -102,6 +126,12 @@ class Sigmoid(MomentActivation):
     def derivative(self, x):
         s = torch.sigmoid(x)
         return s * (1.0 - s)
+
+    def f_and_derivative(self, x):
+        if type(self).derivative is not Sigmoid.derivative:  # a subclass redefined f'
+            return super().f_and_derivative(x)
+        s = torch.sigmoid(x)
+        return s, s * (1.0 - s)
 
 
 class Softmax(MomentActivation):

@@ -96,9 +96,9 @@ class VariationalLayer(nn.Module):
         std = self.weight_var.sqrt()
         shape = (n_samples, *self.weight_mean.shape)
         eps = torch.randn(shape, dtype=self.weight_mean.dtype, device=self.weight_mean.device, generator=generator)
-        w = self.weight_mean + std.view(-1, *([1] * (self.weight_mean.ndim - 1))) * eps
+        w = torch.addcmul(self.weight_mean, std.view(-1, *([1] * (self.weight_mean.ndim - 1))), eps)
         b = None
         if self.has_bias:
             eps_b = torch.randn(n_samples, self.weight_mean.shape[0], dtype=w.dtype, device=w.device, generator=generator)
-            b = self.bias_mean + std * eps_b
+            b = torch.addcmul(self.bias_mean, std, eps_b)
         return w, b

@@ -148,17 +148,33 @@ class VariationalConv1d(VariationalLayer):
         return DiagGaussian(x.mean.unflatten(-1, (self.in_channels, length)), x.var.unflatten(-1, (self.in_channels, length)))
 
     def _forward_diag(self, x: DiagGaussian) -> DiagGaussian:
-        """Variances only: ``var_j(i) = Σ (μ_j² + σ_j) * v  +  σ_j (Σ_c μ_c² * 1_k + 1)``. O(C_in C_out k L')."""
-        self._check_map(x.mean)
-        mu, batch = _flat_batch(x.mean, 2)
-        v, _ = _flat_batch(x.var, 2)
+        """Variances only: ``var_j(i) = Σ μ_j² * v + σ_j (Σ_{c,t} (v + μ²) + 1)``. O(C_in C_out k L')."""
+        mu, v = x.mean, x.var
+        self._check_map(mu)
+        batch = mu.shape[:-2]
+        if mu.ndim != 3:
+            mu, v = mu.reshape(-1, *mu.shape[-2:]), v.reshape(-1, *v.shape[-2:])
         sig = self.weight_var
         mean = self._conv(mu, self.weight_mean, self.bias_mean)
-        var = self._conv(v, self.weight_mean.pow(2) + sig[:, None, None])
-        ones = torch.ones(1, 1, self.kernel_size, dtype=mu.dtype, device=mu.device)
-        patch_sq = self._conv(mu.pow(2).sum(1, keepdim=True), ones)  # [N, 1, L'] Σ_{c,t} μ²
-        var = var + sig[:, None] * (patch_sq + (1.0 if self.has_bias else 0.0))
-        return DiagGaussian(mean.reshape(*batch, *mean.shape[-2:]), var.reshape(*batch, *var.shape[-2:]))
+        var = self._conv(v, self.weight_mean.square())
+        # σ_j times the patch second moment Σ_{c,t} E[x²] (+1 for the bias): a one-channel conv
+        second = torch.addcmul(v, mu, mu).sum(1, keepdim=True)  # [N, 1, L]
+        var = torch.addcmul(var, sig[:, None] * self.kernel_size, self._window_mean(second))
+        if self.has_bias:
+            var = var + sig[:, None]
+        if len(batch) != 1:
+            mean, var = mean.reshape(*batch, *mean.shape[-2:]), var.reshape(*batch, *var.shape[-2:])
+        return DiagGaussian._trusted(mean, var)
+
+    def _window_mean(self, x: torch.Tensor) -> torch.Tensor:
+        """Mean over each zero-padded conv window of a one-channel ``[N, 1, L]`` signal.
+
+        (A 1-in/1-out ``conv1d`` takes a slow non-oneDNN path on CPU; average pooling does not.)
+        """
+        k, p = self.kernel_size, self.padding
+        if p > k // 2:  # avg_pool1d limits its own padding to k/2
+            x, p = F.pad(x, (p, p)), 0
+        return F.avg_pool1d(x, k, self.stride, padding=p, count_include_pad=True)
 
     def _forward_channel(self, x: BlockGaussian) -> BlockGaussian:
         """Per-channel blocks: ``Σ_c K_jc Σ_c K_jcᵀ + σ_j (G + 1)``; ``K Σ Kᵀ`` is a 2D conv with
@@ -202,23 +218,31 @@ class VariationalConv1d(VariationalLayer):
 
     # ------------------------------------------------------------------ sampling
     def sampled(self, x: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Run ``S`` filter sets drawn from q on ``x [S, ..., C_in, L]`` (im2col + batched matmul)."""
+        """Run ``S`` filter sets drawn from q on ``x [S, ..., C_in, L]``, one set per leading index.
+
+        The fastest CPU form depends on the case: a shared input (expanded over S, e.g. a
+        deterministic state) is one conv with S·C_out filters; ``k = 1`` is a batched matmul;
+        otherwise a grouped conv with S groups.
+        """
         self._check_map(x)
         s = x.shape[0]
-        w, b = self.sample_weights(s, generator)
-        w = w.reshape(s, self.out_channels, -1)  # [S, C_out, C_in k]
-        k, st, p = self.kernel_size, self.stride, self.padding
-        shared = x.stride(0) == 0  # the same input for every weight set (a deterministic state)
-        src = x[0] if shared else x
-        patches = F.pad(src, (p, p)).unfold(-1, k, st)  # [..., C_in, L', k]
-        patches = patches.movedim(-3, -2).flatten(-2)  # [..., L', C_in k]
-        if shared:
-            y = patches @ w.reshape(s * self.out_channels, -1).T  # [..., L', S C_out]
-            y = y.unflatten(-1, (s, self.out_channels)).movedim(-2, 0)  # [S, ..., L', C_out]
+        w, b = self.sample_weights(s, generator)  # [S, C_out, C_in, k], [S, C_out]
+        c_in, c_out, k = self.in_channels, self.out_channels, self.kernel_size
+        batch, length = x.shape[1:-2], x.shape[-1]
+        if x.stride(0) == 0:  # the same input for every weight set
+            x0 = x[0].reshape(-1, c_in, length)
+            y = self._conv(x0, w.reshape(s * c_out, c_in, k))  # [N, S C_out, L']
+            y = y.unflatten(1, (s, c_out)).movedim(1, 0)  # [S, N, C_out, L']
+        elif k == 1 and self.padding == 0:
+            xs = x.reshape(s, -1, c_in, length)[..., :: self.stride]  # [S, N, C_in, L']
+            n, l_out = xs.shape[1], xs.shape[-1]
+            y = w[..., 0] @ xs.transpose(1, 2).reshape(s, c_in, n * l_out)  # one GEMM per weight set
+            y = y.reshape(s, c_out, n, l_out).transpose(1, 2)  # [S, N, C_out, L']
         else:
-            flat = patches.reshape(s, -1, patches.shape[-1])
-            y = (flat @ w.transpose(1, 2)).reshape(*patches.shape[:-1], self.out_channels)
-        y = y.transpose(-1, -2)  # [S, ..., C_out, L']
+            n = x[0].numel() // (c_in * length)
+            xg = x.reshape(s, n, c_in, length).transpose(0, 1).reshape(n, s * c_in, length)
+            y = F.conv1d(xg, w.reshape(s * c_out, c_in, k), None, self.stride, self.padding, 1, s)
+            y = y.reshape(n, s, c_out, -1).transpose(0, 1)  # [S, N, C_out, L']
         if b is not None:
-            y = y + b.view(s, *([1] * (y.ndim - 3)), self.out_channels, 1)
-        return y
+            y = y + b[:, None, :, None]
+        return y.reshape(s, *batch, c_out, y.shape[-1])

@@ -92,6 +92,13 @@ class Gaussian(_MomentsBase):
         self.cov = cov.expand(*batch, n, n)
 
     @classmethod
+    def _trusted(cls, mean: torch.Tensor, cov: torch.Tensor) -> "Gaussian":
+        """Internal: skip validation (layers build outputs whose shapes they guarantee)."""
+        g = object.__new__(cls)
+        g.mean, g.cov = mean, cov
+        return g
+
+    @classmethod
     def deterministic(cls, x: torch.Tensor) -> "Gaussian":
         """A point mass at ``x [..., n]``: zero covariance ``[..., n, n]``."""
         _check_tensor("x", x)
@@ -142,7 +149,7 @@ class Gaussian(_MomentsBase):
 
     def _scale(self, new_mean: torch.Tensor, d: torch.Tensor) -> "Gaussian":
         """Elementwise first-order map: mean → new_mean, cov → diag(d) cov diag(d)."""
-        return Gaussian(new_mean, self.cov * d.unsqueeze(-1) * d.unsqueeze(-2))
+        return Gaussian._trusted(new_mean, self.cov * (d.unsqueeze(-1) * d.unsqueeze(-2)))
 
     def __repr__(self) -> str:
         return f"Gaussian(batch={tuple(self.batch_shape)}, n={self.n}, dtype={self.dtype})"
@@ -171,6 +178,13 @@ class DiagGaussian(_MomentsBase):
             raise ValueError("DiagGaussian needs at least one dimension")
         self.mean = mean.expand(shape)
         self.var = var.expand(shape)
+
+    @classmethod
+    def _trusted(cls, mean: torch.Tensor, var: torch.Tensor) -> "DiagGaussian":
+        """Internal: skip validation (layers build outputs whose shapes they guarantee)."""
+        g = object.__new__(cls)
+        g.mean, g.var = mean, var
+        return g
 
     @classmethod
     def deterministic(cls, x: torch.Tensor) -> "DiagGaussian":
@@ -214,7 +228,7 @@ class DiagGaussian(_MomentsBase):
         return DiagGaussian(self.mean.detach(), self.var.detach())
 
     def _scale(self, new_mean: torch.Tensor, d: torch.Tensor) -> "DiagGaussian":
-        return DiagGaussian(new_mean, self.var * d * d)
+        return DiagGaussian._trusted(new_mean, self.var * d.square())
 
     def __repr__(self) -> str:
         return f"DiagGaussian(shape={tuple(self.shape)}, dtype={self.dtype})"

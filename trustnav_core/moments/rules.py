@@ -47,7 +47,7 @@ class TaylorRule(MomentRule):
     name = "taylor"
 
     def elementwise(self, act, g):
-        return g._scale(act.f(g.mean), act.derivative(g.mean))
+        return g._scale(*act.f_and_derivative(g.mean))
 
     def vector(self, act, g):
         mean = act.f(g.mean)
