@@ -11,7 +11,9 @@ import argparse
 import importlib
 
 # name -> (module, one-line description). Subsystems add their own entry.
-BENCHMARKS: dict[str, tuple[str, str]] = {}
+BENCHMARKS: dict[str, tuple[str, str]] = {
+    "moments": ("trustnav_core.bench.moments", "moment forward vs deterministic vs MC weight sampling (time, action-cov error)"),
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -156,12 +156,11 @@ class VariationalConv1d(VariationalLayer):
             mu, v = mu.reshape(-1, *mu.shape[-2:]), v.reshape(-1, *v.shape[-2:])
         sig = self.weight_var
         mean = self._conv(mu, self.weight_mean, self.bias_mean)
-        var = self._conv(v, self.weight_mean.square())
-        # σ_j times the patch second moment Σ_{c,t} E[x²] (+1 for the bias): a one-channel conv
+        # Σ μ_j² v, plus the bias's own variance σ_j (as the conv's bias term: no extra pass)
+        var = self._conv(v, self.weight_mean.square(), sig if self.has_bias else None)
+        # + σ_j Σ_{c,t} E[x²] over the patch: channel-summed second moment, windowed
         second = torch.addcmul(v, mu, mu).sum(1, keepdim=True)  # [N, 1, L]
-        var = torch.addcmul(var, sig[:, None] * self.kernel_size, self._window_mean(second))
-        if self.has_bias:
-            var = var + sig[:, None]
+        var = torch.addcmul(var, sig[:, None], self._window_mean(second), value=self.kernel_size)
         if len(batch) != 1:
             mean, var = mean.reshape(*batch, *mean.shape[-2:]), var.reshape(*batch, *var.shape[-2:])
         return DiagGaussian._trusted(mean, var)

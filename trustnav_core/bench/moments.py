@@ -1,0 +1,179 @@
+"""Benchmark: moment propagation vs the deterministic forward vs Monte Carlo weight sampling.
+
+``python -m trustnav_core.bench moments [--states 4] [--ref-samples 100000] [--var-scale 1] ...``
+
+Times, side by side in one run, on the §4.1 policy (:func:`trustnav_core.moments.build_policy`,
+360 beams, nine conv layers + the dense head, 3 actions, float32):
+
+- the deterministic forward (point weights = weight means; Det-Nav's cost);
+- the moment forward with the full 3×3 action covariance, with a ``diag`` trunk and a
+  ``channel`` trunk (``--with-full-trunk`` adds the exact ``full`` trunk: seconds, GBs);
+- Monte Carlo weight sampling with N ∈ {10, 100, 1000} (sample covariance of the action probabilities);
+
+and prints each one's action-covariance error against a reference of ``--ref-samples`` weight
+samples (default 10^5): the relative Frobenius error ``‖Σ − Σ_ref‖_F / ‖Σ_ref‖_F``, averaged over
+the states. MC's error falls like N^-½, so the N at which MC matches the moment pass's error is
+extrapolated from N = 1000 as ``N* = 1000 (e_1000 / e_moment)²`` and its time as linear in N.
+
+Targets (issue 2): moment forward with full action covariance ≤ 3× the deterministic forward;
+MC needs ≥ 20× the moment pass's time to reach the same covariance error. Timings are medians
+over repeats, with ``--threads`` threads (default 1, so that other jobs on a shared machine disturb
+the ratios less); the reference is computed with all cores.
+
+States are synthetic LiDAR scans (smooth walls at ranges in [0, 1], three sinusoids plus a
+random offset) and random poses in [0, 1]: the cost does not depend on the content, and the
+errors are measured on inputs of the right scale.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+
+TARGET_MOMENT_OVER_DET = 3.0  # issue 2: moment forward ≤ 3× deterministic
+TARGET_MC_OVER_MOMENT = 20.0  # issue 2: MC at equal covariance error ≥ 20× moment pass
+MC_SIZES = (10, 100, 1000)
+
+
+def synthetic_scans(n_states: int, n_beams: int, seed: int):
+    """``[n, 1, n_beams]`` smooth range profiles in [0, 1] and poses ``[n, 3]`` in [0, 1]."""
+    import torch
+
+    gen = torch.Generator().manual_seed(seed)
+    ang = torch.linspace(0, 2 * math.pi, n_beams + 1)[:-1]
+    amp = 0.05 + 0.2 * torch.rand(n_states, 3, 1, generator=gen)
+    phase = 2 * math.pi * torch.rand(n_states, 3, 1, generator=gen)
+    freq = torch.tensor([1.0, 2.0, 4.0]).view(1, 3, 1)
+    ranges = 0.5 + (amp * torch.sin(freq * ang + phase)).sum(1)
+    ranges = ranges.clamp(0.0, 1.0).unsqueeze(1)
+    return ranges, torch.rand(n_states, 3, generator=gen)
+
+
+def _median_time(fn, repeats: int, min_time: float = 0.2) -> float:
+    fn()  # warm-up (oneDNN primitive creation)
+    times = []
+    start = time.perf_counter()
+    while len(times) < repeats or (time.perf_counter() - start < min_time and len(times) < 200):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    times.sort()
+    return times[len(times) // 2]
+
+
+def _cov_error(cov, ref) -> float:
+    import torch
+
+    diff = (cov.double() - ref).flatten(1).norm(dim=1) / ref.flatten(1).norm(dim=1)
+    return float(diff.mean())
+
+
+def _sample_cov(samples):
+    import torch
+
+    c = samples.double() - samples.double().mean(0)
+    return torch.einsum("sbi,sbj->bij", c, c) / (samples.shape[0] - 1)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--states", type=int, default=4, help="batch of states (default 4)")
+    parser.add_argument("--ref-samples", type=int, default=100_000, help="reference weight samples (default 10^5)")
+    parser.add_argument("--var-scale", type=float, default=1.0,
+                        help="multiply every initial weight variance (default 1: σ_j = 0.01 / fan-in)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads for the timed contenders (default 1)")
+    parser.add_argument("--repeats", type=int, default=5, help="timing repeats per contender (median)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--with-full-trunk", action="store_true", help="also time the exact full-covariance trunk (slow)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m trustnav_core.bench moments", description=__doc__.split("\n\n")[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    if args.states < 1 or args.ref_samples < 1000 or args.var_scale <= 0 or args.threads < 1:
+        parser.error("need --states >= 1, --ref-samples >= 1000, --var-scale > 0, --threads >= 1")
+
+    import torch
+
+    from trustnav_core.moments import build_policy, streaming_moments
+    from trustnav_core.moments.architectures import N_BEAMS
+
+    torch.manual_seed(args.seed)
+    net = build_policy()
+    with torch.no_grad():
+        for layer in net.variational_layers():
+            layer.weight_rho.copy_(torch.log(torch.expm1(layer.weight_var * args.var_scale)))
+    trunks = ["diag", "channel"] + (["full"] if args.with_full_trunk else [])
+    nets = {}
+    for trunk in trunks:
+        nets[trunk] = build_policy(trunk_cov=trunk)
+        nets[trunk].load_state_dict(net.state_dict())
+    x, pose = synthetic_scans(args.states, N_BEAMS, args.seed)
+
+    print(f"moments benchmark: §4.1 policy (1×{N_BEAMS} LiDAR + 3 pose → 9 conv + dense → softmax over 3 actions), "
+          f"float32, {args.states} states, {args.threads} thread(s), weight variance ×{args.var_scale:g} of init")
+    t0 = time.perf_counter()
+    torch.set_num_threads(os.cpu_count() or 1)
+    gen = torch.Generator().manual_seed(args.seed + 1)
+    ref = streaming_moments(net, x, args.ref_samples, extra=pose, generator=gen, chunk_size=500).cov
+    ref_noise = math.sqrt(2.0 / args.ref_samples)
+    print(f"reference: {args.ref_samples:,} weight samples in {time.perf_counter() - t0:.1f} s "
+          f"(its own relative noise per entry ≈ {100 * ref_noise:.2f} %)")
+    torch.set_num_threads(args.threads)
+
+    rows = []
+    with torch.no_grad():
+        t_det = _median_time(lambda: net.mean_forward(x, pose), args.repeats)
+        rows.append(("deterministic (mean weights)", t_det, None))
+        moment_err = {}
+        moment_time = {}
+        for trunk in trunks:
+            reps = args.repeats if trunk == "diag" else 2
+            t = _median_time(lambda: nets[trunk](x, extra=pose), reps, min_time=0.0 if trunk != "diag" else 0.2)
+            err = _cov_error(nets[trunk](x, extra=pose).cov, ref)
+            moment_time[trunk], moment_err[trunk] = t, err
+            rows.append((f"moments, {trunk} trunk, full action cov", t, err))
+        mc = {}
+        for n in MC_SIZES:
+            gen_mc = torch.Generator().manual_seed(args.seed + 100 + n)
+            t = _median_time(lambda: net.sample_forward(x, n, extra=pose, chunk_size=500), 3 if n < 1000 else 2,
+                             min_time=0.0 if n >= 1000 else 0.2)
+            err = _cov_error(_sample_cov(net.sample_forward(x, n, extra=pose, generator=gen_mc, chunk_size=500)), ref)
+            mc[n] = (t, err)
+            rows.append((f"Monte Carlo, N = {n}", t, err))
+
+    print(f"\n{'contender':<42} {'time [ms]':>10} {'× det':>8} {'cov error':>10}")
+    for name, t, err in rows:
+        e = "—" if err is None else f"{100 * err:.1f} %"
+        print(f"{name:<42} {1e3 * t:>10.2f} {t / t_det:>8.1f} {e:>10}")
+
+    t_big, e_big = mc[MC_SIZES[-1]]
+    print()
+    verdicts = []
+    ratio_det = moment_time["diag"] / t_det
+    ok = ratio_det <= TARGET_MOMENT_OVER_DET
+    verdicts.append(ok)
+    print(f"target 1: moment forward (diag trunk, full 3×3 action cov) / deterministic = {ratio_det:.2f}× "
+          f"(target ≤ {TARGET_MOMENT_OVER_DET:g}×): {'MET' if ok else 'MISSED'}")
+    for trunk in trunks:
+        e_m = moment_err[trunk]
+        n_star = MC_SIZES[-1] * (e_big / e_m) ** 2
+        t_star = t_big * n_star / MC_SIZES[-1]
+        ratio = t_star / moment_time[trunk]
+        ok = ratio >= TARGET_MC_OVER_MOMENT
+        verdicts.append(ok)
+        floor = " (moment error near the reference's own noise: N* is a lower bound)" if e_m < 3 * ref_noise else ""
+        print(f"target 2 ({trunk} trunk): MC matches its {100 * e_m:.1f} % error at N* ≈ {n_star:,.0f} samples "
+              f"≈ {1e3 * t_star:,.0f} ms = {ratio:,.0f}× the moment pass (target ≥ {TARGET_MC_OVER_MOMENT:g}×): "
+              f"{'MET' if ok else 'MISSED'}{floor}")
+    if moment_err["diag"] > 0 and "channel" in moment_err:
+        print(f"diag trunk vs channel trunk: error {100 * moment_err['diag']:.1f} % vs {100 * moment_err['channel']:.1f} %, "
+              f"time ratio {moment_time['channel'] / moment_time['diag']:.0f}×")
+    print(f"total benchmark time {time.perf_counter() - t0:.0f} s")
+    return 0  # a benchmark reports; it does not fail (MET/MISSED is printed above)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
