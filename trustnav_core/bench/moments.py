@@ -17,7 +17,7 @@ extrapolated from N = 1000 as ``N* = 1000 (e_1000 / e_moment)²`` and its time a
 
 Targets (issue 2): moment forward with full action covariance ≤ 3× the deterministic forward;
 MC needs ≥ 20× the moment pass's time to reach the same covariance error. Timings are medians
-over repeats, with ``--threads`` threads (default 1, so that other jobs on a shared machine disturb
+over interleaved rounds (every contender once per round), with ``--threads`` threads (default 1, so that other jobs on a shared machine disturb
 the ratios less); the reference is computed with all cores.
 
 States are synthetic LiDAR scans (smooth walls at ranges in [0, 1], three sinusoids plus a
@@ -51,16 +51,28 @@ def synthetic_scans(n_states: int, n_beams: int, seed: int):
     return ranges, torch.rand(n_states, 3, generator=gen)
 
 
-def _median_time(fn, repeats: int, min_time: float = 0.2) -> float:
-    fn()  # warm-up (oneDNN primitive creation)
-    times = []
-    start = time.perf_counter()
-    while len(times) < repeats or (time.perf_counter() - start < min_time and len(times) < 200):
+def _interleaved_times(fns: dict, rounds: int, min_batch_s: float = 0.05) -> dict:
+    """Median time per call of each function, measured in interleaved rounds.
+
+    Each round times every contender once (repeating a cheap call until ``min_batch_s`` has
+    passed), so a load change on a shared machine hits all contenders alike; the ratios of the
+    medians are what the benchmark reports.
+    """
+    inner = {}
+    for name, fn in fns.items():
+        fn()  # warm-up (oneDNN primitive creation)
         t = time.perf_counter()
         fn()
-        times.append(time.perf_counter() - t)
-    times.sort()
-    return times[len(times) // 2]
+        one = time.perf_counter() - t
+        inner[name] = max(1, int(min_batch_s / max(one, 1e-6)))
+    samples = {name: [] for name in fns}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            t = time.perf_counter()
+            for _ in range(inner[name]):
+                fn()
+            samples[name].append((time.perf_counter() - t) / inner[name])
+    return {name: sorted(v)[len(v) // 2] for name, v in samples.items()}
 
 
 def _cov_error(cov, ref) -> float:
@@ -83,7 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--var-scale", type=float, default=1.0,
                         help="multiply every initial weight variance (default 1: σ_j = 0.01 / fan-in)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads for the timed contenders (default 1)")
-    parser.add_argument("--repeats", type=int, default=5, help="timing repeats per contender (median)")
+    parser.add_argument("--repeats", type=int, default=7, help="interleaved timing rounds (median)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--with-full-trunk", action="store_true", help="also time the exact full-covariance trunk (slow)")
 
@@ -123,26 +135,26 @@ def main(argv: list[str] | None = None) -> int:
           f"(its own relative noise per entry ≈ {100 * ref_noise:.2f} %)")
     torch.set_num_threads(args.threads)
 
-    rows = []
     with torch.no_grad():
-        t_det = _median_time(lambda: net.mean_forward(x, pose), args.repeats)
-        rows.append(("deterministic (mean weights)", t_det, None))
-        moment_err = {}
-        moment_time = {}
+        fns = {"det": lambda: net.mean_forward(x, pose)}
         for trunk in trunks:
-            reps = args.repeats if trunk == "diag" else 2
-            t = _median_time(lambda: nets[trunk](x, extra=pose), reps, min_time=0.0 if trunk != "diag" else 0.2)
-            err = _cov_error(nets[trunk](x, extra=pose).cov, ref)
-            moment_time[trunk], moment_err[trunk] = t, err
-            rows.append((f"moments, {trunk} trunk, full action cov", t, err))
+            fns[trunk] = (lambda t: lambda: nets[t](x, extra=pose))(trunk)
+        for n in MC_SIZES:
+            fns[n] = (lambda k: lambda: net.sample_forward(x, k, extra=pose, chunk_size=500))(n)
+        times = _interleaved_times(fns, args.repeats)
+        t_det = times["det"]
+        rows = [("deterministic (mean weights)", t_det, None)]
+        moment_err, moment_time = {}, {}
+        for trunk in trunks:
+            moment_time[trunk] = times[trunk]
+            moment_err[trunk] = _cov_error(nets[trunk](x, extra=pose).cov, ref)
+            rows.append((f"moments, {trunk} trunk, full action cov", times[trunk], moment_err[trunk]))
         mc = {}
         for n in MC_SIZES:
             gen_mc = torch.Generator().manual_seed(args.seed + 100 + n)
-            t = _median_time(lambda: net.sample_forward(x, n, extra=pose, chunk_size=500), 3 if n < 1000 else 2,
-                             min_time=0.0 if n >= 1000 else 0.2)
             err = _cov_error(_sample_cov(net.sample_forward(x, n, extra=pose, generator=gen_mc, chunk_size=500)), ref)
-            mc[n] = (t, err)
-            rows.append((f"Monte Carlo, N = {n}", t, err))
+            mc[n] = (times[n], err)
+            rows.append((f"Monte Carlo, N = {n}", times[n], err))
 
     print(f"\n{'contender':<42} {'time [ms]':>10} {'× det':>8} {'cov error':>10}")
     for name, t, err in rows:

@@ -39,6 +39,7 @@ __all__ = [
     "check_eq08_small_noise", "report_eq08", "report_depth",
     "check_eq16_plane_entropy", "small_policy", "ObservationModel", "likelihood_terms",
     "check_eq13_jensen", "check_eq16_direction", "check_eq02_evidence_bound",
+    "taylor_error_vs_noise", "deep_net", "taylor_error_vs_depth",
 ]
 
 F64 = torch.float64
@@ -485,3 +486,66 @@ def _defaults(net, s, a):
     s = torch.linspace(-1.0, 1.0, n_in, dtype=F64) if s is None else s
     a = torch.nn.functional.one_hot(torch.tensor(0), net.variational_layers()[-1].weight_mean.shape[0]).to(F64) if a is None else a
     return net, s, a
+
+
+# --------------------------------------------------------------------------- sweeps for the book (chapter 2, 3)
+def taylor_error_vs_noise(activation: MomentActivation, mu: float, ratios, n_samples: int = 100_000,
+                          seed: int = 11) -> dict:
+    """Scalar input ``z ~ N(μ, (r |μ|)²)`` for each ratio ``r = σ/|μ|``: relative error of the
+    first-order variance and mean against MC (common random numbers across ratios).
+
+    Returns arrays ``ratio``, ``var_rel_err``, ``var_rel_se`` (MC's own relative SE of the
+    variance), ``mean_abs_err``, ``mean_se``.
+    """
+    gen = _gen(seed)
+    eps = torch.randn(n_samples, generator=gen, dtype=F64)
+    mu_t = torch.tensor([mu], dtype=F64)
+    y0, d0 = activation.f(mu_t), activation.derivative(mu_t)
+    out = {k: [] for k in ("ratio", "var_rel_err", "var_rel_se", "mean_abs_err", "mean_se")}
+    for r in ratios:
+        sigma = r * abs(mu)
+        y = activation.f(mu + sigma * eps)
+        m = sample_moments(y[:, None].numpy())
+        var_mc, var_se = float(m["cov"][0, 0]), float(m["cov_se"][0, 0])
+        var_taylor = float(d0**2 * sigma**2)
+        out["ratio"].append(r)
+        out["var_rel_err"].append(abs(var_taylor - var_mc) / var_mc if var_mc > 0 else float("nan"))
+        out["var_rel_se"].append(var_se / var_mc if var_mc > 0 else float("nan"))
+        out["mean_abs_err"].append(abs(float(y0) - float(m["mean"][0])))
+        out["mean_se"].append(float(m["mean_se"][0]))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def deep_net(depth: int, width: int = 16, activation=Tanh, weight_var: float = 0.01, seed: int = 12,
+             gain: float = 1.0) -> MomentSequential:
+    """``depth`` × (VariationalLinear(width, width) → activation), float64, means ~ N(0, gain²/width)."""
+    gen = _gen(seed)
+    layers = []
+    for _ in range(depth):
+        lin = VariationalLinear(width, width, dtype=F64)
+        with torch.no_grad():
+            lin.weight_mean.normal_(0.0, gain / math.sqrt(width), generator=gen)
+            lin.bias_mean.normal_(0.0, 0.1, generator=gen)
+            lin.weight_rho.fill_(math.log(math.expm1(weight_var)))
+        layers += [lin, activation()]
+    return MomentSequential(*layers)
+
+
+def taylor_error_vs_depth(depths, width: int = 16, activation=Tanh, weight_var: float = 0.01, n_samples: int = 20_000,
+                          seed: int = 13, input_scale: float = 1.0) -> list[ApproximationReport]:
+    """First-order output covariance of nets of growing depth (same weights, truncated) vs MC.
+
+    Each report's ``extra['rel_fro']`` is ``‖Σ_taylor − Σ_mc‖_F / ‖Σ_mc‖_F`` and ``extra['noise_fro']``
+    the same norm of the MC standard errors relative to ``‖Σ_mc‖_F`` (the resolution).
+    """
+    full = deep_net(max(depths), width, activation, weight_var, seed)
+    x = input_scale * torch.linspace(-1.0, 1.0, width, dtype=F64)
+    reports = []
+    for d in depths:
+        net = MomentSequential(*list(full)[: 2 * d])
+        rep = report_depth(net, x, n_samples=n_samples, seed=seed + d, regime=f"depth {d}, σ_w = {weight_var:g}")
+        fro = np.linalg.norm(rep.reference)
+        rep.extra.update(rel_fro=float(np.linalg.norm(rep.approx - rep.reference) / fro),
+                         noise_fro=float(np.linalg.norm(rep.reference_stderr) / fro), depth=d)
+        reports.append(rep)
+    return reports

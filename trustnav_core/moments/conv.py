@@ -157,9 +157,13 @@ class VariationalConv1d(VariationalLayer):
         sig = self.weight_var
         mean = self._conv(mu, self.weight_mean, self.bias_mean)
         # Σ μ_j² v, plus the bias's own variance σ_j (as the conv's bias term: no extra pass)
-        var = self._conv(v, self.weight_mean.square(), sig if self.has_bias else None)
         # + σ_j Σ_{c,t} E[x²] over the patch: channel-summed second moment, windowed
-        second = torch.addcmul(v, mu, mu).sum(1, keepdim=True)  # [N, 1, L]
+        if x.is_point:  # zero input variance: no input-variance conv, E[x²] = μ²
+            second = mu.square().sum(1, keepdim=True)
+            var = sig[:, None] if self.has_bias else torch.zeros_like(sig)[:, None]
+        else:
+            var = self._conv(v, self.weight_mean.square(), sig if self.has_bias else None)
+            second = torch.addcmul(v, mu, mu).sum(1, keepdim=True)  # [N, 1, L]
         var = torch.addcmul(var, sig[:, None], self._window_mean(second), value=self.kernel_size)
         if len(batch) != 1:
             mean, var = mean.reshape(*batch, *mean.shape[-2:]), var.reshape(*batch, *var.shape[-2:])

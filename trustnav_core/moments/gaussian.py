@@ -163,7 +163,7 @@ class DiagGaussian(_MomentsBase):
     entries.
     """
 
-    __slots__ = ("mean", "var")
+    __slots__ = ("mean", "var", "is_point")
 
     def __init__(self, mean: torch.Tensor, var: torch.Tensor):
         _check_tensor("mean", mean)
@@ -178,19 +178,22 @@ class DiagGaussian(_MomentsBase):
             raise ValueError("DiagGaussian needs at least one dimension")
         self.mean = mean.expand(shape)
         self.var = var.expand(shape)
+        self.is_point = False  # True only when built by deterministic(): var is known to be 0
 
     @classmethod
     def _trusted(cls, mean: torch.Tensor, var: torch.Tensor) -> "DiagGaussian":
         """Internal: skip validation (layers build outputs whose shapes they guarantee)."""
         g = object.__new__(cls)
-        g.mean, g.var = mean, var
+        g.mean, g.var, g.is_point = mean, var, False
         return g
 
     @classmethod
     def deterministic(cls, x: torch.Tensor) -> "DiagGaussian":
-        """A point mass at ``x``: zero variance, same shape."""
+        """A point mass at ``x``: zero variance, same shape (layers may skip work for it)."""
         _check_tensor("x", x)
-        return cls(x, torch.zeros_like(x))
+        g = cls(x, torch.zeros_like(x))
+        g.is_point = True
+        return g
 
     @property
     def shape(self) -> torch.Size:
