@@ -2,6 +2,12 @@
 format: jb-book
 root: book/intro
 parts:
+  - caption: Moment propagation
+    chapters:
+      - file: book/01_gaussian_products
+      - file: book/02_nonlinearities
+      - file: book/03_variational_layers
+      - file: book/04_elbo_likelihood
   - caption: Appendix
     chapters:
       - file: book/appendix_errata

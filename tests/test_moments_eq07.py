@@ -163,3 +163,29 @@ def test_eq07_conv_sampler_matches_torch_conv():
     ye = layer.sampled(xe)
     ref_e = torch.stack([torch.nn.functional.conv1d(x[0], w[i], b[i], stride=2, padding=2) for i in range(2)])
     torch.testing.assert_close(ye, ref_e)
+
+
+def test_eq07_point_input_fast_path_equals_the_general_diag_path():
+    from trustnav_core.moments import DiagGaussian
+
+    torch.manual_seed(6)
+    layer = VariationalConv1d(2, 4, 5, stride=2, padding=2, cov="diag", dtype=F64)
+    x = torch.rand(3, 2, 17, dtype=F64)
+    fast = layer(DiagGaussian.deterministic(x))
+    general = layer(DiagGaussian(x, torch.zeros_like(x)))
+    assert DiagGaussian.deterministic(x).is_point and not DiagGaussian(x, torch.zeros_like(x)).is_point
+    torch.testing.assert_close(fast.mean, general.mean)
+    torch.testing.assert_close(fast.var, general.var)
+
+
+@pytest.mark.parametrize("stride", [1, 2])
+def test_eq07_pointwise_conv_sampler_matches_torch_conv(stride):
+    gen = torch.Generator().manual_seed(7)
+    layer = VariationalConv1d(3, 4, 1, stride=stride, dtype=F64)
+    x = torch.randn(2, 5, 3, 9, generator=gen, dtype=F64)
+    torch.manual_seed(1)
+    y = layer.sampled(x)
+    torch.manual_seed(1)
+    w, b = layer.sample_weights(2)
+    ref = torch.stack([torch.nn.functional.conv1d(x[i], w[i], b[i], stride=stride) for i in range(2)])
+    torch.testing.assert_close(y, ref)

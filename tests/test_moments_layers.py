@@ -259,5 +259,9 @@ def test_clear_errors_for_bad_shapes_and_arguments():
         MomentSequential(torch.nn.ReLU())
     with pytest.raises(TypeError, match="plain tensors"):
         MomentSequential(ReLU(), mode="mean")(DiagGaussian(torch.zeros(2), torch.ones(2)))
+    with pytest.raises(TypeError, match="dtype"):
+        VariationalLinear(3, 2, dtype=torch.float32)(Gaussian.deterministic(torch.zeros(3, dtype=F64)))
+    with pytest.raises(TypeError, match="dtype"):
+        VariationalConv1d(1, 2, 3, dtype=torch.float32)(torch.zeros(1, 1, 8, dtype=F64))
     with pytest.raises(ValueError, match="n_samples"):
         VariationalLinear(2, 2).sample_weights(0)

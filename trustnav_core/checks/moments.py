@@ -39,7 +39,7 @@ __all__ = [
     "check_eq08_small_noise", "report_eq08", "report_depth",
     "check_eq16_plane_entropy", "small_policy", "ObservationModel", "likelihood_terms",
     "check_eq13_jensen", "check_eq16_direction", "check_eq02_evidence_bound",
-    "taylor_error_vs_noise", "deep_net", "taylor_error_vs_depth",
+    "taylor_error_vs_noise", "deep_net", "taylor_error_vs_depth", "eq07_z_by_class", "conv_via_product_moments",
 ]
 
 F64 = torch.float64
@@ -243,17 +243,25 @@ def kl_torch_reference(layer) -> torch.Tensor:
 
 
 def check_eq04_kl(prior_var: float = 2.0, in_features: int = 5, out_features: int = 3, n_samples: int = 200_000,
-                  seed: int = 3, kl_fn: Callable | None = None, k: float = 5.0) -> CheckResult:
+                  seed: int = 3, kl_fn: Callable | None = None, k: float = 5.0,
+                  layer: VariationalLinear | None = None) -> CheckResult:
     """Eq. 4: the layer's closed-form KL against the MC estimate ``E_q[log q(w) − log p(w)]``.
 
-    ``kl_fn(layer)`` replaces the closed form (e.g. the printed Eq. 4, wrong for c ≠ 1).
+    A random float64 ``VariationalLinear`` (means N(0, 1), σ_j ∈ [0.2, 1.2]) unless ``layer`` is
+    given (then its own ``prior_var`` is used). ``kl_fn(layer)`` replaces the closed form (e.g.
+    the printed Eq. 4, wrong for c ≠ 1).
     """
     gen = _gen(seed)
-    layer = VariationalLinear(in_features, out_features, prior_var=prior_var, dtype=F64)
+    if layer is None:
+        layer = VariationalLinear(in_features, out_features, prior_var=prior_var, dtype=F64)
+        with torch.no_grad():
+            layer.weight_mean.normal_(0.0, 1.0, generator=gen)
+            layer.bias_mean.normal_(0.0, 1.0, generator=gen)
+            layer.weight_rho.copy_(torch.log(torch.expm1(0.2 + torch.rand(out_features, generator=gen, dtype=F64))))
+    if not layer.has_bias or layer.weight_mean.dtype != F64:
+        raise ValueError("check_eq04_kl needs a float64 VariationalLinear with a bias")
+    prior_var, in_features, out_features = layer.prior_var, layer.in_features, layer.out_features
     with torch.no_grad():
-        layer.weight_mean.normal_(0.0, 1.0, generator=gen)
-        layer.bias_mean.normal_(0.0, 1.0, generator=gen)
-        layer.weight_rho.copy_(torch.log(torch.expm1(0.2 + torch.rand(out_features, generator=gen, dtype=F64))))
         analytic = layer.kl() if kl_fn is None else kl_fn(layer)
         mean = torch.cat([layer.weight_mean, layer.bias_mean[:, None]], 1)  # [m, D]
         var = layer.weight_var[:, None].expand_as(mean)
@@ -385,16 +393,17 @@ class ObservationModel:
 
 
 def likelihood_terms(net: MomentSequential, s: torch.Tensor, a: torch.Tensor, obs: ObservationModel,
-                     n_samples: int = 200_000, seed: int = 9) -> dict:
+                     n_samples: int = 200_000, seed: int = 9, samples: torch.Tensor | None = None) -> dict:
     """MC estimates (with SEs) and closed forms of the chapter-4 quantities for one (s, a).
 
     Returns a dict with ``elbo_term`` = E_q[log p(a|W)] (Eq. 13 right side), ``log_pi`` =
     log E_q[p(a|W)] (Eq. 11), ``gap_13`` = log_pi − elbo_term (Jensen gap), their SEs, and the
     moment forms ``eq16_obs`` = log N(a; μ_a, Σ_a + r² I) and ``eq16_printed`` = log N(a; μ_a, Σ_a)
-    (plane density) from the first-order propagated moments.
+    (plane density) from the first-order propagated moments. ``samples`` ``[N, K]`` reuses network
+    outputs already drawn from q (e.g. across several ``obs``).
     """
     with torch.no_grad():
-        f = net.sample_forward(s, n_samples, generator=_gen(seed))  # [N, K]
+        f = net.sample_forward(s, n_samples, generator=_gen(seed)) if samples is None else samples  # [N, K]
         lp = obs.log_prob(a, f)
         n = lp.shape[0]
         elbo = lp.mean().item()
@@ -549,3 +558,56 @@ def taylor_error_vs_depth(depths, width: int = 16, activation=Tanh, weight_var: 
                          noise_fro=float(np.linalg.norm(rep.reference_stderr) / fro), depth=d)
         reports.append(rep)
     return reports
+
+
+def eq07_z_by_class(result: CheckResult, n: int, m: int) -> dict[str, float]:
+    """Largest |z| of an Eq. 7 check per class of covariance entry (Fig. 1 order, p = i m + j).
+
+    Classes: the means, the variances (p = q), same column j = j' across rows i ≠ i', same row
+    i = i' across columns j ≠ j', and i ≠ i', j ≠ j'.
+    """
+    z = np.abs(result.z)
+    nm = n * m
+    if z.size != nm + nm * nm:
+        raise ValueError(f"result has {z.size} entries, expected {nm + nm * nm} for n={n}, m={m}")
+    zc = z[nm:].reshape(n, m, n, m)
+    i, j, i2, j2 = np.meshgrid(np.arange(n), np.arange(m), np.arange(n), np.arange(m), indexing="ij")
+    classes = {
+        "mean": z[:nm],
+        "variances (i = i', j = j')": zc[(i == i2) & (j == j2)],
+        "i ≠ i', j = j'": zc[(i != i2) & (j == j2)],
+        "i = i', j ≠ j'": zc[(i == i2) & (j != j2)],
+        "i ≠ i', j ≠ j'": zc[(i != i2) & (j != j2)],
+    }
+    return {name: float(v.max()) if v.size else float("nan") for name, v in classes.items()}
+
+
+def conv_via_product_moments(layer: VariationalConv1d, g: Gaussian) -> Gaussian:
+    """A conv layer's output moments computed as Eq. 7 on its im2col matrix (slow, for teaching).
+
+    Row ``i`` of ``X`` is the zero-padded patch under output position ``i`` plus the constant 1 of
+    the bias: ``vec(X) = S [x; 1]`` for a 0/1 selection matrix ``S``, so ``C_ii'`` are blocks of
+    ``S Σ Sᵀ`` — correlated rows. Returns a ``Gaussian`` in the layer's channel-major order.
+    """
+    c, k, s, p = layer.in_channels, layer.kernel_size, layer.stride, layer.padding
+    length = g.n // c
+    l_out, c_out = layer.output_length(length), layer.out_channels
+    d = c * k + 1
+    sel = torch.zeros(l_out * d, c * length + 1, dtype=g.dtype)
+    for i in range(l_out):
+        for ch in range(c):
+            for t in range(k):
+                pos = s * i + t - p
+                if 0 <= pos < length:
+                    sel[i * d + ch * k + t, ch * length + pos] = 1.0
+        sel[i * d + d - 1, -1] = 1.0
+    x_mean = torch.cat([g.mean, torch.ones(1, dtype=g.dtype)])
+    x_cov = torch.nn.functional.pad(g.cov, (0, 1, 0, 1))
+    bias = layer.bias_mean if layer.has_bias else torch.zeros(c_out, dtype=g.dtype)
+    mean_w = torch.cat([layer.weight_mean.reshape(c_out, -1), bias[:, None]], 1).T  # [d, m]
+    if not layer.has_bias:
+        sel = sel.reshape(l_out, d, -1)[:, :-1].reshape(l_out * (d - 1), -1)
+        mean_w, d = mean_w[:-1], d - 1
+    mz, cz = product_moments((sel @ x_mean).reshape(l_out, d), sel @ x_cov @ sel.T, mean_w, layer.weight_var)
+    perm = torch.tensor([i * c_out + j for j in range(c_out) for i in range(l_out)])  # Fig. 1 order → ours
+    return Gaussian(mz[perm], cz[perm][:, perm])

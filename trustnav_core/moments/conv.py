@@ -109,6 +109,8 @@ class VariationalConv1d(VariationalLayer):
         return F.conv1d(x, weight, bias, stride=self.stride, padding=self.padding)
 
     def _check_map(self, mean: torch.Tensor):
+        if mean.dtype != self.weight_mean.dtype:
+            raise TypeError(f"input dtype {mean.dtype} differs from the layer's {self.weight_mean.dtype}")
         if mean.ndim < 2 or mean.shape[-2] != self.in_channels:
             raise ValueError(f"VariationalConv1d expects a map [..., {self.in_channels}, L], got {tuple(mean.shape)}")
         self.output_length(mean.shape[-1])
@@ -132,6 +134,8 @@ class VariationalConv1d(VariationalLayer):
             y = self._conv(flat, self.weight_mean, self.bias_mean)
             return y.reshape(*batch, *y.shape[-2:])
         if isinstance(x, Gaussian):
+            if x.dtype != self.weight_mean.dtype:
+                raise TypeError(f"input dtype {x.dtype} differs from the layer's {self.weight_mean.dtype}")
             if x.n % self.in_channels:
                 raise ValueError(f"a full Gaussian input must hold a flattened map of {self.in_channels} channels; n = {x.n}")
         elif not isinstance(x, (DiagGaussian, BlockGaussian)):

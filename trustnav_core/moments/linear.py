@@ -74,7 +74,10 @@ class VariationalLinear(VariationalLayer):
         """Tensor ``[..., d]`` → Tensor ``[..., m]`` (mean weights); moment types → moments (Eq. 6–7)."""
         if isinstance(x, torch.Tensor):
             self._check_features(x.shape[-1] if x.ndim else None)
+            self._check_dtype(x.dtype)
             return F.linear(x, self.weight_mean, self.bias_mean)
+        if hasattr(x, "mean") and isinstance(x.mean, torch.Tensor):
+            self._check_dtype(x.mean.dtype)
         if isinstance(x, BlockGaussian):
             return self._forward_block(x)
         if isinstance(x, DiagGaussian):
@@ -82,6 +85,10 @@ class VariationalLinear(VariationalLayer):
         if isinstance(x, Gaussian):
             return self._forward_full(x)
         raise TypeError(f"VariationalLinear expects a Tensor, Gaussian, DiagGaussian or BlockGaussian, got {type(x).__name__}")
+
+    def _check_dtype(self, dtype):
+        if dtype != self.weight_mean.dtype:
+            raise TypeError(f"input dtype {dtype} differs from the layer's {self.weight_mean.dtype}")
 
     def _check_features(self, d):
         if d != self.in_features:
