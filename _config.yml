@@ -12,6 +12,7 @@ exclude_patterns:
   - trustnav_core
   - tests
   - .ci
+  - _ext
   - runs
   - README.md
   - .pytest_cache
@@ -40,6 +41,8 @@ html:
   use_repository_button: false
 
 sphinx:
+  local_extensions:
+    paper_equation_numbers: _ext  # equations labelled eq-N are numbered N, as in the paper
   config:
     nb_execution_raise_on_error: true
     nb_execution_show_tb: true
