@@ -41,9 +41,8 @@ html:
   use_repository_button: false
 
 sphinx:
-  # _ext/paper_equation_numbers.py: an equation labelled eq-N shows the paper's number N.
   local_extensions:
-    paper_equation_numbers: _ext/
+    paper_equation_numbers: _ext  # equations labelled eq-N are numbered N, as in the paper
   config:
     nb_execution_raise_on_error: true
     nb_execution_show_tb: true

@@ -1,30 +1,30 @@
-"""Sphinx extension: a display equation labelled ``eq-N`` is numbered N, the paper's number.
+"""Sphinx extension: number labelled equations as the paper does.
 
-Sphinx numbers labelled equations 1, 2, 3 … in order of appearance within each document, so a
-chapter that derives the paper's Eq. 1 and Eq. 10 would show them as (1) and (2), and ``{eq}``
-references would read "Eq. 2". After Sphinx has assigned its numbers (``env-get-updated``, where
-the toctree collector numbers figures and equations; we run later, priority 900), this
-replaces the number of every equation whose label is ``eq-<digits>`` by those digits; other
-labelled equations keep Sphinx's numbering.
+A display equation labelled ``eq-7`` is shown as (7) and cited by ``{eq}`eq-7``` as "Eq. 7",
+whatever its position in the chapter; ``eq-7-printed`` becomes "7 printed". Unmatched labels keep
+Sphinx's own sequential numbers. (Sphinx numbers equations per page, 1, 2, 3 …, which would make
+the paper's Eq. 7 appear as "Eq. 3" in chapter 1.)
 """
 
 from __future__ import annotations
 
 import re
 
-_PAPER_LABEL = re.compile(r"equation-eq-0*(\d+)")
+LABEL = re.compile(r"equation-eq-(\d+)(?:-(.+))?")
 
 
-def _renumber(env):
-    for figtypes in env.toc_fignumbers.values():
-        numbers = figtypes.get("displaymath", {})
-        for node_id in numbers:
-            match = _PAPER_LABEL.fullmatch(node_id)
+def _renumber(app, env):
+    for mapping in env.toc_fignumbers.values():
+        equations = mapping.get("displaymath", {})
+        for node_id in list(equations):
+            match = LABEL.fullmatch(node_id)
             if match:
-                numbers[node_id] = (int(match.group(1)),)
+                number, suffix = match.groups()
+                equations[node_id] = (f"{number} {suffix}" if suffix else int(number),)
     return []
 
 
 def setup(app):
-    app.connect("env-get-updated", lambda app, env: _renumber(env), priority=900)
+    # after the toctree collector has assigned its sequential numbers
+    app.connect("env-get-updated", _renumber, priority=900)
     return {"version": "1.0", "parallel_read_safe": True, "parallel_write_safe": True}

@@ -12,6 +12,7 @@ import importlib
 
 # name -> (module, one-line description). Subsystems add their own entry.
 BENCHMARKS: dict[str, tuple[str, str]] = {
+    "moments": ("trustnav_core.bench.moments", "moment forward vs deterministic vs MC weight sampling (time, action-cov error)"),
     "env": ("trustnav_core.bench.env", "env steps/s with 360 beams and the EKF vs the bare 360-beam cast"),
 }
 
