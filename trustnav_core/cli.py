@@ -15,6 +15,7 @@ from trustnav_core import __version__
 # command name -> module that defines ``add_arguments(parser)`` and ``run(args) -> int``
 COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("trustnav_core.bench", "Benchmarks that print side-by-side ratios."),
+    "train": ("trustnav_core.agents.cli", "Train Trust-Nav or Det-Nav (checkpoints, metrics, resume)."),
 }
 
 

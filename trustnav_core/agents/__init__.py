@@ -1,0 +1,44 @@
+"""Trust-Nav and Det-Nav: the variational actor-critic of Algorithm 1 and its deterministic twin.
+
+Book chapter 7. Modules (one concept each):
+
+- :mod:`.networks`     policy / value networks on ``build_policy`` (§4.1), initialisation
+- :mod:`.losses`       Eq. 9 (δ), 14 (actor objective), 15 (critic loss), 16 (ℓ_t), λ-advantages
+- :mod:`.exploration`  Algorithm 1 step 7 (Gaussian sample → argmax), ε-greedy with decay 0.999
+- :mod:`.replay`       the replay memory of Table 1
+- :mod:`.presets`      :class:`TrainConfig`, presets ``smoke`` / ``teaching`` / ``paper`` (Table 1)
+- :mod:`.trust_nav`, :mod:`.det_nav`   the two agents (API in :mod:`.base`)
+- :mod:`.training`     the loop (Algorithm 1), :func:`train`, :func:`ensure_trained`
+- :mod:`.checkpoint`   atomic, ``weights_only``-loadable checkpoints, :func:`load_agent`
+- :mod:`.cli`          ``trustnav train …``
+
+Names are imported lazily, so ``trustnav --help`` does not import torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "TrainConfig": "presets", "PRESETS": "presets", "AGENTS": "presets", "get_preset": "presets",
+    "TrustNavAgent": "trust_nav", "DetNavAgent": "det_nav", "Agent": "base",
+    "train": "training", "ensure_trained": "training", "read_metrics": "training", "TrainResult": "training",
+    "METRIC_COLUMNS": "training", "default_runs_dir": "training", "run_dir": "training",
+    "load_agent": "checkpoint", "make_agent": "checkpoint", "load_checkpoint": "checkpoint",
+    "CheckpointError": "checkpoint",
+    "RandomAgent": "random_agent",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + __all__)

@@ -1,0 +1,145 @@
+"""What Trust-Nav and Det-Nav share: networks, the evaluation API, tensors in and out.
+
+The public API (the robustness experiments rely on it; keep it stable):
+
+- ``name`` — ``"trust-nav"`` | ``"det-nav"``.
+- ``act(obs) -> int`` — the greedy action ``argmax μ_a`` for evaluation; ``obs`` numpy ``[363]`` float32.
+- ``action_distribution(obs) -> Gaussian`` — mean action probabilities ``[3]`` and their 3×3
+  covariance Σ_a (zeros for Det-Nav).
+- ``action_variance(obs) -> float`` — ``tr Σ_a`` [probability²], the scalar of the paper's Fig. 6:
+  the total variance of the three action probabilities (the sum of the in-plane eigenvalues,
+  basis-free; 0 for Det-Nav).
+- ``attack_objective(obs [B, 363], action [B]) -> [B]`` — ℓ_t of Eq. 16 (Trust-Nav) or log π(a|s)
+  (Det-Nav), differentiable w.r.t. ``obs``; FGSM (Eq. 19) differentiates it. Parameters are not
+  touched (their ``requires_grad`` is left as it is; :func:`~trustnav_core.agents.load_agent`
+  freezes them).
+- ``value(obs [B, 363]) -> [B]`` — the critic V(s; U).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from trustnav_core.agents.networks import N_ACTIONS, OBS_DIM, build_critic, split_obs
+from trustnav_core.agents.presets import TrainConfig
+from trustnav_core.moments import Gaussian
+
+__all__ = ["Agent", "ExploreStep"]
+
+
+class ExploreStep:
+    """One training-time action: ``action`` executed, ``target`` a_t for ℓ_t ``[3]`` float32,
+    ``variance`` tr Σ_a at this state, ``from_policy`` False for an ε-greedy step."""
+
+    __slots__ = ("action", "target", "variance", "from_policy")
+
+    def __init__(self, action: int, target: np.ndarray, variance: float, from_policy: bool):
+        self.action, self.target, self.variance, self.from_policy = action, target, variance, from_policy
+
+
+class Agent:
+    """Base class: an actor (``self.actor``), a deterministic critic (``self.critic``), a config."""
+
+    name = "agent"
+
+    def __init__(self, config: TrainConfig, actor: torch.nn.Module, critic: torch.nn.Module | None = None):
+        if not isinstance(config, TrainConfig):
+            raise TypeError(f"config must be a TrainConfig, got {type(config).__name__}")
+        if config.agent != self.name:
+            raise ValueError(f"config is for {config.agent!r}, not {self.name!r}")
+        self.config = config
+        self.actor = actor
+        self.critic = critic if critic is not None else build_critic(init=config.init, head_gain=config.value_head_gain)
+
+    # ------------------------------------------------------------------ tensors
+    @staticmethod
+    def obs_tensor(obs) -> torch.Tensor:
+        """numpy/torch ``[363]`` or ``[B, 363]`` → float32 tensor ``[B, 363]``."""
+        t = torch.as_tensor(np.asarray(obs, dtype=np.float32) if not isinstance(obs, torch.Tensor) else obs)
+        if t.ndim == 1:
+            t = t.unsqueeze(0)
+        if t.ndim != 2 or t.shape[-1] != OBS_DIM:
+            raise ValueError(f"obs must have shape [{OBS_DIM}] or [B, {OBS_DIM}], got {tuple(t.shape)}")
+        if not t.is_floating_point():
+            raise TypeError(f"obs must be floating point, got {t.dtype}")
+        return t.to(torch.float32)
+
+    @staticmethod
+    def _check_action(action: torch.Tensor, batch: int) -> torch.Tensor:
+        if not isinstance(action, torch.Tensor) or action.dtype not in (torch.int64, torch.int32):
+            raise TypeError("action must be an integer torch tensor (LongTensor) [B]")
+        if action.shape != (batch,):
+            raise ValueError(f"action must have shape [{batch}], got {tuple(action.shape)}")
+        if bool(((action < 0) | (action >= N_ACTIONS)).any()):
+            raise ValueError(f"actions must lie in 0..{N_ACTIONS - 1}")
+        return action.long()
+
+    # ------------------------------------------------------------------ to implement
+    def policy(self, obs: torch.Tensor) -> Gaussian:
+        """Action moments ``Gaussian([B, 3], [B, 3, 3])`` for ``obs [B, 363]`` (with gradients)."""
+        raise NotImplementedError
+
+    def loglik_from(self, g: Gaussian, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """ℓ_t ``[B]`` of the training rule (Eq. 16 / log π) from the policy output ``g``."""
+        raise NotImplementedError
+
+    def log_likelihood(self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """ℓ_t ``[B]`` of the training rule at ``obs [B, 363]``."""
+        return self.loglik_from(self.policy(obs), action, target)
+
+    def explore(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
+        """Training-time action (Algorithm 1 step 7 + ε-greedy)."""
+        raise NotImplementedError
+
+    def kl(self) -> torch.Tensor:
+        """KL[q ‖ p] of the policy's weights (Eq. 4); 0 for a deterministic policy."""
+        return torch.zeros(())
+
+    def attack_objective(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ evaluation API
+    @torch.no_grad()
+    def action_distribution(self, obs) -> Gaussian:
+        """Mean action probabilities ``[3]`` and covariance ``[3, 3]`` at one state ``obs [363]``
+        (a batch ``[B, 363]`` gives ``[B, 3]``, ``[B, 3, 3]``)."""
+        single = np.ndim(obs) == 1
+        g = self.policy(self.obs_tensor(obs))
+        return Gaussian(g.mean[0], g.cov[0]) if single else Gaussian(g.mean, g.cov)
+
+    @torch.no_grad()
+    def act(self, obs) -> int:
+        """Greedy action ``argmax μ_a`` for one observation ``[363]`` (evaluation)."""
+        if np.ndim(obs) != 1:
+            raise ValueError(f"act takes one observation [{OBS_DIM}], got shape {np.shape(obs)}")
+        return int(self.policy(self.obs_tensor(obs)).mean[0].argmax())
+
+    @torch.no_grad()
+    def action_variance(self, obs) -> float:
+        """``tr Σ_a`` at one observation [probability²] (0 for Det-Nav)."""
+        if np.ndim(obs) != 1:
+            raise ValueError(f"action_variance takes one observation [{OBS_DIM}], got shape {np.shape(obs)}")
+        return float(torch.diagonal(self.policy(self.obs_tensor(obs)).cov[0]).sum())
+
+    @torch.no_grad()
+    def act_and_variance(self, obs) -> tuple[int, float]:
+        """``(act(obs), action_variance(obs))`` from one forward pass."""
+        g = self.policy(self.obs_tensor(obs))
+        return int(g.mean[0].argmax()), float(torch.diagonal(g.cov[0]).sum())
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """V(s; U) ``[B]`` for ``obs [B, 363]`` (Eq. 9's value network)."""
+        ranges, pose = split_obs(obs)
+        return self.critic(ranges, extra=pose)[:, 0]
+
+    def parameters_frozen(self) -> "Agent":
+        """Set ``requires_grad=False`` on every parameter (evaluation, attacks) and eval mode."""
+        for net in (self.actor, self.critic):
+            net.eval()
+            for p in net.parameters():
+                p.requires_grad_(False)
+        return self
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, preset={self.config.preset!r})"

@@ -1,0 +1,150 @@
+"""Checkpoints: atomic, loadable with ``torch.load(path, weights_only=True)``, validated on load.
+
+``checkpoint.pt`` is a dict of tensors, dicts, lists, str, int, float, bool and None only::
+
+    {"format": "trustnav-checkpoint", "version": 1, "agent": "trust-nav" | "det-nav",
+     "config": {...TrainConfig...}, "seed": int,
+     "actor": state_dict, "critic": state_dict, "actor_optimizer": ..., "critic_optimizer": ...,
+     "episodes_done": int, "env_steps": int, "updates": int, "wall_s": float, "finished": bool,
+     "metrics": [ {column: value}, ... ]  # one row per finished episode (metrics.csv is rebuilt from it)
+     "replay": {"file": "replay.npz", "added": int} | None}
+
+Saving writes a temporary file in the same directory, flushes it to disk and ``os.replace``-s it
+over the old one, so a kill at any moment leaves either the old or the new checkpoint, never a
+torn one. The replay memory (up to 100,000 transitions, ~290 MB) lives beside it in ``replay.npz``,
+saved the same way before the checkpoint that refers to it.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import tempfile
+
+import numpy as np
+import torch
+
+from trustnav_core.agents.presets import AGENTS, TrainConfig
+
+__all__ = ["FORMAT", "VERSION", "CheckpointError", "atomic_save", "atomic_savez", "load_checkpoint",
+           "make_agent", "load_agent", "agent_from_checkpoint"]
+
+FORMAT = "trustnav-checkpoint"
+VERSION = 1
+REQUIRED = ("format", "version", "agent", "config", "actor", "critic")
+
+
+class CheckpointError(ValueError):
+    """A file that is not a readable trustnav checkpoint (corrupt, foreign, or incompatible)."""
+
+
+def _fsync_replace(tmp: str, path: pathlib.Path) -> None:
+    os.replace(tmp, path)
+    try:  # make the rename durable (directory entry), where the platform allows it
+        fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:
+        pass
+
+
+def atomic_save(obj: dict, path) -> None:
+    """``torch.save(obj)`` to ``path`` atomically (temp file + fsync + ``os.replace``)."""
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+        _fsync_replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_savez(arrays: dict[str, np.ndarray], path) -> None:
+    """``np.savez`` (uncompressed) to ``path`` atomically."""
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        _fsync_replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_checkpoint(path) -> dict:
+    """Read and validate a checkpoint; raises :class:`CheckpointError` with what is wrong."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises UnpicklingError, RuntimeError, EOFError … for bad files
+        raise CheckpointError(f"{path} is not a readable trustnav checkpoint (corrupt or truncated?): "
+                              f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        found = sorted(ckpt)[:8] if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise CheckpointError(f"{path} is not a trustnav checkpoint (expected a dict with format={FORMAT!r}; found {found})")
+    missing = [k for k in REQUIRED if k not in ckpt]
+    if missing:
+        raise CheckpointError(f"{path}: checkpoint lacks {missing}")
+    if ckpt["version"] != VERSION:
+        raise CheckpointError(f"{path}: checkpoint version {ckpt['version']!r}, this code reads version {VERSION}")
+    if ckpt["agent"] not in AGENTS:
+        raise CheckpointError(f"{path}: unknown agent {ckpt['agent']!r} (expected one of {AGENTS})")
+    try:
+        TrainConfig.from_dict(ckpt["config"])
+    except (TypeError, ValueError) as err:
+        raise CheckpointError(f"{path}: its config is not valid for this code: {err}") from None
+    return ckpt
+
+
+def make_agent(agent: str, config: TrainConfig):
+    """A fresh agent (``"trust-nav"`` | ``"det-nav"``) built from ``config`` (draws from torch's RNG)."""
+    from trustnav_core.agents.det_nav import DetNavAgent
+    from trustnav_core.agents.trust_nav import TrustNavAgent
+
+    classes = {"trust-nav": TrustNavAgent, "det-nav": DetNavAgent}
+    if agent not in classes:
+        raise ValueError(f"unknown agent {agent!r}; choose one of {sorted(classes)}")
+    if config.agent != agent:
+        config = config.replace(agent=agent)
+    return classes[agent](config)
+
+
+def agent_from_checkpoint(ckpt: dict, source: str = "checkpoint"):
+    """Build the agent a validated checkpoint dict describes and load its weights."""
+    config = TrainConfig.from_dict(ckpt["config"])
+    agent = make_agent(ckpt["agent"], config)
+    try:
+        agent.actor.load_state_dict(ckpt["actor"])
+        agent.critic.load_state_dict(ckpt["critic"])
+    except (RuntimeError, KeyError, TypeError) as err:
+        raise CheckpointError(f"{source}: weights do not fit the {ckpt['agent']} networks: "
+                              f"{str(err).splitlines()[0]}") from None
+    return agent
+
+
+def load_agent(path):
+    """The agent saved in ``path`` (a ``checkpoint.pt`` or a run directory), parameters frozen.
+
+    Returns a :class:`~trustnav_core.agents.TrustNavAgent` or :class:`~trustnav_core.agents.DetNavAgent`
+    with ``act``, ``action_distribution``, ``action_variance``, ``attack_objective``, ``name``.
+    """
+    path = pathlib.Path(path)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    agent = agent_from_checkpoint(load_checkpoint(path), str(path))
+    return agent.parameters_frozen()

@@ -1,0 +1,67 @@
+"""Det-Nav: the deterministic baseline — the same §4.1 network with point weights (book chapter 7).
+
+The policy is :func:`~trustnav_core.moments.build_policy` in ``mode="mean"`` (the weight means of
+the same module class as Trust-Nav's), a softmax over three actions. Training uses the same rule
+as Trust-Nav with ℓ_t = log π(a_t | s_t) of the softmax and no KL: the one-step actor-critic
+(Eq. 9, 14 with β = 0, 15). The value network is the same deterministic network as Trust-Nav's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from trustnav_core.agents.base import Agent, ExploreStep
+from trustnav_core.agents.exploration import epsilon_greedy, sample_categorical
+from trustnav_core.agents.losses import det_log_likelihood
+from trustnav_core.agents.networks import N_ACTIONS, build_actor, split_obs
+from trustnav_core.agents.presets import TrainConfig
+from trustnav_core.moments import Gaussian
+
+__all__ = ["DetNavAgent"]
+
+
+class DetNavAgent(Agent):
+    """Point-weight policy + deterministic critic. ``DetNavAgent(config)``."""
+
+    name = "det-nav"
+
+    def __init__(self, config: TrainConfig, actor=None, critic=None):
+        if actor is None:
+            actor = build_actor("det-nav", init=config.init, head_gain=config.policy_head_gain)
+        super().__init__(config, actor, critic)
+
+    def probs(self, obs: torch.Tensor) -> torch.Tensor:
+        """π(·|s) ``[B, 3]``."""
+        ranges, pose = split_obs(obs)
+        return self.actor(ranges, extra=pose)
+
+    def policy(self, obs: torch.Tensor) -> Gaussian:
+        """π(·|s) as a Gaussian with zero covariance (point weights carry no uncertainty)."""
+        p = self.probs(obs)
+        return Gaussian(p, p.new_zeros(*p.shape, p.shape[-1]))
+
+    def loglik_from(self, g: Gaussian, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """ℓ_t = log π(a_t | s_t) ``[B]`` from the policy output ``g`` (its mean is π); ``target`` unused."""
+        return det_log_likelihood(g.mean, action)
+
+    def log_likelihood(self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """ℓ_t = log π(a_t | s_t) ``[B]`` at ``obs [B, 363]``."""
+        return det_log_likelihood(self.probs(obs), action)
+
+    @torch.no_grad()
+    def explore(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
+        """``k ~ π(·|s)``, then ε-greedy; target = the executed one-hot action."""
+        p = self.probs(self.obs_tensor(obs))[0].double().numpy()
+        action, from_policy = epsilon_greedy(sample_categorical(p, rng), epsilon, N_ACTIONS, rng)
+        target = np.zeros(N_ACTIONS, dtype=np.float32)
+        target[action] = 1.0
+        return ExploreStep(action, target, 0.0, from_policy)
+
+    def attack_objective(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """log π(action | obs) ``[B]``, differentiable w.r.t. ``obs [B, 363]``."""
+        if not isinstance(obs, torch.Tensor) or not obs.is_floating_point():
+            raise TypeError("obs must be a floating-point torch tensor [B, 363]")
+        action = self._check_action(action, obs.shape[0])
+        with torch.enable_grad():
+            return det_log_likelihood(self.probs(obs.to(torch.float32)), action)

@@ -1,0 +1,88 @@
+"""Action selection during training: Algorithm 1 step 7 and ε-greedy (book chapter 7, "Step 7").
+
+**Trust-Nav.** Step 7 samples ``a_t ~ N(μ_a, Σ_a)``, a Gaussian over the three action
+probabilities. We sample from ``N(μ_a, Σ_a + r² I)`` — the moment-matched marginal policy under
+the observation model ``p(a | s, W) = N(a; f_W(s), r² I)`` of chapter 4 (with r = 0 this is the
+printed step 7) — and execute ``argmax(a_t)``, the action whose probability came out largest.
+
+**Det-Nav.** Samples the executed action from its softmax, ``k ~ Categorical(π(·|s))``.
+
+**ε-greedy** (Table 1's "exploration decay rate" 0.999) replaces the policy's action, with
+probability ε, by a uniformly random one. ε decays *per step* by default:
+``ε_n = max(ε_min, ε_0 · 0.999ⁿ)`` after n env steps. Per episode, the paper's 200 episodes would
+end at ε = 0.999²⁰⁰ ≈ 0.82 — a mostly random robot, which a random-policy collision every ~50
+steps would keep from ever finishing an episode; per step, ε reaches 0.05 after 3,000 steps (two
+episodes of 1,500 steps) and the policy's own stochasticity takes over. ε is a closed-form function
+of the step (or episode) counter, so a resumed run continues the schedule exactly.
+
+All randomness comes from one ``numpy.random.Generator`` per episode (see ``training.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["EpsilonSchedule", "sample_gaussian_argmax", "sample_categorical", "epsilon_greedy"]
+
+
+@dataclass(frozen=True)
+class EpsilonSchedule:
+    """``ε = max(minimum, start · decay^n)`` with n the step count (``per="step"``) or episode count."""
+
+    start: float = 1.0
+    decay: float = 0.999
+    minimum: float = 0.01
+    per: str = "step"
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.start <= 1.0 and 0.0 <= self.minimum <= 1.0 and 0.0 < self.decay <= 1.0):
+            raise ValueError(f"need 0 ≤ start, minimum ≤ 1 and 0 < decay ≤ 1; got {self}")
+        if self.per not in ("step", "episode"):
+            raise ValueError(f"per must be 'step' or 'episode', got {self.per!r}")
+
+    def value(self, step: int, episode: int) -> float:
+        """ε for the next action, after ``step`` env steps and ``episode`` finished episodes."""
+        n = step if self.per == "step" else episode
+        return max(self.minimum, self.start * math.pow(self.decay, n))
+
+
+def sample_gaussian_argmax(mean: np.ndarray, cov: np.ndarray, noise_std: float,
+                           rng: np.random.Generator) -> tuple[int, np.ndarray]:
+    """Algorithm 1 step 7 for Trust-Nav: ``a ~ N(mean, cov + r² I)`` ``[3]``; returns ``(argmax a, a)``.
+
+    ``mean [K]``, ``cov [K, K]`` (PSD, possibly singular — the softmax covariance is), float64
+    arithmetic. A symmetric square root from the eigen-decomposition (negative round-off eigenvalues
+    clipped) makes r = 0 work too.
+    """
+    mean = np.asarray(mean, dtype=np.float64)
+    cov = np.asarray(cov, dtype=np.float64)
+    k = mean.shape[0]
+    s = 0.5 * (cov + cov.T) + noise_std**2 * np.eye(k)
+    evals, evecs = np.linalg.eigh(s)
+    root = evecs * np.sqrt(np.clip(evals, 0.0, None))
+    a = mean + root @ rng.standard_normal(k)
+    return int(np.argmax(a)), a
+
+
+def sample_categorical(probs: np.ndarray, rng: np.random.Generator) -> int:
+    """Det-Nav's action: ``k ~ Categorical(probs)`` (``probs [K]``, renormalised in float64)."""
+    p = np.asarray(probs, dtype=np.float64)
+    p = np.clip(p, 0.0, None)
+    cdf = np.cumsum(p)
+    return int(min(np.searchsorted(cdf, rng.random() * cdf[-1], side="right"), len(p) - 1))
+
+
+def epsilon_greedy(action: int, epsilon: float, n_actions: int, rng: np.random.Generator) -> tuple[int, bool]:
+    """With probability ε a uniform random action: returns ``(action, from_policy)``.
+
+    Two draws every step (whether or not the coin says "explore"), so the random stream does not
+    depend on ε — runs with different ε schedules stay comparable step by step.
+    """
+    coin = rng.random()
+    random_action = int(rng.integers(n_actions))
+    if coin < epsilon:
+        return random_action, False
+    return int(action), True

@@ -1,0 +1,246 @@
+"""Training configurations: every hyperparameter named, three presets (book chapter 7, "Presets").
+
+A :class:`TrainConfig` holds everything a run needs; ``config.json`` of a run is its
+:meth:`TrainConfig.to_dict`. :func:`get_preset` returns the config of a preset for one agent:
+
+- ``paper`` — Table 1 *exactly*: η = 2·10⁻⁴ (Trust-Nav) / 10⁻³ (Det-Nav) for both networks, batch
+  16, γ = 0.95, replay memory 100,000, 1,500 steps per episode, 200 episodes, ε-decay 0.999. How
+  a replay memory and batch 16 enter an actor-critic (Algorithm 1 updates once per step on the
+  transition it just saw) is our reading, stated in chapter 7: after every step, one critic and one
+  actor update on 16 transitions drawn uniformly from the memory, with δ recomputed by the current
+  critic and ℓ by the current policy. That is *off-policy without importance weights*. Everything
+  Table 1 does not fix (ζ, β, c, r, ε floor …) is our choice, documented field by field below.
+- ``teaching`` — both agents learn to drive the circuit in minutes on two CPU cores. It departs
+  from ``paper`` where the paper's setting does not learn in that budget (chapter 7 measures
+  each departure): on-policy rollouts instead of replay, λ-returns (the "multi-step" extension
+  §3.3 mentions), standardised advantages, gradient clipping, an entropy bonus, reward scaling.
+- ``smoke`` — seconds, for the tests: a few short episodes exercising every code path.
+
+Per-agent values (learning rates) are resolved by :func:`get_preset`; a config is for one agent.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field, fields
+
+__all__ = ["TrainConfig", "PRESETS", "AGENTS", "get_preset", "parse_overrides"]
+
+AGENTS = ("trust-nav", "det-nav")
+PRESET_NAMES = ("smoke", "teaching", "paper")
+EPSILON_SCHEDULES = ("step", "episode")
+LIKELIHOOD_TARGETS = ("executed", "sampled")
+CRITIC_GRADIENTS = ("semi", "residual")
+INITS = ("orthogonal", "default")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """All hyperparameters of one training run (one agent).
+
+    Units: rewards in Eq. 10 units (before ``reward_scale``), steps are env steps (0.2 s each).
+    """
+
+    agent: str = "trust-nav"  # "trust-nav" | "det-nav"
+    preset: str = "custom"  # the preset this config came from (informational)
+    # --- environment (§4.1, Eq. 10)
+    env_id: str = "trustnav/TurtleBot-v0"
+    zeta: float = 1e-6  # ζ of Eq. 10 [units of f_D]; 1e-6 keeps the bonus < 0.1 so spinning is never paid
+    fd_cov: str = "pose"  # which EKF covariance feeds f_D ("pose" | "full")
+    # --- schedule (Algorithm 1 inputs K, T)
+    episodes: int = 200  # K: training episodes (upper bound when total_steps is set)
+    max_steps: int = 1500  # T: steps per episode (truncation, bootstrapped)
+    total_steps: int = 0  # stop after the episode in which this many env steps were reached (0 = no limit)
+    # --- TD / actor-critic (Eq. 9, 14, 15)
+    gamma: float = 0.95  # γ, discount factor
+    gae_lambda: float = 0.0  # λ of the λ-return; 0 = the one-step δ of Eq. 9 (§3.3 "can be expanded to multi-step")
+    lr_actor: float = 2e-4  # η of the policy network
+    lr_critic: float = 2e-4  # η of the value network (Table 1 gives one η per agent)
+    adam_eps: float = 1e-8  # Adam's ε
+    reward_scale: float = 1.0  # rewards are multiplied by this before δ is formed
+    advantage_norm: bool = False  # standardise δ (or the λ-advantage) over each batch before the actor loss
+    grad_clip: float = 0.0  # max global gradient norm per network (0 = off)
+    entropy_coef: float = 0.0  # bonus on the entropy of the mean action probabilities μ_a
+    critic_gradient: str = "semi"  # "semi": target r + γV(s') held fixed (TD(0)); "residual": Eq. 18 literally
+    # --- how transitions reach the update (Table 1: batch, replay memory)
+    batch_size: int = 16  # transitions per update (replay mode)
+    replay_capacity: int = 0  # transitions kept; 0 = on-policy rollouts, no replay
+    rollout_steps: int = 128  # on-policy mode: update every this many steps (a rollout may span episodes)
+    learning_starts: int = 16  # replay mode: first update once the memory holds this many transitions
+    # --- exploration (Algorithm 1 step 7 + ε-greedy, Table 1 "exploration decay rate")
+    epsilon_start: float = 1.0  # ε at the first step
+    epsilon_decay: float = 0.999  # ε ← max(ε_min, ε · decay) after every step / episode
+    epsilon_min: float = 0.01  # floor of ε
+    epsilon_schedule: str = "step"  # decay per "step" or per "episode"
+    actor_on_policy: bool = False  # drop ε-greedy steps from the actor loss (the critic still learns from them)
+    # --- Trust-Nav's variational policy (Eq. 4, 14, 16)
+    beta: float = 0.0  # β, KL weight in Eq. 14
+    prior_var: float = 1.0  # c, prior N(0, c I) of every weight
+    init_var: float = 0.0  # initial weight variance σ_j; 0 = the layer default 0.01 / fan-in
+    likelihood_noise: float = 0.2  # r: p(a | s, W) = N(a; f_W(s), r² I) (chapter 4); Σ_a + r²I in ℓ_t and sampling
+    likelihood_target: str = "executed"  # a_t in ℓ_t: "executed" one-hot or the "sampled" vector of step 7
+    trunk_cov: str = "diag"  # covariance kept through the conv trunk ("diag" | "channel")
+    # --- networks
+    init: str = "orthogonal"  # weight-mean initialisation ("orthogonal" gains √2 / head, or torch "default")
+    policy_head_gain: float = 0.01  # orthogonal gain of the policy's output layer (near-uniform start)
+    value_head_gain: float = 1.0  # orthogonal gain of the value's output layer
+    # --- bookkeeping
+    checkpoint_every: int = 1  # save the checkpoint every this many episodes (and at the end)
+    notes: str = field(default="", compare=False)
+
+    # ------------------------------------------------------------------ validation
+    def __post_init__(self) -> None:
+        _check(self.agent in AGENTS, f"agent must be one of {AGENTS}, got {self.agent!r}")
+        _check(self.fd_cov in ("pose", "full"), f"fd_cov must be 'pose' or 'full', got {self.fd_cov!r}")
+        for name in ("episodes", "max_steps", "batch_size", "rollout_steps", "checkpoint_every"):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, f"{name} must be a positive int, got {v!r}")
+        for name in ("total_steps", "replay_capacity", "learning_starts"):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and not isinstance(v, bool) and v >= 0, f"{name} must be a non-negative int, got {v!r}")
+        _check(0.0 <= self.gamma < 1.0, f"gamma must lie in [0, 1), got {self.gamma!r}")
+        _check(0.0 <= self.gae_lambda <= 1.0, f"gae_lambda must lie in [0, 1], got {self.gae_lambda!r}")
+        for name in ("lr_actor", "lr_critic", "adam_eps", "reward_scale", "prior_var", "epsilon_decay"):
+            v = getattr(self, name)
+            _check(_finite(v) and v > 0, f"{name} must be a positive number, got {v!r}")
+        for name in ("zeta", "grad_clip", "entropy_coef", "beta", "init_var", "likelihood_noise", "epsilon_min"):
+            v = getattr(self, name)
+            _check(_finite(v) and v >= 0, f"{name} must be a non-negative number, got {v!r}")
+        _check(0.0 <= self.epsilon_start <= 1.0 and self.epsilon_min <= 1.0 and self.epsilon_decay <= 1.0,
+               "epsilon_start and epsilon_min must lie in [0, 1] and epsilon_decay in (0, 1]")
+        _check(self.epsilon_schedule in EPSILON_SCHEDULES, f"epsilon_schedule must be one of {EPSILON_SCHEDULES}")
+        _check(self.likelihood_target in LIKELIHOOD_TARGETS, f"likelihood_target must be one of {LIKELIHOOD_TARGETS}")
+        _check(self.critic_gradient in CRITIC_GRADIENTS, f"critic_gradient must be one of {CRITIC_GRADIENTS}")
+        _check(self.trunk_cov in ("diag", "channel"), f"trunk_cov must be 'diag' or 'channel', got {self.trunk_cov!r}")
+        _check(self.init in INITS, f"init must be one of {INITS}, got {self.init!r}")
+        if self.replay_capacity:
+            _check(self.replay_capacity >= self.batch_size, "replay_capacity must be >= batch_size")
+            _check(self.gae_lambda == 0.0, "gae_lambda > 0 needs on-policy rollouts (replay_capacity = 0)")
+        if self.likelihood_target == "sampled":
+            _check(self.agent == "trust-nav", "likelihood_target='sampled' applies to trust-nav only")
+
+    # ------------------------------------------------------------------ conversions
+    @property
+    def uses_replay(self) -> bool:
+        return self.replay_capacity > 0
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        if not isinstance(d, dict):
+            raise TypeError(f"a config must be a dict, got {type(d).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown config keys {unknown}; valid keys: {sorted(known)}")
+        return cls(**d)
+
+    def replace(self, **changes) -> "TrainConfig":
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise ValueError(f"unknown config keys {unknown}; valid keys: {sorted(known)}")
+        return dataclasses.replace(self, **changes)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ValueError(message)
+
+
+# ---------------------------------------------------------------------------------- presets
+# Each preset: shared values, then per-agent values. Table 1 values are marked "Table 1".
+PRESETS: dict[str, dict] = {
+    "paper": {
+        "shared": dict(
+            episodes=200,  # Table 1: total number of episodes
+            max_steps=1500,  # Table 1: episode size
+            gamma=0.95,  # Table 1: discount factor
+            batch_size=16,  # Table 1: batch size
+            replay_capacity=100_000,  # Table 1: replay memory
+            epsilon_decay=0.999,  # Table 1: exploration decay rate (per step: see chapter 7)
+            epsilon_start=1.0, epsilon_min=0.01, epsilon_schedule="step",
+            learning_starts=16, gae_lambda=0.0, reward_scale=1.0, advantage_norm=False, grad_clip=0.0,
+            entropy_coef=0.0, zeta=1e-5,  # ζ ~ f_D of the pose block (chapter 6): an informative bonus
+            beta=1.0 / 300_000,  # β = 1 / (K T): the KL of one ELBO over all 300,000 transitions, per transition
+            init="orthogonal",
+        ),
+        "trust-nav": dict(lr_actor=2e-4, lr_critic=2e-4),  # Table 1: η = 0.0002
+        "det-nav": dict(lr_actor=1e-3, lr_critic=1e-3),  # Table 1: η = 0.001
+    },
+    "teaching": {
+        "shared": dict(
+            episodes=10_000, max_steps=500, total_steps=30_000,
+            gamma=0.95, gae_lambda=0.95, rollout_steps=128, replay_capacity=0,
+            epsilon_start=1.0, epsilon_decay=0.999, epsilon_min=0.02, epsilon_schedule="step",
+            reward_scale=0.1, advantage_norm=True, grad_clip=0.5, entropy_coef=0.01, zeta=1e-6,
+            lr_critic=1e-3, beta=1.0 / 30_000, init="orthogonal",
+        ),
+        "trust-nav": dict(lr_actor=3e-4),
+        "det-nav": dict(lr_actor=3e-4),
+    },
+    "smoke": {
+        "shared": dict(
+            episodes=3, max_steps=40, total_steps=0, gamma=0.95, gae_lambda=0.95, rollout_steps=16,
+            replay_capacity=0, epsilon_start=1.0, epsilon_decay=0.99, epsilon_min=0.05, reward_scale=0.1,
+            advantage_norm=True, grad_clip=0.5, entropy_coef=0.01, zeta=1e-6, lr_critic=1e-3, beta=1e-4,
+        ),
+        "trust-nav": dict(lr_actor=3e-4),
+        "det-nav": dict(lr_actor=3e-4),
+    },
+}
+
+
+def get_preset(name: str, agent: str) -> TrainConfig:
+    """The :class:`TrainConfig` of preset ``name`` ("smoke" | "teaching" | "paper") for ``agent``."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    if agent not in AGENTS:
+        raise ValueError(f"unknown agent {agent!r}; choose one of {AGENTS}")
+    spec = PRESETS[name]
+    values = {**spec["shared"], **spec.get(agent, {})}
+    return TrainConfig(agent=agent, preset=name, **values)
+
+
+def parse_overrides(items: list[str] | None) -> dict:
+    """``["key=value", ...]`` (the CLI's ``--set``) → typed dict, validated against :class:`TrainConfig`."""
+    out: dict = {}
+    types = {f.name: f.type for f in fields(TrainConfig)}
+    defaults = {f.name: f.default for f in fields(TrainConfig)}
+    for item in items or []:
+        if "=" not in item:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        key, raw = item.split("=", 1)
+        key = key.strip()
+        if key not in types:
+            raise ValueError(f"unknown config key {key!r} in --set; valid keys: {sorted(types)}")
+        if key in ("agent", "preset"):
+            raise ValueError(f"{key!r} is chosen by --agent/--preset, not --set")
+        kind = type(defaults[key])
+        try:
+            if kind is bool:
+                low = raw.strip().lower()
+                if low not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError
+                value = low in ("true", "1", "yes")
+            elif kind is int:
+                value = int(float(raw)) if float(raw).is_integer() else int(raw)
+            elif kind is float:
+                value = float(raw)
+            else:
+                value = raw
+        except ValueError:
+            raise ValueError(f"--set {key}: cannot read {raw!r} as {kind.__name__}") from None
+        out[key] = value
+    return out

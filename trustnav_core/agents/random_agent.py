@@ -1,0 +1,38 @@
+"""A uniformly random policy with the agent API — the baseline of the teaching bar."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from trustnav_core.agents.networks import N_ACTIONS
+from trustnav_core.moments import Gaussian
+
+__all__ = ["RandomAgent"]
+
+
+class RandomAgent:
+    """``act(obs)`` draws 0, 1, 2 uniformly. :meth:`begin_episode` reseeds it (``evaluate_agent``
+    calls it with each episode's seed, so every episode can be replayed)."""
+
+    name = "random"
+
+    def __init__(self, seed: int = 0):
+        self.rng = np.random.default_rng(seed)
+
+    def begin_episode(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs) -> int:
+        return int(self.rng.integers(N_ACTIONS))
+
+    def action_variance(self, obs) -> float:
+        return 0.0
+
+    def act_and_variance(self, obs) -> tuple[int, float]:
+        return self.act(obs), 0.0
+
+    def action_distribution(self, obs) -> Gaussian:
+        import torch
+
+        p = torch.full((N_ACTIONS,), 1.0 / N_ACTIONS)
+        return Gaussian(p, torch.zeros(N_ACTIONS, N_ACTIONS))

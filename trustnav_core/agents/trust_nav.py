@@ -1,0 +1,82 @@
+"""Trust-Nav: the variational actor-critic of §3 and Algorithm 1 (book chapter 7).
+
+The policy is the §4.1 network with Gaussian weights q_φ(W) = N(μ, σ I) per neuron; one moment
+forward (Eq. 5–8) gives the action moments μ_a ``[3]`` (softmax mean) and Σ_a ``[3, 3]``. Training
+maximises Eq. 14, ``δ_t ℓ_t − β KL``, with ℓ_t = log N(a_t; μ_a, Σ_a + r² I) (Eq. 16 under the
+observation model of chapter 4) and the KL of Eq. 4. The value network is deterministic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from trustnav_core.agents.base import Agent, ExploreStep
+from trustnav_core.agents.exploration import epsilon_greedy, sample_gaussian_argmax
+from trustnav_core.agents.losses import trust_log_likelihood
+from trustnav_core.agents.networks import N_ACTIONS, build_actor, split_obs
+from trustnav_core.agents.presets import TrainConfig
+from trustnav_core.moments import Gaussian
+
+__all__ = ["TrustNavAgent"]
+
+
+class TrustNavAgent(Agent):
+    """Variational policy (moments) + deterministic critic. ``TrustNavAgent(config)``."""
+
+    name = "trust-nav"
+
+    def __init__(self, config: TrainConfig, actor=None, critic=None):
+        if actor is None:
+            actor = build_actor("trust-nav", init=config.init, head_gain=config.policy_head_gain,
+                                prior_var=config.prior_var, init_var=config.init_var or None,
+                                trunk_cov=config.trunk_cov)
+        super().__init__(config, actor, critic)
+        self.noise_std = float(config.likelihood_noise)  # r [probability units]
+
+    def policy(self, obs: torch.Tensor) -> Gaussian:
+        """Eq. 5–8: moments of the action probabilities, ``Gaussian([B, 3], [B, 3, 3])``."""
+        ranges, pose = split_obs(obs)
+        g = self.actor(ranges, extra=pose)
+        return g if isinstance(g, Gaussian) else g.to_full()
+
+    def loglik_from(self, g: Gaussian, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """ℓ_t = log N(target; μ_a, Σ_a + r² I) ``[B]`` (Eq. 16) from the moments ``g``; ``action``
+        unused (the target carries it)."""
+        return trust_log_likelihood(g, target, self.noise_std)
+
+    def log_likelihood(self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """ℓ_t ``[B]`` at ``obs [B, 363]`` (one moment forward, then :meth:`loglik_from`)."""
+        return self.loglik_from(self.policy(obs), action, target)
+
+    def kl(self) -> torch.Tensor:
+        """KL[q_φ ‖ N(0, c I)] of all policy weights (Eq. 4, corrected) [nats]."""
+        return self.actor.kl()
+
+    @torch.no_grad()
+    def explore(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
+        """Step 7: ``a ~ N(μ_a, Σ_a + r² I)``, execute ``argmax a``; then ε-greedy.
+
+        ``target`` is the executed one-hot action (``likelihood_target="executed"``) or the sampled
+        vector (``"sampled"``; an ε-greedy step then has no matching vector and is masked out).
+        """
+        g = self.policy(self.obs_tensor(obs))
+        mean, cov = g.mean[0].double().numpy(), g.cov[0].double().numpy()
+        k, a_vec = sample_gaussian_argmax(mean, cov, self.noise_std, rng)
+        action, from_policy = epsilon_greedy(k, epsilon, N_ACTIONS, rng)
+        if self.config.likelihood_target == "sampled":
+            target = a_vec.astype(np.float32)
+        else:
+            target = np.zeros(N_ACTIONS, dtype=np.float32)
+            target[action] = 1.0
+        return ExploreStep(action, target, float(np.trace(cov)), from_policy)
+
+    def attack_objective(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """ℓ_t of Eq. 16 for the one-hot ``action [B]`` at ``obs [B, 363]`` → ``[B]``, differentiable
+        w.r.t. ``obs`` (the FGSM objective of Eq. 19). Same r as in training."""
+        if not isinstance(obs, torch.Tensor) or not obs.is_floating_point():
+            raise TypeError("obs must be a floating-point torch tensor [B, 363]")
+        action = self._check_action(action, obs.shape[0])
+        with torch.enable_grad():
+            target = torch.nn.functional.one_hot(action, N_ACTIONS).to(torch.float32)
+            return trust_log_likelihood(self.policy(obs.to(torch.float32)), target, self.noise_std)

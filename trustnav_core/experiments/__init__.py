@@ -1,0 +1,1 @@
+"""Experiments on trained agents: evaluation (:mod:`.evaluate`) and, later, the robustness study."""

@@ -1,0 +1,74 @@
+"""Figures for chapter 7 (the agents): reward curves, action variance, greedy paths."""
+
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+__all__ = ["moving_average", "training_curves", "action_variance_curve", "greedy_paths", "AGENT_STYLE"]
+
+AGENT_STYLE = {"trust-nav": {"color": "tab:blue", "label": "Trust-Nav"},
+               "det-nav": {"color": "tab:red", "label": "Det-Nav"}}
+
+
+def moving_average(x, window: int) -> np.ndarray:
+    """Trailing mean over ``window`` episodes (shorter at the start)."""
+    x = np.asarray(x, dtype=np.float64)
+    c = np.cumsum(np.r_[0.0, x])
+    n = np.arange(1, len(x) + 1)
+    lo = np.maximum(0, n - window)
+    return (c[n] - c[lo]) / (n - lo)
+
+
+def training_curves(runs: dict, window: int = 10, x: str = "env_steps"):
+    """Fig. 3 style: cumulative and moving-average episode reward of each run.
+
+    ``runs``: name → metrics DataFrame (``metrics.csv``); ``x``: "env_steps" or "episode".
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+    for name, df in runs.items():
+        style = AGENT_STYLE.get(name, {"label": name})
+        xs = df[x].to_numpy()
+        axes[0].plot(xs, np.cumsum(df["reward"].to_numpy()), **style)
+        axes[1].plot(xs, df["reward"].to_numpy(), color=style.get("color"), alpha=0.2, lw=0.8)
+        axes[1].plot(xs, moving_average(df["reward"], window), **style)
+    axes[0].set_title("cumulative reward", fontsize=10)
+    axes[1].set_title(f"episode reward (faint) and its {window}-episode moving average", fontsize=10)
+    for ax in axes:
+        ax.set_xlabel("env steps" if x == "env_steps" else "episode")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("Σ reward (Eq. 10)")
+    fig.tight_layout()
+    return fig
+
+
+def action_variance_curve(df, window: int = 10, x: str = "env_steps", ax=None):
+    """Mean tr Σ_a per training episode (Trust-Nav) with its moving average, log scale."""
+    ax = ax or plt.subplots(figsize=(6, 3.2))[1]
+    xs = df[x].to_numpy()
+    v = df["mean_action_variance"].to_numpy()
+    ax.semilogy(xs, v, ".", color="tab:blue", alpha=0.35, ms=3, label="per episode")
+    ax.semilogy(xs, moving_average(v, window), color="tab:blue", label=f"{window}-episode average")
+    ax.set_xlabel("env steps" if x == "env_steps" else "episode")
+    ax.set_ylabel("mean tr Σ_a [prob²]")
+    ax.set_title("Trust-Nav: action variance during training", fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return ax
+
+
+def greedy_paths(game_map, paths: dict, ax=None):
+    """Greedy-evaluation paths (``name -> list of [T, 2] arrays``) on the map."""
+    from trustnav_core.viz.world import plot_map
+
+    ax = ax or plt.subplots(figsize=(5, 4.6))[1]
+    plot_map(game_map, ax=ax, title="greedy episodes")
+    for name, ps in paths.items():
+        style = AGENT_STYLE.get(name, {"label": name})
+        for i, p in enumerate(ps):
+            ax.plot(p[:, 0], p[:, 1], color=style.get("color"), lw=0.8, alpha=0.8,
+                    label=style["label"] if i == 0 else None)
+            ax.plot(p[-1, 0], p[-1, 1], "o", color=style.get("color"), ms=4)
+    ax.legend(fontsize=8, loc="upper right")
+    return ax
