@@ -16,6 +16,9 @@ from trustnav_core import __version__
 COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("trustnav_core.bench", "Benchmarks that print side-by-side ratios."),
     "train": ("trustnav_core.agents.cli", "Train Trust-Nav or Det-Nav (checkpoints, metrics, resume)."),
+    "evaluate": ("trustnav_core.experiments.cli_evaluate", "Evaluate a checkpoint under Gaussian noise or FGSM (one row per episode)."),
+    "robustness": ("trustnav_core.experiments.cli_robustness", "The robustness sweep: both agents x every Table 2 level (resumable, parallel)."),
+    "reproduce": ("trustnav_core.experiments.cli_reproduce", "Train, sweep, and write Tables 3-4 and Figs. 3-6 (end to end, resumable)."),
 }
 
 

@@ -15,6 +15,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "moments": ("trustnav_core.bench.moments", "moment forward vs deterministic vs MC weight sampling (time, action-cov error)"),
     "env": ("trustnav_core.bench.env", "env steps/s with 360 beams and the EKF vs the bare 360-beam cast"),
     "train": ("trustnav_core.bench.train", "training env steps/s of Trust-Nav and Det-Nav, teaching and paper presets, projected paper wall time"),
+    "robustness": ("trustnav_core.bench.robustness", "evaluation frames/s: one episode at a time vs lockstep batches (clean, Gaussian, FGSM)"),
 }
 
 

@@ -1,0 +1,158 @@
+"""Perturbations as plug-ins: batched for the sweep, ``obs_transform`` hooks, a gymnasium wrapper.
+
+Book chapters 8 and 9.
+
+- :class:`Perturbation` ``(kind, level, part)`` — ``apply(agent, obs [B, n], rngs)`` perturbs a batch
+  of frames (one per lockstep episode, each with its own generator) and returns what the agent
+  sees plus per-frame SNR (Eq. 20) of the applied and of the nominal (unclipped) perturbation.
+- :func:`gaussian_transform`, :func:`fgsm_transform`, :func:`make_transform` — ``obs_transform(obs,
+  agent, rng)`` callables for :func:`~trustnav_core.experiments.evaluate.evaluate_agent`; each keeps
+  the per-frame SNR of the frames it perturbed in ``.snr_db`` / ``.snr_db_nominal``.
+- :class:`GaussianNoiseObservation` — a ``gymnasium.ObservationWrapper`` adding clipped Gaussian
+  noise to any env's observations (seeded by ``reset(seed=...)``), for use outside this library.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from trustnav_core.attacks.fgsm import fgsm_details
+from trustnav_core.attacks.noise import PARTS, check_level, gaussian_noise
+from trustnav_core.attacks.snr import snr_db, snr_db_from_noise
+
+__all__ = ["PERTURBATIONS", "Perturbation", "PerturbedFrames", "apply_perturbations", "ObsTransform", "gaussian_transform",
+           "fgsm_transform", "make_transform", "GaussianNoiseObservation"]
+
+PERTURBATIONS = ("none", "gaussian", "fgsm")
+
+
+class PerturbedFrames:
+    """Output of :meth:`Perturbation.apply`: ``seen [B, n]`` (what the agent sees), ``snr_db [B]``
+    (Eq. 20, applied perturbation; +inf for ``none``), ``snr_db_nominal [B]`` (unclipped σn or
+    ε·sign(∇ℓ)), ``clean_action [B]`` (FGSM's attacked action; None otherwise)."""
+
+    __slots__ = ("seen", "snr_db", "snr_db_nominal", "clean_action")
+
+    def __init__(self, seen, snr, snr_nominal, clean_action=None):
+        self.seen, self.snr_db, self.snr_db_nominal, self.clean_action = seen, snr, snr_nominal, clean_action
+
+
+class Perturbation:
+    """A test-time perturbation of the state: ``kind`` ∈ {"none", "gaussian", "fgsm"}, ``level``
+    (σ for Gaussian noise, ε for FGSM; Table 2), ``part`` ∈ {"all", "ranges"}."""
+
+    def __init__(self, kind: str = "none", level: float = 0.0, part: str = "all"):
+        if kind not in PERTURBATIONS:
+            raise ValueError(f"perturbation must be one of {PERTURBATIONS}, got {kind!r}")
+        if part not in PARTS:
+            raise ValueError(f"part must be one of {PARTS}, got {part!r}")
+        level = check_level(level, "level")
+        if kind == "none" and level != 0.0:
+            raise ValueError(f"perturbation 'none' takes level 0, got {level}")
+        if kind == "fgsm" and level > 1.0:
+            raise ValueError(f"an FGSM eps must lie in [0, 1] (the observation box), got {level}")
+        self.kind, self.level, self.part = kind, level, part
+
+    def __repr__(self) -> str:
+        return f"Perturbation({self.kind!r}, {self.level:g}, part={self.part!r})"
+
+    def apply(self, agent, obs: np.ndarray, rngs) -> PerturbedFrames:
+        """Perturb ``obs [B, n]`` (float32, one frame per episode); ``rngs``: B generators (Gaussian
+        noise draws row i from ``rngs[i]``, exactly as the per-episode ``obs_transform`` would)."""
+        return apply_perturbations(agent, obs, rngs, [self] * len(obs))
+
+
+def apply_perturbations(agent, obs: np.ndarray, rngs, perturbations) -> PerturbedFrames:
+    """Perturb frame i of ``obs [B, n]`` with ``perturbations[i]`` (each frame its own level and kind,
+    generator ``rngs[i]``). FGSM frames are attacked in one batched gradient (per-frame ε)."""
+    obs = np.asarray(obs)
+    b = obs.shape[0]
+    if len(perturbations) != b or len(rngs) != b:
+        raise ValueError(f"need one perturbation and one generator per frame: {b} frames, "
+                         f"{len(perturbations)} perturbations, {len(rngs)} generators")
+    seen = obs.copy()
+    snr = np.full(b, np.inf)
+    nominal = np.full(b, np.inf)
+    clean_action = np.full(b, -1, dtype=np.int64)
+    groups: dict[tuple[str, str], list[int]] = {}
+    for i, p in enumerate(perturbations):
+        if p.kind != "none":
+            groups.setdefault((p.kind, p.part), []).append(i)
+    for (kind, part), idx in groups.items():
+        if kind == "gaussian":
+            for i in idx:
+                seen[i], noise = gaussian_noise(obs[i], perturbations[i].level, rngs[i], part=part, return_noise=True)
+                nominal[i] = snr_db_from_noise(obs[i], noise)
+        else:
+            res = fgsm_details(agent, obs[idx], np.array([perturbations[i].level for i in idx]), part=part)
+            seen[idx] = res.adversarial
+            nominal[idx] = snr_db_from_noise(obs[idx], res.step)
+            clean_action[idx] = res.action
+        snr[idx] = snr_db(obs[idx], seen[idx])
+    has_fgsm = any(k == "fgsm" for k, _ in groups)
+    return PerturbedFrames(seen, snr, nominal, clean_action if has_fgsm else None)
+
+
+class ObsTransform:
+    """``obs_transform(obs, agent, rng) -> obs`` for :func:`evaluate_agent`, recording per-frame SNR."""
+
+    def __init__(self, perturbation: Perturbation):
+        self.perturbation = perturbation
+        self.snr_db: list[float] = []
+        self.snr_db_nominal: list[float] = []
+
+    def __call__(self, obs, agent, rng):
+        out = self.perturbation.apply(agent, np.asarray(obs)[None], [rng])
+        self.snr_db.append(float(out.snr_db[0]))
+        self.snr_db_nominal.append(float(out.snr_db_nominal[0]))
+        return out.seen[0]
+
+    def reset(self) -> None:
+        self.snr_db.clear()
+        self.snr_db_nominal.clear()
+
+
+def gaussian_transform(std: float, part: str = "all") -> ObsTransform:
+    """``obs_transform`` adding clipped N(0, std²) noise (:func:`~trustnav_core.attacks.gaussian_noise`)."""
+    return ObsTransform(Perturbation("gaussian", std, part))
+
+
+def fgsm_transform(eps: float, part: str = "all") -> ObsTransform:
+    """``obs_transform`` applying FGSM (Eq. 19, corrected sign) against the evaluated agent."""
+    return ObsTransform(Perturbation("fgsm", eps, part))
+
+
+def make_transform(kind: str, level: float, part: str = "all") -> ObsTransform | None:
+    """The ``obs_transform`` of ``kind`` ∈ {"none", "gaussian", "fgsm"} (None for "none")."""
+    p = Perturbation(kind, level, part)
+    return None if kind == "none" else ObsTransform(p)
+
+
+def _wrapper_base():
+    import gymnasium
+
+    return gymnasium.ObservationWrapper
+
+
+class GaussianNoiseObservation(_wrapper_base()):
+    """``gymnasium.ObservationWrapper``: observations ``clip(obs + std·n, 0, 1)``, n ~ N(0, I).
+
+    The noise generator is reseeded from ``reset(seed=...)`` (a seed of its own, derived from the
+    env seed), so a seeded episode is reproducible. ``part`` as in :func:`gaussian_noise`.
+    """
+
+    def __init__(self, env, std: float, part: str = "all"):
+        super().__init__(env)
+        self.std = check_level(std, "std")
+        if part not in PARTS:
+            raise ValueError(f"part must be one of {PARTS}, got {part!r}")
+        self.part = part
+        self._rng = np.random.default_rng()
+
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), 19]))
+        return super().reset(seed=seed, options=options)
+
+    def observation(self, observation):
+        return gaussian_noise(observation, self.std, self._rng, part=self.part)

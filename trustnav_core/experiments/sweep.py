@@ -1,0 +1,422 @@
+"""The robustness sweep (§4.2, §4.3): both agents × every Table 2 level × N episodes, resumable.
+
+Book chapter 9. :func:`run_sweep` evaluates every (agent, training seed, perturbation, level) of a
+:class:`SweepConfig` on the same evaluation episodes — episode k starts from the same pose under
+every condition (seed :data:`EVAL_SEED`), so conditions can be compared pair-wise (the Wilcoxon
+test of Fig. 6) — and writes **one tidy file**, ``results.csv``, one row per episode
+(:data:`RESULT_COLUMNS`). Work units — up to ``chunk`` (perturbation, level, episode) runs of one
+agent and training seed, run in one lockstep by
+:func:`~trustnav_core.experiments.rollout.evaluate_lockstep` so that the network forwards stay
+batched while episodes end — run on an :mod:`~trustnav_core.experiments.engine` (local processes
+by default) with a tqdm progress bar.
+
+**Resumable.** Each finished episode's row goes at once to its unit's journal (``journal/``), and
+a finished unit's rows are appended to ``results.csv`` in one write and flushed to disk; a
+restarted sweep folds the journals in, keeps every complete row, drops a torn last line, and runs
+only the (agent, training seed, perturbation, level, episode) rows that are missing. Raising ``episodes``
+or adding levels or seeds later only adds rows. ``sweep.json`` records what the rows depend on
+(evaluation seed, episode length, perturbed part, env, and the SHA-256 of every checkpoint): a
+sweep over a retrained agent or with other settings is refused (``on_mismatch="error"``) or its
+stale rows are discarded (``"restart"``).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import pathlib
+import time
+from dataclasses import asdict, dataclass, field
+
+__all__ = ["GAUSSIAN_LEVELS", "FGSM_LEVELS", "EVAL_SEED", "AGENTS", "RESULT_COLUMNS", "KEY_COLUMNS", "SweepConfig",
+           "SWEEP_PRESETS", "get_sweep_preset", "SweepMismatchError", "run_sweep", "run_unit", "read_results",
+           "checkpoint_paths", "plan_units", "file_sha256"]
+
+GAUSSIAN_LEVELS = (1e-4, 1e-3, 0.1, 0.2, 0.3, 0.4, 0.5)  # Table 2: random noise std [normalised units]
+FGSM_LEVELS = (1e-4, 1e-3, 0.01, 0.05, 0.1)  # Table 2: adversarial ε [normalised units]
+EVAL_SEED = 7919  # evaluation seed shared by every condition (episode k: same start everywhere)
+AGENTS = ("trust-nav", "det-nav")
+FORMAT = "trustnav-sweep"
+VERSION = 1
+
+KEY_COLUMNS = ("agent", "train_seed", "perturbation", "level", "episode")
+RESULT_COLUMNS = KEY_COLUMNS + (
+    "eval_seed",  # the sweep's evaluation seed
+    "env_seed",  # reset seed of this episode (episode_seed(eval_seed, episode))
+    "reward",  # episode return Σ_t r_t (Eq. 10)
+    "max_reward",  # peak of the running return max_t Σ_{τ≤t} r_τ
+    "max_step_reward",  # largest single-step reward
+    "steps",  # episode length
+    "collisions",  # 1 if the episode ended in a collision
+    "truncated",  # 1 if it reached the step limit
+    "forward_fraction",  # share of forward actions
+    "distance",  # distance driven [m] (true pose)
+    "mean_action_variance",  # mean over the episode's frames of tr Σ_a at the perturbed state [prob²]
+    "mean_snr_db",  # mean over frames of Eq. 20 with the applied (clipped) perturbation [dB]; NaN for none
+    "mean_snr_db_nominal",  # the same with the unclipped σn / ε·sign ∇ℓ [dB]
+    "action_flip_fraction",  # FGSM: share of frames whose action the attack changed; NaN otherwise
+    "mean_f_d",  # mean f_D (Eq. 1)
+    "wall_s",  # seconds of this episode's unit divided by its episodes (not reproducible)
+)
+INT_COLUMNS = ("train_seed", "episode", "eval_seed", "env_seed", "steps", "collisions", "truncated")
+STR_COLUMNS = ("agent", "perturbation")
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """What to sweep. ``preset``: the agents' training preset; ``seeds``: training seeds;
+    ``episodes``: evaluation episodes per condition and seed; ``max_steps``: episode length (None:
+    the env's 1,500); ``chunk``: (perturbation, level, episode) runs per work unit (one lockstep)."""
+
+    preset: str = "teaching"
+    seeds: tuple = (0,)
+    episodes: int = 20
+    max_steps: int | None = None
+    eval_seed: int = EVAL_SEED
+    gaussian_levels: tuple = GAUSSIAN_LEVELS
+    fgsm_levels: tuple = FGSM_LEVELS
+    clean: bool = True  # also evaluate unperturbed (the baseline of Fig. 6)
+    agents: tuple = AGENTS
+    part: str = "all"  # perturbed entries: "all" (ranges + pose) or "ranges"
+    chunk: int = 128
+    env_id: str = "trustnav/TurtleBot-v0"
+    notes: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        from trustnav_core.attacks.noise import PARTS
+
+        def positive_int(v, name):
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"{name} must be a positive int, got {v!r}")
+
+        positive_int(self.episodes, "episodes")
+        positive_int(self.chunk, "chunk")
+        if self.max_steps is not None:
+            positive_int(self.max_steps, "max_steps")
+        if not isinstance(self.eval_seed, int) or self.eval_seed < 0:
+            raise ValueError(f"eval_seed must be a non-negative int, got {self.eval_seed!r}")
+        object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
+        if not self.seeds or min(self.seeds) < 0 or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds must be distinct non-negative ints, got {self.seeds!r}")
+        for name in ("gaussian_levels", "fgsm_levels"):
+            levels = tuple(float(x) for x in getattr(self, name))
+            if any(not math.isfinite(x) or x <= 0 for x in levels) or len(set(levels)) != len(levels):
+                raise ValueError(f"{name} must be distinct positive numbers, got {levels!r}")
+            object.__setattr__(self, name, tuple(sorted(levels)))
+        if any(x > 1 for x in self.fgsm_levels):
+            raise ValueError(f"FGSM ε must lie in (0, 1], got {self.fgsm_levels!r}")
+        unknown = [a for a in self.agents if a not in AGENTS]
+        if unknown or not self.agents:
+            raise ValueError(f"agents must be among {AGENTS}, got {self.agents!r}")
+        object.__setattr__(self, "agents", tuple(self.agents))
+        if self.part not in PARTS:
+            raise ValueError(f"part must be one of {PARTS}, got {self.part!r}")
+
+    def conditions(self) -> list[tuple[str, float]]:
+        """``[(perturbation, level), ...]``: clean (level 0), Gaussian stds, FGSM ε."""
+        out = [("none", 0.0)] if self.clean else []
+        out += [("gaussian", x) for x in self.gaussian_levels]
+        out += [("fgsm", x) for x in self.fgsm_levels]
+        return out
+
+    def replace(self, **changes) -> "SweepConfig":
+        d = asdict(self)
+        d.update(changes)
+        return SweepConfig(**d)
+
+    def n_rows(self) -> int:
+        return len(self.agents) * len(self.seeds) * len(self.conditions()) * self.episodes
+
+
+# Sizes: see the README ("Robustness study") and chapter 9 for how they were chosen and measured.
+SWEEP_PRESETS: dict[str, SweepConfig] = {
+    "smoke": SweepConfig(preset="smoke", seeds=(0,), episodes=2, max_steps=30, chunk=13),
+    "teaching": SweepConfig(preset="teaching", seeds=(0, 1), episodes=20, chunk=130),
+    "paper": SweepConfig(preset="paper", seeds=(0,), episodes=200, chunk=200),  # §4.2: 200 episodes per condition
+}
+
+
+def get_sweep_preset(name: str, **changes) -> SweepConfig:
+    """The :class:`SweepConfig` of ``name`` ∈ {"smoke", "teaching", "paper"}, with ``changes``."""
+    if name not in SWEEP_PRESETS:
+        raise ValueError(f"unknown sweep preset {name!r}; choose one of {sorted(SWEEP_PRESETS)}")
+    cfg = SWEEP_PRESETS[name]
+    return cfg.replace(**changes) if changes else cfg
+
+
+class SweepMismatchError(ValueError):
+    """The output directory holds rows that were made with other settings or other checkpoints."""
+
+
+# ---------------------------------------------------------------------------------- files
+def file_sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def checkpoint_paths(runs_dir, agents=AGENTS, seeds=(0,)) -> dict[tuple[str, int], pathlib.Path]:
+    """``{(agent, seed): runs_dir/<agent>-seed<seed>/checkpoint.pt}`` (the layout ``ensure_trained``
+    and chapter 7 use)."""
+    runs = pathlib.Path(runs_dir)
+    return {(a, int(s)): runs / f"{a}-seed{s}" / "checkpoint.pt" for a in agents for s in seeds}
+
+
+def _key(row: dict) -> tuple:
+    return (row["agent"], int(row["train_seed"]), row["perturbation"], float(row["level"]), int(row["episode"]))
+
+
+def _parse(raw: dict) -> dict:
+    row = {}
+    for c in RESULT_COLUMNS:
+        v = raw[c]
+        if c in STR_COLUMNS:
+            row[c] = v
+        elif c in INT_COLUMNS:
+            row[c] = int(v)
+        else:
+            row[c] = float(v)
+    return row
+
+
+def read_results(path) -> list[dict]:
+    """Complete rows of a results file (dicts, typed); a torn or malformed line is dropped."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        return []
+    rows = []
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None:
+            return []
+        if tuple(header) != RESULT_COLUMNS:
+            raise SweepMismatchError(f"{path} is not a results file of this version (columns {header[:6]}…); "
+                                     "choose another output directory")
+        for fields in reader:
+            if len(fields) != len(RESULT_COLUMNS):
+                continue
+            try:
+                rows.append(_parse(dict(zip(RESULT_COLUMNS, fields))))
+            except ValueError:
+                continue
+    return rows
+
+
+def _format(row: dict) -> list[str]:
+    out = []
+    for c in RESULT_COLUMNS:
+        v = row[c]
+        out.append(repr(float(v)) if isinstance(v, float) else str(v))
+    return out
+
+
+def _write_all(path: pathlib.Path, rows: list[dict]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(RESULT_COLUMNS)
+    for r in rows:
+        w.writerow(_format(r))
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        f.write(buf.getvalue())
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _append(path: pathlib.Path, rows: list[dict], sync: bool = True) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    for r in rows:
+        w.writerow(_format(r))
+    with open(path, "a", newline="") as f:
+        f.write(buf.getvalue())  # one write per call: a kill leaves at most one torn line
+        f.flush()
+        if sync:
+            os.fsync(f.fileno())
+
+
+def _manifest(config: SweepConfig, hashes: dict[str, str]) -> dict:
+    return {"format": FORMAT, "version": VERSION, "eval_seed": config.eval_seed, "max_steps": config.max_steps,
+            "part": config.part, "env_id": config.env_id, "preset": config.preset, "checkpoints": hashes}
+
+
+FIXED_FIELDS = ("format", "version", "eval_seed", "max_steps", "part", "env_id", "preset")
+JOURNALS = "journal"  # sub-directory of the units' per-episode journals
+
+
+def _reconcile(out: pathlib.Path, config: SweepConfig, hashes: dict[str, str], on_mismatch: str) -> list[dict]:
+    """Rows already in ``out`` (results.csv plus the journals of killed units) that are valid for
+    ``config`` and ``hashes``; stale ones are refused or dropped. Rewrites results.csv cleanly."""
+    results, manifest_path = out / "results.csv", out / "sweep.json"
+    rows = read_results(results)
+    journals = sorted((out / JOURNALS).glob("*.csv")) if (out / JOURNALS).is_dir() else []
+    for j in journals:
+        rows += read_results(j)
+    old = json.loads(manifest_path.read_text()) if manifest_path.is_file() else None
+    if rows and old is None:
+        raise SweepMismatchError(f"{results} has rows but no sweep.json beside it; choose another output directory")
+    problems, stale_runs = [], set()
+    if old is not None:
+        problems = [f"{k}: {old.get(k)!r} there, {v!r} now" for k, v in _manifest(config, {}).items()
+                    if k in FIXED_FIELDS and old.get(k) != v]
+        for run, h in hashes.items():
+            if run in old.get("checkpoints", {}) and old["checkpoints"][run] != h:
+                stale_runs.add(run)
+                problems.append(f"checkpoint of {run} changed since its rows were written")
+    if problems:
+        if on_mismatch == "error":
+            raise SweepMismatchError(f"{out} holds a sweep made with other settings ({'; '.join(problems)}); "
+                                     "use another output directory or on_mismatch='restart' (--restart-mismatched)")
+        if any(not p.startswith("checkpoint") for p in problems):
+            rows = []
+        else:
+            rows = [r for r in rows if f"{r['agent']}-seed{r['train_seed']}" not in stale_runs]
+    unique = {}
+    for r in rows:
+        unique.setdefault(_key(r), r)
+    rows = list(unique.values())
+    merged = dict((old or {}).get("checkpoints", {}))
+    merged.update(hashes)
+    _write_all(results, rows)  # also drops a torn last line
+    for j in journals:
+        j.unlink()
+    tmp = manifest_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(_manifest(config, merged), indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, manifest_path)
+    return rows
+
+
+# ---------------------------------------------------------------------------------- work units
+_AGENT_CACHE: dict[str, object] = {}
+
+
+def _load(path: str):
+    if path not in _AGENT_CACHE:
+        from trustnav_core.agents import load_agent
+
+        _AGENT_CACHE.clear()  # one agent at a time per process keeps memory flat
+        _AGENT_CACHE[path] = load_agent(path)
+    return _AGENT_CACHE[path]
+
+
+def run_unit(task: dict) -> list[dict]:
+    """Evaluate one work unit (a module-level function: engines pickle it) and return its rows.
+
+    ``task`` keys: agent, train_seed, checkpoint, part, eval_seed, max_steps, env_id, ``runs`` (a
+    list of ``(perturbation, level, episode)``, all run in one lockstep, so the batch of forwards
+    stays large while episodes end) and optionally ``journal`` (a file to which each finished
+    episode's row is appended at once — a killed unit keeps its finished episodes; the sweep folds
+    the journal into ``results.csv``).
+    """
+    from trustnav_core.attacks import Perturbation
+    from trustnav_core.experiments.rollout import evaluate_lockstep
+
+    agent = _load(task["checkpoint"])
+    runs = task["runs"]
+    journal = pathlib.Path(task["journal"]) if task.get("journal") else None
+    t0 = time.perf_counter()
+    count = [0]
+
+    def row_of(r: dict) -> dict:
+        return {"agent": task["agent"], "train_seed": task["train_seed"], "perturbation": r["perturbation"],
+                "level": float(r["level"]), "episode": r["episode"], "eval_seed": task["eval_seed"],
+                "env_seed": r["seed"], **{c: r[c] for c in RESULT_COLUMNS[7:-1]},
+                "wall_s": (time.perf_counter() - t0) / max(count[0], 1)}
+
+    def on_episode(r: dict) -> None:
+        count[0] += 1
+        if journal is not None:
+            _append(journal, [row_of(r)], sync=False)
+
+    if journal is not None:
+        journal.parent.mkdir(parents=True, exist_ok=True)
+        _write_all(journal, [])
+    perts = [Perturbation(kind, level, task["part"]) for kind, level, _ in runs]
+    res = evaluate_lockstep(agent, [k for _, _, k in runs], task["eval_seed"], perts, env_id=task["env_id"],
+                            max_steps=task["max_steps"], on_episode=on_episode)
+    wall = (time.perf_counter() - t0) / len(res)
+    return [{**row_of(r), "wall_s": wall} for r in res]
+
+
+COST = {"fgsm": 3.0, "gaussian": 1.2, "none": 1.0}  # rough relative cost per frame (longest units first)
+
+
+def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=None) -> list[dict]:
+    """Work units for the rows of ``config`` not in ``done`` (keys as :data:`KEY_COLUMNS`): per agent
+    and training seed, the missing (perturbation, level, episode) runs, FGSM first, in chunks of
+    ``config.chunk`` runs (one lockstep each); the most expensive units first."""
+    units = []
+    order = {"fgsm": 0, "gaussian": 1, "none": 2}
+    for agent in config.agents:
+        for seed in config.seeds:
+            runs = [(kind, float(level), k) for kind, level in config.conditions() for k in range(config.episodes)
+                    if (agent, seed, kind, float(level), k) not in done]
+            runs.sort(key=lambda r: (order[r[0]], r[1], r[2]))
+            for i in range(0, len(runs), config.chunk):
+                chunk = runs[i:i + config.chunk]
+                unit = {"agent": agent, "train_seed": seed, "checkpoint": str(checkpoints[(agent, seed)]),
+                        "part": config.part, "runs": chunk, "eval_seed": config.eval_seed,
+                        "max_steps": config.max_steps, "env_id": config.env_id,
+                        "cost": sum(COST[r[0]] for r in chunk) * (2.0 if agent == "trust-nav" else 1.0)}
+                if journal_dir is not None:
+                    unit["journal"] = str(pathlib.Path(journal_dir) / f"{agent}-seed{seed}-{len(units):04d}.csv")
+                units.append(unit)
+    units.sort(key=lambda u: -u["cost"])
+    return units
+
+
+def run_sweep(config: SweepConfig, checkpoints: dict, out_dir, *, engine="local", workers: int | None = None,
+              progress: bool = True, on_mismatch: str = "error"):
+    """Run (or finish) the sweep of ``config`` into ``out_dir/results.csv``; returns its rows for
+    ``config`` as a pandas DataFrame (:data:`RESULT_COLUMNS`), sorted by :data:`KEY_COLUMNS`.
+
+    ``checkpoints``: ``{(agent, seed): checkpoint path}`` for every agent and seed of ``config``
+    (:func:`checkpoint_paths` builds it from a runs directory). ``engine``: a name in
+    :data:`~trustnav_core.experiments.engine.ENGINES` or an engine; ``workers``: its processes
+    (default: one per core). ``on_mismatch``: ``"error"`` or ``"restart"`` (see the module docstring).
+    """
+    import pandas as pd
+    from tqdm.auto import tqdm
+
+    from trustnav_core.experiments.engine import get_engine
+
+    if not isinstance(config, SweepConfig):
+        raise TypeError(f"config must be a SweepConfig, got {type(config).__name__}")
+    if on_mismatch not in ("error", "restart"):
+        raise ValueError(f"on_mismatch must be 'error' or 'restart', got {on_mismatch!r}")
+    missing = [f"{a}-seed{s}" for a in config.agents for s in config.seeds
+               if (a, s) not in checkpoints or not pathlib.Path(checkpoints[(a, s)]).is_file()]
+    if missing:
+        raise FileNotFoundError(f"no checkpoint for {missing}; train them first (trustnav train / ensure_trained)")
+    eng = get_engine(engine, workers)
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    hashes = {f"{a}-seed{s}": file_sha256(checkpoints[(a, s)]) for a in config.agents for s in config.seeds}
+    rows = _reconcile(out, config, hashes, on_mismatch)
+    done = {_key(r) for r in rows}
+    units = plan_units(config, checkpoints, done, journal_dir=out / JOURNALS)
+    todo = sum(len(u["runs"]) for u in units)
+    total = config.n_rows()
+    bar = tqdm(total=total, initial=total - todo, unit="episode", desc="robustness sweep", disable=not progress,
+               dynamic_ncols=True)
+    try:
+        for unit, new in eng.map(run_unit, units):
+            _append(out / "results.csv", new)
+            pathlib.Path(unit["journal"]).unlink(missing_ok=True)
+            bar.update(len(new))
+            bar.set_postfix_str(f"{unit['agent']} seed {unit['train_seed']}", refresh=False)
+    finally:
+        bar.close()
+    df = pd.DataFrame(read_results(out / "results.csv"), columns=list(RESULT_COLUMNS))
+    wanted = {(a, s, k, float(x)) for a in config.agents for s in config.seeds for k, x in config.conditions()}
+    keep = [(a, s, k, x) in wanted and e < config.episodes for a, s, k, x, e in
+            zip(df["agent"], df["train_seed"], df["perturbation"], df["level"], df["episode"])]
+    return df[keep].sort_values(list(KEY_COLUMNS)).reset_index(drop=True)
