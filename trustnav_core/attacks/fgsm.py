@@ -95,6 +95,8 @@ def objective_gradient(agent, obs: np.ndarray, action: np.ndarray | None = None)
 
 
 def _check_eps(eps, batch: int) -> np.ndarray:
+    if isinstance(eps, (str, bytes, bool)):
+        raise TypeError(f"eps must be a number or an array of numbers, got {type(eps).__name__}")
     e = np.asarray(eps, dtype=np.float64) if not isinstance(eps, (int, float, np.integer, np.floating)) else None
     if e is None:
         v = check_level(eps, "eps")

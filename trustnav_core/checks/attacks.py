@@ -185,14 +185,15 @@ def check_eq20_known_power(rng: np.random.Generator, snr: Callable = snr_db, tar
                        k=k, notes="targets " + ", ".join(f"{t:g}" for t in targets) + " dB")
 
 
-def check_eq20_fgsm_power(agent, obs, eps: float, k: float = 5.0) -> CheckResult:
-    """Nominal FGSM SNR (unclipped step) = ``10 log10(‖s‖² / (ε² · #{i: ∂ℓ/∂s_i ≠ 0}))`` per frame."""
+def check_eq20_fgsm_power(agent, obs, eps: float, snr: Callable = snr_db, k: float = 5.0) -> CheckResult:
+    """Nominal FGSM SNR: ``snr(s, s − ε sign ∇ℓ)`` (unclipped) must equal
+    ``10 log10(‖s‖² / (ε² · #{i: ∂ℓ/∂s_i ≠ 0}))`` per frame (float64; error bar: round-off)."""
     x = _frames(obs)
     res = fgsm_details(agent, x, eps, clip=False)
     s = x.astype(np.float64)
     nnz = (res.gradient != 0).sum(-1)
     analytic = 10 * np.log10(np.sum(s * s, -1) / (eps**2 * nnz))
-    estimate = snr_db_from_noise(s, res.step)
+    estimate = np.asarray(snr(s, res.unclipped), dtype=np.float64)
     return CheckResult(f"Eq. 20 nominal FGSM SNR, ε = {eps:g} ({len(x)} frames)", analytic, estimate,
                        np.full_like(analytic, 1e-9 * (1 + np.abs(analytic).max())), k=k)
 
