@@ -31,7 +31,7 @@ from trustnav_core.attacks.noise import gaussian_noise
 from trustnav_core.attacks.snr import snr_db, snr_db_from_noise
 from trustnav_core.checks.result import CheckResult
 
-__all__ = ["check_eq19_linf", "check_eq19_box", "check_eq19_first_order", "first_order_table",
+__all__ = ["check_eq19_linf", "check_eq19_box", "check_eq19_first_order", "first_order_table", "action_flip_table",
            "check_eq20_known_power", "check_eq20_fgsm_power", "check_gaussian_noise_power",
            "fgm_unnormalised", "fgsm_unclipped", "fgsm_printed", "snr_amplitude_db", "noise_variance_as_std",
            "F64_ROUNDOFF", "F32_ULP"]
@@ -146,7 +146,8 @@ def check_eq19_first_order(agent, obs, eps: float, attack: Callable = fgsm_detai
 
 def first_order_table(agent, obs, eps_values=(1e-4, 1e-3, 1e-2, 5e-2, 1e-1), part: str = "all") -> list[dict]:
     """For each ε: mean over frames of the predicted change −ε‖∇ℓ‖₁, of the measured Δℓ with the
-    corrected sign and with the printed sign (both unclipped), of Δℓ with clipping, and their ratios."""
+    corrected sign and with the printed sign (both unclipped), of Δℓ with clipping, and the ratios
+    of the mean changes to the mean prediction (1 and −1 to first order)."""
     x = _frames(obs)
     rows = []
     for eps in eps_values:
@@ -161,8 +162,28 @@ def first_order_table(agent, obs, eps_values=(1e-4, 1e-3, 1e-2, 5e-2, 1e-1), par
         d_clp = _loglik(agent, clp.adversarial, a) - ell0
         rows.append({"eps": eps, "predicted −ε‖∇ℓ‖₁": pred.mean(), "Δℓ corrected": d_cor.mean(),
                      "Δℓ printed": d_pri.mean(), "Δℓ corrected, clipped": d_clp.mean(),
-                     "corrected / predicted": float(np.mean(d_cor / pred)),
-                     "printed / predicted": float(np.mean(d_pri / pred))})
+                     "corrected / predicted": float(d_cor.mean() / pred.mean()),
+                     "printed / predicted": float(d_pri.mean() / pred.mean())})
+    return rows
+
+
+def action_flip_table(agent, obs, eps_values=(1e-4, 1e-3, 1e-2, 5e-2, 1e-1), part: str = "all") -> list[dict]:
+    """For each ε: the share of frames whose greedy action changes under the corrected step and
+    under the printed step (both clipped), and the mean clean-action probability μ_a[a] before and
+    after each."""
+    x = _frames(obs)
+    rows = []
+    for eps in eps_values:
+        cor = fgsm_details(agent, x, eps, part=part)
+        a = cor.action
+        pri = fgsm_details(agent, x, eps, part=part, printed_sign=True, action=a)
+        p0 = agent.action_distribution(x).mean.numpy()
+        out = {"eps": eps, "μ_a[a] clean": float(p0[np.arange(len(a)), a].mean())}
+        for name, res in (("corrected", cor), ("printed", pri)):
+            p = agent.action_distribution(res.adversarial).mean.numpy()
+            out[f"μ_a[a] {name}"] = float(p[np.arange(len(a)), a].mean())
+            out[f"flipped {name}"] = float((p.argmax(-1) != a).mean())
+        rows.append(out)
     return rows
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from trustnav_core.attacks.transforms import Perturbation, apply_perturbations
 from trustnav_core.experiments.evaluate import EPISODE_KEYS, _default_env_kwargs, episode_seed
 
-__all__ = ["evaluate_lockstep", "EXTRA_KEYS", "LOCKSTEP_KEYS"]
+__all__ = ["evaluate_lockstep", "collect_states", "EXTRA_KEYS", "LOCKSTEP_KEYS"]
 
 EXTRA_KEYS = ("max_reward", "mean_snr_db", "mean_snr_db_nominal", "action_flip_fraction")
 LOCKSTEP_KEYS = EPISODE_KEYS + EXTRA_KEYS
@@ -159,3 +159,35 @@ def _finish(e: _Episode, collision: bool, truncated: bool) -> dict:
             "max_reward": e.peak, "mean_snr_db": e.snr_sum / e.snr_n if e.snr_n else nan,
             "mean_snr_db_nominal": e.nom_sum / e.nom_n if e.nom_n else nan,
             "action_flip_fraction": e.flips / e.flip_n if e.flip_n else nan}
+
+
+def collect_states(agent, n_frames: int = 32, seed: int = 0, every: int = 10, *, env_id: str = "trustnav/TurtleBot-v0",
+                   env_kwargs: dict | None = None, max_tries: int = 50) -> np.ndarray:
+    """Clean states ``[n_frames, n]`` visited by the agent's greedy policy, every ``every``-th frame
+    (a new episode, seed ``episode_seed(seed, k)``, after a collision or a time-out). For the checks
+    of chapter 8: real observations, not uniform noise."""
+    import gymnasium
+
+    import trustnav_core  # noqa: F401
+
+    if n_frames < 1 or every < 1:
+        raise ValueError("n_frames and every must be positive")
+    kwargs = dict(env_kwargs) if env_kwargs is not None else _default_env_kwargs(agent)
+    env = gymnasium.make(env_id, **kwargs)
+    frames: list[np.ndarray] = []
+    try:
+        for k in range(max_tries):
+            obs, _ = env.reset(seed=episode_seed(seed, k)[0])
+            t = 0
+            while len(frames) < n_frames:
+                if t % every == 0:
+                    frames.append(obs.copy())
+                obs, _, terminated, truncated, _ = env.step(agent.act(obs))
+                t += 1
+                if terminated or truncated:
+                    break
+            if len(frames) >= n_frames:
+                break
+    finally:
+        env.close()
+    return np.stack(frames)
