@@ -12,6 +12,10 @@ parts:
     chapters:
       - file: book/05_world
       - file: book/06_ekf_slam_d_optimality
+  - caption: Robustness
+    chapters:
+      - file: book/08_noise_fgsm_snr
+      - file: book/09_robustness
   - caption: Appendix
     chapters:
       - file: book/appendix_errata

@@ -31,9 +31,9 @@ import pathlib
 
 import numpy as np
 
-__all__ = ["ALPHA", "condition_summary", "reward_table", "reward_table_markdown", "comparison_markdown",
+__all__ = ["ALPHA", "agent_comparison", "condition_summary", "reward_table", "reward_table_markdown", "comparison_markdown",
            "relative_drops", "wilcoxon_variance", "first_significant", "write_tables", "to_markdown",
-           "load_results", "AGENT_LABEL", "TABLE_NAMES"]
+           "load_results", "drops_markdown", "wilcoxon_markdown", "AGENT_LABEL", "TABLE_NAMES"]
 
 ALPHA = 0.01  # significance level of the Wilcoxon test (§5.2: p < 0.01)
 AGENT_LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav"}
@@ -170,14 +170,18 @@ def _paired(df, agent, pert, lo, hi, col):
 
 
 def _change(lo: np.ndarray, hi: np.ndarray) -> float:
+    """100 (mean hi − mean lo) / mean lo, or NaN when the base is not clearly positive (mean lo ≤ 2
+    standard errors): a percentage of a reward indistinguishable from 0 means nothing."""
     base = lo.mean()
-    return 100.0 * (hi.mean() - base) / base if base > 0 else float("nan")
+    se = _std(lo) / math.sqrt(len(lo)) if len(lo) > 1 else 0.0
+    return 100.0 * (hi.mean() - base) / base if base > 0 and not base <= 2 * se else float("nan")
 
 
 def relative_drops(df, n_boot: int = 2000, seed: int = 0):
     """Per agent and perturbation: max and avg reward at the lowest and the highest Table 2 level,
-    the relative change [%] (NaN where the base is ≤ 0), its paired-bootstrap std over evaluation
-    episodes and, with several training seeds, the mean ± std of the per-seed changes."""
+    the absolute and the relative change [%] (NaN where the base reward is not clearly positive:
+    mean ≤ 2 standard errors), its paired-bootstrap std over evaluation episodes and, with several
+    training seeds, the per-seed changes and their std."""
     import pandas as pd
 
     rng = np.random.default_rng(seed)
@@ -246,11 +250,36 @@ def first_significant(wx) -> dict:
 
 def _pct(value: float, sd: float, absolute: float) -> str:
     if not math.isfinite(value):
-        return f"n/a (base ≤ 0; change {absolute:+.1f})"
+        return f"n/a (base reward not clearly > 0; change {absolute:+.1f})"
     return f"{value:+.1f} ± {sd:.1f} %" if math.isfinite(sd) else f"{value:+.1f} %"
 
 
-def _drops_markdown(ours, paper) -> str:
+def agent_comparison(df):
+    """Per perturbation and level: Trust-Nav's minus Det-Nav's average reward, paired by (training
+    seed, evaluation episode) — the same start for both — with the standard error of the mean
+    difference and its z; ``leader`` names the agent ahead (``"tie"`` when |z| < 2)."""
+    import pandas as pd
+
+    rows = []
+    for (pert, level), g in df.groupby(["perturbation", "level"], sort=True):
+        t = g[g["agent"] == "trust-nav"][["train_seed", "episode", "reward"]]
+        d = g[g["agent"] == "det-nav"][["train_seed", "episode", "reward"]]
+        m = t.merge(d, on=["train_seed", "episode"], suffixes=("_trust", "_det"))
+        if not len(m):
+            continue
+        diff = (m["reward_trust"] - m["reward_det"]).to_numpy(float)
+        se = _std(diff) / math.sqrt(len(diff)) if len(diff) > 1 else float("nan")
+        z = diff.mean() / se if se and math.isfinite(se) and se > 0 else float("nan")
+        leader = "tie" if not math.isfinite(z) or abs(z) < 2 else ("trust-nav" if z > 0 else "det-nav")
+        rows.append({"perturbation": pert, "level": float(level), "pairs": len(diff),
+                     "trust_avg": float(m["reward_trust"].mean()), "det_avg": float(m["reward_det"].mean()),
+                     "difference": float(diff.mean()), "se": se, "z": z, "leader": leader})
+    return pd.DataFrame(rows)
+
+
+def drops_markdown(ours, paper) -> str:
+    """Our relative changes (± paired bootstrap; per-seed values with several seeds) beside the
+    paper's, from its tables and from its text."""
     header = ["perturbation", "agent", "paper: avg reward change (tables)", "paper: text claims",
               "ours: avg reward change", "ours: max reward change"]
     rows = []
@@ -265,7 +294,8 @@ def _drops_markdown(ours, paper) -> str:
     return to_markdown(header, rows)
 
 
-def _wilcoxon_markdown(wx) -> str:
+def wilcoxon_markdown(wx) -> str:
+    """The Wilcoxon table as Markdown."""
     header = ["agent", "perturbation", "level", "pairs", "median Δ tr Σ_a", "p (one-sided)", f"p < {ALPHA:g}"]
     rows = [[AGENT_LABEL[r["agent"]], r["perturbation"], f"{r['level']:g}", r["pairs"], f"{r['median_difference']:.2e}",
              f"{r['p_value']:.2g}" if math.isfinite(r["p_value"]) else (r["note"] or "—"),
@@ -292,11 +322,13 @@ def write_tables(df, out_dir) -> dict[str, pathlib.Path]:
     drops, pdrops = relative_drops(df), paper_drops()
     drops.to_csv(out / "drops.csv", index=False)
     pdrops.to_csv(out / "drops_paper.csv", index=False)
-    (out / "drops.md").write_text(_drops_markdown(drops, pdrops))
+    (out / "drops.md").write_text(drops_markdown(drops, pdrops))
     wx = wilcoxon_variance(df)
     wx.to_csv(out / "wilcoxon.csv", index=False)
-    (out / "wilcoxon.md").write_text(_wilcoxon_markdown(wx))
+    (out / "wilcoxon.md").write_text(wilcoxon_markdown(wx))
     condition_summary(df).to_csv(out / "conditions.csv", index=False)
+    agent_comparison(df).to_csv(out / "comparison.csv", index=False)
+    paths["comparison"] = out / "comparison.csv"
     paths.update(drops=out / "drops.csv", drops_paper=out / "drops_paper.csv", drops_md=out / "drops.md",
                  wilcoxon=out / "wilcoxon.csv", wilcoxon_md=out / "wilcoxon.md", conditions=out / "conditions.csv")
     return paths
