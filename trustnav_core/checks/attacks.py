@@ -4,10 +4,11 @@
   largest is ε: ‖s_adv − s‖∞ = ε (and the smallest non-zero |step| is ε too).
 - :func:`check_eq19_box` — the clipped adversarial state lies in [0, 1].
 - :func:`check_eq19_first_order` — the clean action's log-likelihood changes by the first-order
-  prediction ``−ε‖∇_s ℓ‖₁`` for small ε (the attack lowers it). The error bar is the measured
-  second-order remainder, estimated by Richardson from the steps ε and ε/2 (as the finite-difference
-  checks of :mod:`trustnav_core.checks.agents` do), plus float32 round-off of ℓ. The printed sign
-  of Eq. 19 raises ℓ by the same amount and fails this check by two orders of magnitude.
+  prediction ``−ε‖∇_s ℓ‖₁`` for small ε (the attack lowers it): the first-order part of the measured
+  change, isolated by Richardson extrapolation from the steps ε and ε/2 (as the finite-difference
+  checks of :mod:`trustnav_core.checks.agents` do), against the prediction, with the second-order
+  term as error bar. The printed sign of Eq. 19 raises ℓ by the same amount and fails by orders of
+  magnitude.
 - :func:`check_eq20_known_power` — :func:`~trustnav_core.attacks.snr_db` returns k dB for a
   perturbation built with power ‖s‖²·10^(−k/10).
 - :func:`check_eq20_fgsm_power` — the nominal FGSM SNR is 10 log10(‖s‖² / (ε² · #{∇ℓ ≠ 0})).
@@ -119,14 +120,16 @@ def _loglik(agent, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
 
 def check_eq19_first_order(agent, obs, eps: float, attack: Callable = fgsm_details, k: float = 5.0,
                            part: str = "all") -> CheckResult:
-    """The clean action's ℓ drops by ``ε‖∇_s ℓ‖₁`` to first order: ``ℓ(s_adv) − ℓ(s) ≈ −ε‖∇ℓ‖₁``.
+    """The clean action's ℓ drops by ``ε‖∇_s ℓ‖₁`` to first order: ``ℓ(s_adv) − ℓ(s) = −ε‖∇ℓ‖₁ + O(ε²)``.
 
-    ``attack(agent, obs, eps, clip=False, part=...)`` is the step under test (unclipped: the first-order
-    statement is about ``s ∓ ε sign ∇ℓ``; clipping removes part of the step). Per frame the estimate is
-    ``Δ(ε) = ℓ(s_adv; a) − ℓ(s; a)`` for the clean greedy action a; the error bar is the
-    second-order remainder measured by Richardson, ``|2(Δ(ε) − 2Δ(ε/2))|``, plus float32 round-off
-    of ℓ (``ROUNDOFF_ULPS`` ulps of |ℓ| + 1, twice). A wrong sign leaves Δ ≈ +ε‖∇ℓ‖₁ and fails at
-    |z| ≈ 2ε‖∇ℓ‖₁ / remainder.
+    ``attack(agent, obs, eps, clip=False, part=...)`` is the step under test (unclipped: the
+    first-order statement is about ``s ∓ ε sign ∇ℓ``; clipping removes part of the step). With
+    ``Δ(ε) = ℓ(s_adv(ε); a) − ℓ(s; a)`` for the clean greedy action a, Richardson extrapolation of
+    the steps ε and ε/2 isolates the first-order part of the change, ``4Δ(ε/2) − Δ(ε)`` (its error is
+    O(ε³)); it is compared with the prediction ``−ε‖∇ℓ‖₁`` per frame. The error bar is the size of
+    the second-order term itself, ``|Δ(ε) − 2Δ(ε/2)|`` (a generous bound on the O(ε³) error), plus
+    float32 round-off of ℓ (``ROUNDOFF_ULPS`` ulps of |ℓ| + 1, for each of the three evaluations).
+    The printed sign leaves the first-order part at +ε‖∇ℓ‖₁ and fails by |z| ≈ 2ε‖∇ℓ‖₁ / second-order term.
     """
     x = _frames(obs)
     full = attack(agent, x, eps, clip=False, part=part)
@@ -137,11 +140,13 @@ def check_eq19_first_order(agent, obs, eps: float, attack: Callable = fgsm_detai
     d_half = _loglik(agent, half.adversarial, a) - ell0
     g = full.gradient if part == "all" else full.gradient * (np.abs(full.step) > 0)
     predicted = -eps * np.abs(g).sum(-1)
-    remainder = np.abs(2.0 * (d_full - 2.0 * d_half))
-    roundoff = 2 * ROUNDOFF_ULPS * F32_ULP * (np.abs(ell0) + 1.0)
-    return CheckResult(f"Eq. 19 first-order drop of ℓ, ε = {eps:g} ({len(x)} frames)", predicted, d_full,
-                       remainder + roundoff, k=k,
-                       notes="Δℓ(ε) vs −ε‖∇ℓ‖₁; error bar: Richardson remainder from ε/2 + float32 round-off")
+    first_order = 4.0 * d_half - d_full
+    second_order = np.abs(d_full - 2.0 * d_half)
+    roundoff = 3 * 5 * ROUNDOFF_ULPS * F32_ULP * (np.abs(ell0) + 1.0)  # 3 evaluations, weights 4 and 1
+    return CheckResult(f"Eq. 19 first-order drop of ℓ, ε = {eps:g} ({len(x)} frames)", predicted, first_order,
+                       second_order + roundoff, k=k,
+                       notes="Richardson first-order part 4Δ(ε/2) − Δ(ε) vs −ε‖∇ℓ‖₁; "
+                             "error bar: the second-order term + float32 round-off")
 
 
 def first_order_table(agent, obs, eps_values=(1e-4, 1e-3, 1e-2, 5e-2, 1e-1), part: str = "all") -> list[dict]:
