@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     import pathlib
 
     import pandas as pd
-    from tqdm.auto import tqdm
+    from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
 
     from trustnav_core.agents import CheckpointError, load_agent
     from trustnav_core.attacks import Perturbation

@@ -47,7 +47,7 @@ def reproduce(preset: str = "teaching", out_dir="reproduce", *, seeds=None, epis
               progress: bool = True, on_mismatch: str = "error", log=print) -> dict:
     """Train, sweep, tabulate, plot (see the module docstring). Returns a dict of output paths and
     ``timings`` (seconds per stage). ``seeds``/``episodes``/``max_steps`` override the sweep preset."""
-    from tqdm.auto import tqdm
+    from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
 
     from trustnav_core.agents import read_metrics
     from trustnav_core.experiments.engine import get_engine

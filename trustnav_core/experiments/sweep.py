@@ -384,7 +384,7 @@ def run_sweep(config: SweepConfig, checkpoints: dict, out_dir, *, engine="local"
     (default: one per core). ``on_mismatch``: ``"error"`` or ``"restart"`` (see the module docstring).
     """
     import pandas as pd
-    from tqdm.auto import tqdm
+    from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
 
     from trustnav_core.experiments.engine import get_engine
 
