@@ -346,7 +346,7 @@ def run_unit(task: dict) -> list[dict]:
     return [{**row_of(r), "wall_s": wall} for r in res]
 
 
-COST = {"fgsm": 3.0, "gaussian": 1.2, "none": 1.0}  # rough relative cost per frame (longest units first)
+COST = {"fgsm": 2.0, "gaussian": 1.2, "none": 1.0}  # relative cost per frame (bench robustness; longest units first)
 
 
 def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=None) -> list[dict]:
