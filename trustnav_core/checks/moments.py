@@ -30,7 +30,7 @@ from trustnav_core.moments.likelihood import gaussian_log_likelihood, simplex_ba
 from trustnav_core.moments.linear import VariationalLinear
 from trustnav_core.moments.printed import printed_eq7_cov
 from trustnav_core.moments.product import product_moments
-from trustnav_core.moments.rules import TaylorRule
+from trustnav_core.moments.rules import TaylorRule, resolve_rule
 
 __all__ = [
     "BoundResult", "random_spd", "random_correlated_rows",
@@ -287,36 +287,43 @@ def _act_samples(act: MomentActivation, g: Gaussian, n_samples: int, gen) -> tor
 
 
 def check_eq08_small_noise(activation: MomentActivation | None = None, n: int = 4, noise: float = 1e-3,
-                           n_samples: int = 200_000, seed: int = 4, k: float = 5.0) -> CheckResult:
+                           n_samples: int = 200_000, seed: int = 4, k: float = 5.0, rule="taylor") -> CheckResult:
     """Eq. 8 in its exact limit: for σ = ``noise`` × (input scale 1) the first-order moments agree
     with MC to within sampling error (their error is O(σ²) relative; MC's is O(N^-½)).
 
     Input: means ``N(0, 1)`` pushed away from ReLU's kink (|μ| ≥ 0.3), correlated covariance
     ``noise² R``. A wrong Jacobian (``activation`` with a bad ``derivative``/``jacobian``) fails.
+    ``rule`` (a name or a MomentRule) checks another rule's small-noise limit (chapter 10).
     """
     act = activation if activation is not None else Tanh()
     gen = _gen(seed)
     mean = torch.randn(n, generator=gen, dtype=F64)
     mean = torch.sign(mean) * (0.3 + mean.abs())
     g = Gaussian(mean, random_spd(n, gen, scale=noise**2))
-    out = TaylorRule().vector(act, g) if not act.elementwise else TaylorRule().elementwise(act, g)
+    r = resolve_rule(rule)
+    out = r.vector(act, g) if not act.elementwise else r.elementwise(act, g)
     ys = _act_samples(act, g, n_samples, gen)
-    return _moment_check(f"Eq. 8 small-noise limit, {type(act).__name__}, σ≈{noise:g}", out.mean, out.cov, ys, k=k)
+    label = "Eq. 8" if isinstance(r, TaylorRule) else f"rule {r.name!r}"
+    return _moment_check(f"{label} small-noise limit, {type(act).__name__}, σ≈{noise:g}", out.mean, out.cov, ys, k=k)
 
 
 def report_eq08(activation: MomentActivation, mean: torch.Tensor, cov: torch.Tensor, n_samples: int = 100_000,
-                seed: int = 5, what: str = "cov", regime: str = "") -> ApproximationReport:
-    """First-order (Eq. 8) output ``mean`` or ``cov`` against MC, with MC's own standard error."""
+                seed: int = 5, what: str = "cov", regime: str = "", rule="taylor") -> ApproximationReport:
+    """First-order (Eq. 8) output ``mean`` or ``cov`` against MC, with MC's own standard error.
+
+    ``rule`` measures another rule the same way (chapter 10)."""
     gen = _gen(seed)
     g = Gaussian(mean.to(F64), cov.to(F64))
-    out = TaylorRule().elementwise(activation, g) if activation.elementwise else TaylorRule().vector(activation, g)
+    r = resolve_rule(rule)
+    out = r.elementwise(activation, g) if activation.elementwise else r.vector(activation, g)
     ys = _act_samples(activation, g, n_samples, gen)
     m = sample_moments(ys.numpy())
+    label = "Eq. 8" if isinstance(r, TaylorRule) else f"rule {r.name!r}"
     if what == "cov":
-        return ApproximationReport(f"Eq. 8 {type(activation).__name__} covariance", out.cov.numpy(), m["cov"],
+        return ApproximationReport(f"{label} {type(activation).__name__} covariance", out.cov.detach().numpy(), m["cov"],
                                    m["cov_se"], regime=regime)
     if what == "mean":
-        return ApproximationReport(f"Eq. 8 {type(activation).__name__} mean", out.mean.numpy(), m["mean"],
+        return ApproximationReport(f"{label} {type(activation).__name__} mean", out.mean.detach().numpy(), m["mean"],
                                    m["mean_se"], regime=regime)
     raise ValueError("what must be 'cov' or 'mean'")
 
@@ -499,24 +506,26 @@ def _defaults(net, s, a):
 
 # --------------------------------------------------------------------------- sweeps for the book (chapter 2, 3)
 def taylor_error_vs_noise(activation: MomentActivation, mu: float, ratios, n_samples: int = 100_000,
-                          seed: int = 11) -> dict:
+                          seed: int = 11, rule="taylor") -> dict:
     """Scalar input ``z ~ N(μ, (r |μ|)²)`` for each ratio ``r = σ/|μ|``: relative error of the
     first-order variance and mean against MC (common random numbers across ratios).
 
     Returns arrays ``ratio``, ``var_rel_err``, ``var_rel_se`` (MC's own relative SE of the
-    variance), ``mean_abs_err``, ``mean_se``.
+    variance), ``mean_abs_err``, ``mean_se``. ``rule`` measures another moment rule on the same
+    samples (chapter 10); the default is Eq. 8.
     """
     gen = _gen(seed)
     eps = torch.randn(n_samples, generator=gen, dtype=F64)
     mu_t = torch.tensor([mu], dtype=F64)
-    y0, d0 = activation.f(mu_t), activation.derivative(mu_t)
+    r_obj = resolve_rule(rule)
     out = {k: [] for k in ("ratio", "var_rel_err", "var_rel_se", "mean_abs_err", "mean_se")}
     for r in ratios:
         sigma = r * abs(mu)
         y = activation.f(mu + sigma * eps)
         m = sample_moments(y[:, None].numpy())
         var_mc, var_se = float(m["cov"][0, 0]), float(m["cov_se"][0, 0])
-        var_taylor = float(d0**2 * sigma**2)
+        moments = r_obj.elementwise(activation, DiagGaussian(mu_t, torch.tensor([sigma**2], dtype=F64)))
+        y0, var_taylor = moments.mean, float(moments.var[0])
         out["ratio"].append(r)
         out["var_rel_err"].append(abs(var_taylor - var_mc) / var_mc if var_mc > 0 else float("nan"))
         out["var_rel_se"].append(var_se / var_mc if var_mc > 0 else float("nan"))
@@ -526,8 +535,10 @@ def taylor_error_vs_noise(activation: MomentActivation, mu: float, ratios, n_sam
 
 
 def deep_net(depth: int, width: int = 16, activation=Tanh, weight_var: float = 0.01, seed: int = 12,
-             gain: float = 1.0) -> MomentSequential:
-    """``depth`` × (VariationalLinear(width, width) → activation), float64, means ~ N(0, gain²/width)."""
+             gain: float = 1.0, rule="taylor") -> MomentSequential:
+    """``depth`` × (VariationalLinear(width, width) → activation), float64, means ~ N(0, gain²/width).
+
+    ``rule``: the moment rule of every activation."""
     gen = _gen(seed)
     layers = []
     for _ in range(depth):
@@ -536,18 +547,21 @@ def deep_net(depth: int, width: int = 16, activation=Tanh, weight_var: float = 0
             lin.weight_mean.normal_(0.0, gain / math.sqrt(width), generator=gen)
             lin.bias_mean.normal_(0.0, 0.1, generator=gen)
             lin.weight_rho.fill_(math.log(math.expm1(weight_var)))
-        layers += [lin, activation()]
+        layers += [lin, activation(rule=rule)]
     return MomentSequential(*layers)
 
 
 def taylor_error_vs_depth(depths, width: int = 16, activation=Tanh, weight_var: float = 0.01, n_samples: int = 20_000,
-                          seed: int = 13, input_scale: float = 1.0) -> list[ApproximationReport]:
+                          seed: int = 13, input_scale: float = 1.0, rule="taylor",
+                          gain: float = 1.0) -> list[ApproximationReport]:
     """First-order output covariance of nets of growing depth (same weights, truncated) vs MC.
 
     Each report's ``extra['rel_fro']`` is ``‖Σ_taylor − Σ_mc‖_F / ‖Σ_mc‖_F`` and ``extra['noise_fro']``
     the same norm of the MC standard errors relative to ``‖Σ_mc‖_F`` (the resolution).
+    ``rule`` and ``gain`` (weight-mean scale) measure other rules and nets (chapter 10); the MC
+    reference does not depend on the rule, so equal seeds compare rules on the same samples.
     """
-    full = deep_net(max(depths), width, activation, weight_var, seed)
+    full = deep_net(max(depths), width, activation, weight_var, seed, gain=gain, rule=rule)
     x = input_scale * torch.linspace(-1.0, 1.0, width, dtype=F64)
     reports = []
     for d in depths:

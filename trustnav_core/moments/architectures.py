@@ -24,7 +24,9 @@ import torch
 
 from trustnav_core.moments.activations import ELU, MomentActivation, ReLU, Sigmoid, Softmax, Tanh
 from trustnav_core.moments.container import MomentSequential
-from trustnav_core.moments.conv import CONV_COVS, VariationalConv1d, conv_output_length
+from trustnav_core.moments.exact_relu import ExactReLURule
+from trustnav_core.moments.rules import resolve_rule
+from trustnav_core.moments.conv import CONV_COVS, DEFAULT_RANK, VariationalConv1d, conv_output_length
 from trustnav_core.moments.linear import VariationalLinear
 from trustnav_core.moments.reshape import ConcatExtra, Flatten
 
@@ -57,18 +59,23 @@ def trunk_lengths(n_beams: int = N_BEAMS, layers=TRUNK_LAYERS) -> list[int]:
 def build_policy(n_beams: int = N_BEAMS, n_extra: int = POSE_DIM, n_outputs: int = N_ACTIONS, *,
                  trunk_cov: str = "diag", head_cov: str = "full", activation: str = "elu", output: str = "softmax",
                  rule="taylor", prior_var: float = 1.0, init_var: float | None = None, layers=TRUNK_LAYERS,
-                 mode: str = "moments", dtype: torch.dtype | None = None) -> MomentSequential:
+                 mode: str = "moments", dtype: torch.dtype | None = None, trunk_rank: int = DEFAULT_RANK) -> MomentSequential:
     """The §4.1 network as a :class:`MomentSequential`: ``net(ranges [B, 1, n_beams], extra=pose [B, n_extra])``.
 
     Parameters
     ----------
     trunk_cov : covariance structure of the conv trunk, ``"diag"`` (cheap, drops correlations —
         what the authors' code did), ``"channel"`` (per-channel spatial blocks, O(C k² L²) per
-        layer) or ``"full"`` (exact, tiny sizes only). See :mod:`trustnav_core.moments.conv`.
+        layer), ``"full"`` (exact, tiny sizes only) or ``"lowrank"`` (``trunk_rank`` global directions
+        plus exact variances; book chapter 10). See :mod:`trustnav_core.moments.conv`.
     head_cov : ``"full"`` (3×3 action covariance) or ``"diag"``.
     activation : ``"elu"`` | ``"relu"`` | ``"tanh"`` | ``"sigmoid"``, or a :class:`MomentActivation` class.
     output : ``"softmax"`` (policy) or ``"linear"`` (e.g. a value head with ``n_outputs=1``).
-    rule : moment rule of every activation (``"taylor"`` = Eq. 8).
+    rule : moment rule of every activation, a name or a :class:`~trustnav_core.moments.MomentRule`:
+        ``"taylor"`` (Eq. 8), ``"unscented"``, ``"unscented-joint"``, ``"exact-relu"`` (needs
+        ``activation="relu"``; its softmax head falls back to Taylor), ``"exact-relu-linear"``,
+        ``"mc"`` (book chapter 10 compares them).
+    trunk_rank : columns kept by ``trunk_cov="lowrank"`` (ignored otherwise).
     n_extra : length of the extra vector joined before the head (0 for none).
     mode : ``"moments"`` (Trust-Nav) or ``"mean"`` (Det-Nav: same module, point weights).
 
@@ -88,12 +95,14 @@ def build_policy(n_beams: int = N_BEAMS, n_extra: int = POSE_DIM, n_outputs: int
         raise TypeError("activation must be a name or a MomentActivation subclass")
     if not isinstance(n_extra, int) or n_extra < 0:
         raise ValueError(f"n_extra must be a non-negative int, got {n_extra!r}")
+    if isinstance(resolve_rule(rule), ExactReLURule) and not issubclass(act_cls, ReLU):
+        raise ValueError(f"rule {rule!r} has closed forms for ReLU only: use activation='relu' (got {activation!r})")
     lengths = trunk_lengths(n_beams, layers)
     modules = []
     c_in = 1
     for c_out, k, s in layers:
         modules.append(VariationalConv1d(c_in, c_out, k, stride=s, padding=(k - 1) // 2, prior_var=prior_var,
-                                         cov=trunk_cov, init_var=init_var, dtype=dtype))
+                                         cov=trunk_cov, init_var=init_var, dtype=dtype, rank=trunk_rank))
         modules.append(act_cls(rule=rule))
         c_in = c_out
     modules.append(Flatten())

@@ -20,6 +20,8 @@ input length, ``L'`` the output length, ``k`` the kernel):
 ``"diag"``   ``DiagGaussian``     variances only                O(C_in C_out k L')          O(C L)
 ``"channel"`` ``BlockGaussian``   per-channel L'×L' blocks      O(C_in C_out k² L'²)        O(C L²)
 ``"full"``   ``Gaussian``         every covariance (exact)      O(C_in C_out k L L'(C_in+C_out)) O(C² L²)
+``"lowrank"`` ``LowRankGaussian`` r global directions + exact   O(r C_in C_out k L' + C L² r    O(C L r + L²)
+                                  variances                     + L'³ + n' R² + R³)
 ===========  ===================  ===========================  ==========================  ============
 
 Each mode is exact *given the structure of its input* (it treats correlations the input does not
@@ -28,6 +30,22 @@ covariance (what the authors' code did in its conv trunk), ``"channel"`` drops o
 cross-channel ones — and for a deterministic input it is exact, because the weight noise is
 block-diagonal by channel. ``"full"`` is for small sizes (checks, chapter 3 comparisons).
 A plain tensor input gives the deterministic-mean forward ``F.conv1d(x, μ_W, β)``.
+
+``"lowrank"`` (book chapter 10, "Structured covariance"): the input ``cov = U Uᵀ + diag(d)`` is
+propagated as follows, with ``rank`` = r columns kept and ``noise_rank`` = q:
+
+- the factor columns go through the mean filters, ``K U`` (r convolutions) — exact;
+- ``K diag(d) Kᵀ`` keeps its diagonal (``conv(d, μ_W²)``) and drops its off-diagonal band;
+- the weight noise ``σ_j (G + 1)`` of channel j (module formula above; ``G`` is the L'×L' patch
+  Gram) enters through the top-q eigenvectors of ``G + 1``: q columns per output channel;
+- the ``R = r + C_out q`` columns are cut back to the best r (eigendecomposition of their R×R
+  Gram), and every variance left out goes into ``d``.
+
+So means and marginal variances are exact (given the input moments) at any rank; the output
+covariance is exact when ``d = 0``, ``q ≥ rank(G + 1)`` and ``r ≥ r_in + C_out q``. Gradients
+treat the eigenvectors of both cuts as fixed (eigenvalues are Rayleigh quotients): exact when no
+cut happens, a straight-through estimate otherwise, and never NaN for repeated eigenvalues.
+(Here ``n' = C_out L'``.)
 """
 
 from __future__ import annotations
@@ -36,11 +54,13 @@ import torch
 import torch.nn.functional as F
 
 from trustnav_core.moments.base import VariationalLayer
-from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian
+from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian, LowRankGaussian
 
-__all__ = ["VariationalConv1d", "CONV_COVS", "conv_output_length"]
+__all__ = ["VariationalConv1d", "CONV_COVS", "conv_output_length", "DEFAULT_RANK", "DEFAULT_NOISE_RANK"]
 
-CONV_COVS = ("diag", "channel", "full")
+CONV_COVS = ("diag", "channel", "full", "lowrank")
+DEFAULT_RANK = 16  # columns kept by cov="lowrank"
+DEFAULT_NOISE_RANK = 1  # eigen-directions of the weight noise per output channel (cov="lowrank")
 
 
 def conv_output_length(length: int, kernel_size: int, stride: int, padding: int) -> int:
@@ -62,8 +82,10 @@ class VariationalConv1d(VariationalLayer):
     padding : int ≥ 0 (zeros) or ``"same"`` (stride 1, odd kernel).
     prior_var : c of the prior N(0, c I) for :meth:`kl`.
     bias : a Gaussian bias sharing σ_j (see :mod:`trustnav_core.moments.base`).
-    cov : ``"diag"`` | ``"channel"`` | ``"full"`` — output covariance structure (module docstring).
+    cov : ``"diag"`` | ``"channel"`` | ``"full"`` | ``"lowrank"`` — output covariance structure
+        (module docstring).
     init_var : initial σ_j (default 0.01 / (in_channels · kernel_size)).
+    rank, noise_rank : r and q of ``cov="lowrank"`` (module docstring; ignored by other modes).
 
     Shapes: ``DiagGaussian``/``BlockGaussian`` maps are ``[..., C, L]``; a full ``Gaussian`` holds
     the channel-major flattened map ``[..., C L]`` (L is inferred as n / in_channels).
@@ -72,9 +94,10 @@ class VariationalConv1d(VariationalLayer):
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1,
                  padding: int | str = 0, prior_var: float = 1.0, bias: bool = True, cov: str = "diag", *,
-                 init_var: float | None = None, dtype: torch.dtype | None = None, device=None):
+                 init_var: float | None = None, dtype: torch.dtype | None = None, device=None,
+                 rank: int = DEFAULT_RANK, noise_rank: int = DEFAULT_NOISE_RANK):
         for name, v in (("in_channels", in_channels), ("out_channels", out_channels),
-                        ("kernel_size", kernel_size), ("stride", stride)):
+                        ("kernel_size", kernel_size), ("stride", stride), ("noise_rank", noise_rank)):
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
         if padding == "same":
@@ -85,6 +108,8 @@ class VariationalConv1d(VariationalLayer):
             raise ValueError(f"padding must be a non-negative int or 'same', got {padding!r}")
         if cov not in CONV_COVS:
             raise ValueError(f"cov must be one of {CONV_COVS}, got {cov!r}")
+        if not isinstance(rank, int) or isinstance(rank, bool) or rank < 0:
+            raise ValueError(f"rank must be a non-negative int, got {rank!r}")
         super().__init__(out_channels, (in_channels, kernel_size), prior_var=prior_var, bias=bias,
                          init_var=init_var, dtype=dtype, device=device)
         self.in_channels = in_channels
@@ -93,10 +118,13 @@ class VariationalConv1d(VariationalLayer):
         self.stride = stride
         self.padding = padding
         self.cov = cov
+        self.rank = rank
+        self.noise_rank = noise_rank
 
     def extra_repr(self) -> str:
+        low = f", rank={self.rank}, noise_rank={self.noise_rank}" if self.cov == "lowrank" else ""
         return (f"{self.in_channels}, {self.out_channels}, kernel_size={self.kernel_size}, stride={self.stride}, "
-                f"padding={self.padding}, bias={self.has_bias}, prior_var={self.prior_var:g}, cov={self.cov!r}")
+                f"padding={self.padding}, bias={self.has_bias}, prior_var={self.prior_var:g}, cov={self.cov!r}{low}")
 
     def output_length(self, length: int) -> int:
         out = conv_output_length(length, self.kernel_size, self.stride, self.padding)
@@ -138,8 +166,16 @@ class VariationalConv1d(VariationalLayer):
                 raise TypeError(f"input dtype {x.dtype} differs from the layer's {self.weight_mean.dtype}")
             if x.n % self.in_channels:
                 raise ValueError(f"a full Gaussian input must hold a flattened map of {self.in_channels} channels; n = {x.n}")
+        elif isinstance(x, LowRankGaussian):
+            if x.event_ndim != 2:
+                raise ValueError("a LowRankGaussian input to a conv layer must be a map [..., C, L] (event_ndim=2)")
+            if self.cov == "lowrank":
+                return self._forward_lowrank(x)
+            x = x.to_diag() if self.cov == "diag" else x.to_block() if self.cov == "channel" else x.to_full()
         elif not isinstance(x, (DiagGaussian, BlockGaussian)):
-            raise TypeError(f"VariationalConv1d expects a Tensor, DiagGaussian, BlockGaussian or Gaussian, got {type(x).__name__}")
+            raise TypeError(f"VariationalConv1d expects a Tensor or a Gaussian moment type, got {type(x).__name__}")
+        if self.cov == "lowrank":
+            return self._forward_lowrank(self._to_lowrank(x))
         if self.cov == "diag":
             return self._forward_diag(x.to_diag() if not isinstance(x, Gaussian) else self._full_to_diag(x))
         if self.cov == "channel":
@@ -222,6 +258,65 @@ class VariationalConv1d(VariationalLayer):
         out = mixed + noise_full
         out = 0.5 * (out + out.transpose(-1, -2))
         return Gaussian(mean.reshape(*batch, n_out), out.reshape(*batch, n_out, n_out))
+
+    def _to_lowrank(self, x) -> LowRankGaussian:
+        """A Diag input is exactly rank 0 plus its variances; Block/full inputs keep their best
+        ``rank`` directions (eigendecomposition) plus the exact diagonal."""
+        if isinstance(x, DiagGaussian):
+            return LowRankGaussian.from_diag(x)
+        if isinstance(x, BlockGaussian):
+            x = x.to_full()
+        length = x.n // self.in_channels
+        return LowRankGaussian.from_cov(x.mean.unflatten(-1, (self.in_channels, length)), x.cov, self.rank)
+
+    def _forward_lowrank(self, x: LowRankGaussian) -> LowRankGaussian:
+        """Low rank plus diagonal (module docstring). Shapes: ``mean, diag [..., C, L]``,
+        ``factor [..., r, C, L]`` in; the same with ``C_out, L'`` and ``min(rank, R)`` columns out."""
+        self._check_map(x.mean)
+        c_in, length = self.in_channels, x.mean.shape[-1]
+        mu, batch = _flat_batch(x.mean, 2)  # [N, C, L]
+        d, _ = _flat_batch(x.diag, 2)
+        r = x.rank
+        nb = mu.shape[0]
+        u = x.factor.reshape(nb, r, c_in, length)  # [N, r, C, L]
+        m_w, sig = self.weight_mean, self.weight_var
+        mean = self._conv(mu, m_w, self.bias_mean)  # [N, C', L']
+        c_out, l_out = mean.shape[-2:]
+        var = self._conv(d, m_w.square())  # exact diagonal of K diag(d) Kᵀ
+        if r:
+            ku = self._conv(u.reshape(nb * r, c_in, length), m_w).reshape(nb, r, c_out, l_out)  # exact K U
+            var = var + ku.square().sum(1)
+        else:
+            ku = mean.new_zeros(nb, 0, c_out, l_out)
+        # weight noise σ_j (G + 1): G from Σ_c E[x_c x_cᵀ] = Σ_c μ_c μ_cᵀ + Σ_{m,c} u_mc u_mcᵀ + diag(Σ_c d_c)
+        sbar = torch.einsum("ncl,nck->nlk", mu, mu) + torch.diag_embed(d.sum(1))
+        if r:
+            sbar = sbar + torch.einsum("nrcl,nrck->nlk", u, u)
+        g1 = self._noise_second_moment(sbar)  # [N, L', L'], + 1 for the bias
+        var = var + sig[:, None] * torch.diagonal(g1, dim1=-2, dim2=-1).unsqueeze(1)  # exact noise variances
+        q = min(self.noise_rank, l_out)
+        with torch.no_grad():
+            v = torch.linalg.eigh(0.5 * (g1 + g1.transpose(-1, -2)))[1][..., l_out - q:]  # [N, L', q] largest
+        lam = torch.einsum("nlq,nlk,nkq->nq", v, g1, v).clamp_min(0.0)  # Rayleigh quotients
+        # drop directions with no variance (q > rank(G + 1)); the masked √ keeps gradients finite
+        ok = lam > torch.finfo(mean.dtype).eps * l_out * lam.amax(-1, keepdim=True)
+        lam_ok = torch.where(ok, lam, torch.ones_like(lam))
+        amp = torch.where(ok[:, None, :], torch.sqrt(sig[None, :, None] * lam_ok[:, None, :]), torch.zeros_like(lam_ok)[:, None, :])
+        # Gram of the R = r + C' q columns [K U, √(σ_j λ_i) e_j ⊗ v_i] (noise columns live in one channel each)
+        proj = torch.einsum("nrjl,nlq->nrjq", ku, v) * amp[:, None]  # ⟨K u_m, noise column (j, i)⟩
+        n_noise = c_out * q
+        gram = torch.cat([torch.cat([torch.einsum("nrjl,nsjl->nrs", ku, ku), proj.reshape(nb, r, n_noise)], 2),
+                          torch.cat([proj.reshape(nb, r, n_noise).transpose(1, 2),
+                                     torch.diag_embed(amp.square().reshape(nb, n_noise))], 2)], 1)
+        big_r = r + n_noise
+        k = min(self.rank, big_r)
+        with torch.no_grad():
+            basis = torch.linalg.eigh(0.5 * (gram + gram.transpose(1, 2)))[1][..., big_r - k:]  # [N, R, k]
+        b_ku, b_noise = basis[:, :r], basis[:, r:].reshape(nb, c_out, q, k)
+        factor = torch.einsum("nrjl,nrk->nkjl", ku, b_ku) + torch.einsum("njq,njqk,nlq->nkjl", amp, b_noise, v)
+        diag = (var - factor.square().sum(1)).clamp_min(0.0)  # every variance left out of the factor
+        return LowRankGaussian._trusted(mean.reshape(*batch, c_out, l_out), factor.reshape(*batch, k, c_out, l_out),
+                                        diag.reshape(*batch, c_out, l_out), 2)
 
     # ------------------------------------------------------------------ sampling
     def sampled(self, x: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:

@@ -2,18 +2,21 @@
 
 Three structures, from richest to cheapest (book chapter 1, {ref}`ch1-types`):
 
-=================  ==========================================  ==========================
-type               tensors                                     memory per batch element
-=================  ==========================================  ==========================
-``Gaussian``       ``mean [..., n]``, ``cov [..., n, n]``       O(n²)   full covariance
-``BlockGaussian``  ``mean [..., C, L]``, ``cov [..., C, L, L]`` O(C L²) per-channel blocks
-``DiagGaussian``   ``mean [...]``, ``var [...]`` (same shape)   O(n)    variances only
-=================  ==========================================  ==========================
+===================  ==============================================  ==========================
+type                 tensors                                         memory per batch element
+===================  ==============================================  ==========================
+``Gaussian``         ``mean [..., n]``, ``cov [..., n, n]``           O(n²)   full covariance
+``BlockGaussian``    ``mean [..., C, L]``, ``cov [..., C, L, L]``     O(C L²) per-channel blocks
+``LowRankGaussian``  ``mean``, ``diag [..., *E]``, ``factor [..., r, *E]``  O(n r) low rank + diagonal
+``DiagGaussian``     ``mean [...]``, ``var [...]`` (same shape)       O(n)    variances only
+===================  ==============================================  ==========================
 
 ``Gaussian`` is the public form (GUIDE §3) that dense layers, activations and the likelihood
 accept and return. ``BlockGaussian`` keeps the spatial correlations inside each channel of a 1D
 feature map and drops those between channels; ``DiagGaussian`` keeps variances only (what the
-authors' code did in its conv layers). A feature map ``[C, L]`` flattened into a vector uses the
+authors' code did in its conv layers). ``LowRankGaussian`` keeps ``r`` global directions of
+covariance (across channels and positions) plus the exact variances (book chapter 10,
+"Structured covariance"). A feature map ``[C, L]`` flattened into a vector uses the
 channel-major order of ``torch.flatten`` (index ``c * L + t``).
 
 A deterministic input is a Gaussian with zero (co)variance: :meth:`Gaussian.deterministic`,
@@ -25,7 +28,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["Gaussian", "DiagGaussian", "BlockGaussian", "GaussianLike", "as_moments", "is_moments"]
+__all__ = ["Gaussian", "DiagGaussian", "BlockGaussian", "LowRankGaussian", "GaussianLike", "as_moments", "is_moments"]
 
 
 def _check_tensor(name: str, t) -> torch.Tensor:
@@ -311,7 +314,165 @@ class BlockGaussian(_MomentsBase):
         return f"BlockGaussian(shape={tuple(self.shape)}, dtype={self.dtype})"
 
 
-GaussianLike = (Gaussian, DiagGaussian, BlockGaussian)
+class LowRankGaussian(_MomentsBase):
+    """Low rank plus diagonal: ``cov = Σ_m u_m u_mᵀ + diag(d)`` over the flattened event.
+
+    Tensors: ``mean [..., *E]``, ``factor [..., r, *E]`` (column ``u_m = factor[..., m, ...]``),
+    ``diag [..., *E]`` (``d ≥ 0``). The event ``E`` is a map ``(C, L)`` (``event_ndim=2``, the conv
+    trunk) or a feature vector ``(n,)`` (``event_ndim=1``, after :class:`Flatten`); the flattened
+    order is channel-major as everywhere else. ``r = 0`` is allowed (then it is a diagonal
+    Gaussian). Marginal variances are ``Σ_m u_m² + d``; layers keep them exact and spend the
+    rank on the largest covariance directions (:mod:`trustnav_core.moments.conv`, ``cov="lowrank"``).
+    Memory O(n (r + 2)) per batch element.
+    """
+
+    __slots__ = ("mean", "factor", "diag", "event_ndim")
+
+    def __init__(self, mean: torch.Tensor, factor: torch.Tensor, diag: torch.Tensor, event_ndim: int = 2):
+        for name, t in (("mean", mean), ("factor", factor), ("diag", diag)):
+            _check_tensor(name, t)
+        if event_ndim not in (1, 2):
+            raise ValueError(f"event_ndim must be 1 (features [..., n]) or 2 (a map [..., C, L]), got {event_ndim!r}")
+        if mean.ndim < event_ndim:
+            raise ValueError(f"mean must have at least {event_ndim} dims, got {tuple(mean.shape)}")
+        if not (mean.dtype == factor.dtype == diag.dtype):
+            raise TypeError(f"mean ({mean.dtype}), factor ({factor.dtype}) and diag ({diag.dtype}) must share a dtype")
+        event = mean.shape[mean.ndim - event_ndim:]
+        if factor.ndim < event_ndim + 1 or factor.shape[factor.ndim - event_ndim:] != event:
+            raise ValueError(f"factor must have shape [..., r, *{tuple(event)}], got {tuple(factor.shape)}")
+        rank = factor.shape[factor.ndim - event_ndim - 1]
+        try:
+            batch = torch.broadcast_shapes(mean.shape[: mean.ndim - event_ndim],
+                                           factor.shape[: factor.ndim - event_ndim - 1],
+                                           diag.shape[: max(diag.ndim - event_ndim, 0)])
+        except RuntimeError as err:
+            raise ValueError("batch shapes of mean, factor and diag do not broadcast") from err
+        self.mean = mean.expand(*batch, *event)
+        self.factor = factor.expand(*batch, rank, *event)
+        self.diag = diag.expand(*batch, *event)
+        self.event_ndim = event_ndim
+
+    @classmethod
+    def _trusted(cls, mean, factor, diag, event_ndim: int = 2) -> "LowRankGaussian":
+        """Internal: skip validation (layers build outputs whose shapes they guarantee)."""
+        g = object.__new__(cls)
+        g.mean, g.factor, g.diag, g.event_ndim = mean, factor, diag, event_ndim
+        return g
+
+    @classmethod
+    def deterministic(cls, x: torch.Tensor, event_ndim: int = 2) -> "LowRankGaussian":
+        """A point mass at ``x``: rank 0, zero diagonal."""
+        _check_tensor("x", x)
+        batch = x.shape[: x.ndim - event_ndim]
+        return cls(x, x.new_zeros(*batch, 0, *x.shape[x.ndim - event_ndim:]), torch.zeros_like(x), event_ndim)
+
+    @classmethod
+    def from_diag(cls, g: "DiagGaussian", event_ndim: int = 2) -> "LowRankGaussian":
+        """Exact: a diagonal Gaussian is rank 0 plus its variances."""
+        m = g.mean
+        batch = m.shape[: m.ndim - event_ndim]
+        return cls(m, m.new_zeros(*batch, 0, *m.shape[m.ndim - event_ndim:]), g.var, event_ndim)
+
+    @classmethod
+    def from_cov(cls, mean: torch.Tensor, cov: torch.Tensor, rank: int, event_ndim: int = 2) -> "LowRankGaussian":
+        """Best rank-``rank`` part of ``cov [..., n, n]`` (top eigenvectors) plus the exact diagonal
+        remainder; ``mean [..., *E]`` with ``prod(E) = n``. O(n³) (an eigendecomposition).
+
+        Gradients flow through ``cov`` with the eigenvectors held fixed (``u = Σ v / √λ``)."""
+        if not isinstance(rank, int) or isinstance(rank, bool) or rank < 0:
+            raise ValueError(f"rank must be a non-negative int, got {rank!r}")
+        event = mean.shape[mean.ndim - event_ndim:]
+        n = cov.shape[-1]
+        batch = cov.shape[:-2]
+        k = min(rank, n)
+        with torch.no_grad():
+            evals, evecs = torch.linalg.eigh(0.5 * (cov + cov.transpose(-1, -2)))
+            v = evecs[..., n - k:]  # largest k
+            keep = evals[..., n - k:] > 0
+        sv = cov @ v  # Σ v = λ v, differentiable in Σ
+        lam = (v * sv).sum(-2).clamp_min(0.0)
+        keep = keep & (lam > 0)
+        scale = torch.where(keep, torch.where(keep, lam, torch.ones_like(lam)).rsqrt(), torch.zeros_like(lam))
+        u = (sv * scale.unsqueeze(-2)).transpose(-1, -2)  # [..., k, n]
+        d = (torch.diagonal(cov, dim1=-2, dim2=-1) - u.square().sum(-2)).clamp_min(0.0)
+        return cls(mean, u.reshape(*batch, k, *event), d.reshape(*batch, *event), event_ndim)
+
+    @property
+    def rank(self) -> int:
+        return self.factor.shape[self.factor.ndim - self.event_ndim - 1]
+
+    @property
+    def event_shape(self) -> torch.Size:
+        return self.mean.shape[self.mean.ndim - self.event_ndim:]
+
+    @property
+    def shape(self) -> torch.Size:
+        return self.mean.shape
+
+    @property
+    def batch_shape(self) -> torch.Size:
+        return self.mean.shape[: self.mean.ndim - self.event_ndim]
+
+    @property
+    def n(self) -> int:
+        return int(torch.Size(self.event_shape).numel())
+
+    @property
+    def var(self) -> torch.Tensor:
+        """Marginal variances ``Σ_m u_m² + d``, shape of ``mean``."""
+        return self.factor.square().sum(self.factor.ndim - self.event_ndim - 1) + self.diag
+
+    def _flat_factor(self) -> torch.Tensor:
+        return self.factor.reshape(*self.batch_shape, self.rank, self.n)
+
+    def to_full(self) -> "Gaussian":
+        """Full Gaussian over the flattened event: ``[..., n]``, ``[..., n, n]``. O(n² r)."""
+        u = self._flat_factor()
+        cov = torch.einsum("...ri,...rj->...ij", u, u) + torch.diag_embed(self.diag.reshape(*self.batch_shape, self.n))
+        return Gaussian(self.mean.reshape(*self.batch_shape, self.n), cov)
+
+    def to_diag(self) -> "DiagGaussian":
+        return DiagGaussian(self.mean, self.var)
+
+    def to_block(self) -> "BlockGaussian":
+        """Per-channel blocks ``Σ_m u_mc u_mcᵀ + diag(d_c)`` of a map (drops cross-channel terms)."""
+        if self.event_ndim != 2:
+            raise ValueError("to_block needs a map [..., C, L] (event_ndim=2)")
+        blocks = torch.einsum("...rcl,...rck->...clk", self.factor, self.factor) + torch.diag_embed(self.diag)
+        return BlockGaussian(self.mean, blocks)
+
+    def to_lowrank(self) -> "LowRankGaussian":
+        return self
+
+    def flatten(self) -> "LowRankGaussian":
+        """The same Gaussian over the flattened event ``[..., n]`` (``event_ndim=1``)."""
+        b = self.batch_shape
+        return LowRankGaussian._trusted(self.mean.reshape(*b, self.n), self._flat_factor(),
+                                        self.diag.reshape(*b, self.n), 1)
+
+    def sample(self, n_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """``[n_samples, ..., *E]``: ``mean + Σ_m ε_m u_m + √d ε``."""
+        e_r = torch.randn(n_samples, *self.batch_shape, self.rank, dtype=self.dtype, device=self.device, generator=generator)
+        e_d = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
+        low = torch.einsum("s...r,...ri->s...i", e_r, self._flat_factor()).reshape(n_samples, *self.mean.shape)
+        return self.mean + low + self.diag.clamp_min(0.0).sqrt() * e_d
+
+    def to(self, dtype: torch.dtype) -> "LowRankGaussian":
+        return LowRankGaussian(self.mean.to(dtype), self.factor.to(dtype), self.diag.to(dtype), self.event_ndim)
+
+    def detach(self) -> "LowRankGaussian":
+        return LowRankGaussian(self.mean.detach(), self.factor.detach(), self.diag.detach(), self.event_ndim)
+
+    def _scale(self, new_mean: torch.Tensor, d: torch.Tensor) -> "LowRankGaussian":
+        """Elementwise first-order map: ``u_m → d ⊙ u_m``, ``diag → d² diag`` (exact for this map)."""
+        dd = d.unsqueeze(d.ndim - self.event_ndim)
+        return LowRankGaussian._trusted(new_mean, self.factor * dd, self.diag * d.square(), self.event_ndim)
+
+    def __repr__(self) -> str:
+        return f"LowRankGaussian(shape={tuple(self.shape)}, rank={self.rank}, event_ndim={self.event_ndim}, dtype={self.dtype})"
+
+
+GaussianLike = (Gaussian, DiagGaussian, BlockGaussian, LowRankGaussian)
 
 
 def is_moments(x) -> bool:
@@ -319,7 +480,7 @@ def is_moments(x) -> bool:
     return isinstance(x, GaussianLike)
 
 
-def as_moments(x) -> "Gaussian | DiagGaussian | BlockGaussian":
+def as_moments(x) -> "Gaussian | DiagGaussian | BlockGaussian | LowRankGaussian":
     """A moment type unchanged, or a plain tensor as a zero-variance :class:`DiagGaussian`.
 
     Zero variance is exact for every layer (a point mass has no correlations to drop).

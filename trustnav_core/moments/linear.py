@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from trustnav_core.moments.base import VariationalLayer
-from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian
+from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian, LowRankGaussian
 
 __all__ = ["VariationalLinear"]
 
@@ -45,6 +45,7 @@ class VariationalLinear(VariationalLayer):
     ``DiagGaussian``       O(d m²)                         O(d m)                  O(m²)
     ``BlockGaussian``      O(C L² m + d m²)  (d = C L)     O(C L² m)               O(m²)
     ``Gaussian``           O(d² m + d m²)                  O(d² m)                 O(m²)
+    ``LowRankGaussian``    O(d m r + d m²)  (rank r)       O(d m r)                O(m²)
     =====================  =============================  ======================  ==============
 
     A plain tensor input gives the deterministic-mean forward ``F.linear(x, μ_W, β)`` (Det-Nav and
@@ -84,7 +85,9 @@ class VariationalLinear(VariationalLayer):
             return self._forward_diag(x)
         if isinstance(x, Gaussian):
             return self._forward_full(x)
-        raise TypeError(f"VariationalLinear expects a Tensor, Gaussian, DiagGaussian or BlockGaussian, got {type(x).__name__}")
+        if isinstance(x, LowRankGaussian):
+            return self._forward_lowrank(x)
+        raise TypeError(f"VariationalLinear expects a Tensor or a Gaussian moment type, got {type(x).__name__}")
 
     def _check_dtype(self, dtype):
         if dtype != self.weight_mean.dtype:
@@ -138,6 +141,21 @@ class VariationalLinear(VariationalLayer):
             mixed = torch.einsum("...mck,nck->...mn", a, m_r)
         else:
             mixed = (a * m_r).sum((-1, -2))
+        return self._assemble(mean, mixed, noise)
+
+    def _forward_lowrank(self, x: LowRankGaussian):
+        """``cov = Uᵀ U + diag(d)``: ``μ_jᵀ Σ μ_j' = (U μ_j)ᵀ (U μ_j') + Σ_i μ_ji d_i μ_j'i`` (exact)."""
+        if x.event_ndim != 1:
+            raise ValueError("VariationalLinear needs flat features: put a Flatten before it")
+        self._check_features(x.n)
+        m_w = self.weight_mean
+        mean = F.linear(x.mean, m_w, self.bias_mean)
+        noise = self._noise_scale(x.var.sum(-1) + x.mean.pow(2).sum(-1))
+        a = x.factor @ m_w.T  # [..., r, m]
+        if self.output_cov == "full":
+            mixed = a.transpose(-1, -2) @ a + (m_w * x.diag.unsqueeze(-2)) @ m_w.T
+        else:
+            mixed = a.square().sum(-2) + x.diag @ m_w.pow(2).T
         return self._assemble(mean, mixed, noise)
 
     # ------------------------------------------------------------------ sampling

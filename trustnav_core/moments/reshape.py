@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian, is_moments
+from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian, LowRankGaussian, is_moments
 
 __all__ = ["Flatten", "ConcatExtra"]
 
@@ -21,7 +21,7 @@ __all__ = ["Flatten", "ConcatExtra"]
 class Flatten(nn.Module):
     """``[..., C, L] → [..., C L]``. Tensor → Tensor; ``DiagGaussian`` → ``DiagGaussian``;
     ``BlockGaussian`` → full ``Gaussian`` (block-diagonal, O((C L)²) memory); a full ``Gaussian``
-    is already flat and passes through."""
+    is already flat and passes through; a ``LowRankGaussian`` map stays low rank over ``[..., C L]``."""
 
     def forward(self, x):
         if isinstance(x, torch.Tensor):
@@ -36,6 +36,8 @@ class Flatten(nn.Module):
             return x.to_full()
         if isinstance(x, Gaussian):
             return x
+        if isinstance(x, LowRankGaussian):
+            return x.flatten() if x.event_ndim == 2 else x
         raise TypeError(f"Flatten expects a Tensor or a Gaussian moment type, got {type(x).__name__}")
 
     def sampled(self, x: torch.Tensor, generator=None) -> torch.Tensor:
@@ -79,8 +81,16 @@ class ConcatExtra(nn.Module):
             if is_moments(extra):
                 raise TypeError("in deterministic mode extra must be a plain Tensor")
             return torch.cat([x, e.to(x.dtype)], dim=-1)
-        if isinstance(x, BlockGaussian):
+        if isinstance(x, BlockGaussian) or (isinstance(x, LowRankGaussian) and x.event_ndim != 1):
             raise TypeError("ConcatExtra needs flat features: put a Flatten before it")
+        if isinstance(x, LowRankGaussian):
+            e = self._check_extra(extra, x.batch_shape)
+            if isinstance(extra, Gaussian):
+                x = x.to_full()  # a full extra covariance does not fit the low-rank form
+            else:
+                ev = extra.var.expand_as(e) if isinstance(extra, DiagGaussian) else torch.zeros_like(e)
+                return LowRankGaussian(torch.cat([x.mean, e], -1), F.pad(x.factor, (0, self.extra_features)),
+                                       torch.cat([x.diag, ev], -1), event_ndim=1)
         if isinstance(x, DiagGaussian):
             e = self._check_extra(extra, x.batch_shape)
             if isinstance(extra, Gaussian):

@@ -9,8 +9,10 @@ Jacobian; a rule turns the input moments into output moments. Two rules ship her
 - :class:`MonteCarloRule` — the reference: ``n_samples`` reparameterised samples of the input,
   ``f`` applied, sample moments returned in the input's structure (differentiable).
 
-Later rules (unscented, exact ReLU moments) subclass :class:`MomentRule` and are registered with
-:func:`register_rule` so that ``ReLU(rule="unscented")`` finds them.
+Later rules subclass :class:`MomentRule` and are registered with :func:`register_rule` so that
+``ReLU(rule="unscented")`` finds them: ``"unscented"``, ``"unscented-joint"``
+(:mod:`trustnav_core.moments.unscented`), ``"exact-relu"``, ``"exact-relu-linear"``
+(:mod:`trustnav_core.moments.exact_relu`); book chapter 10 compares them.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from typing import Callable
 
 import torch
 
-from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian
+from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian, LowRankGaussian
 
 __all__ = ["MomentRule", "TaylorRule", "MonteCarloRule", "RULES", "register_rule", "resolve_rule"]
 
@@ -92,6 +94,9 @@ class MonteCarloRule(MomentRule):
             return DiagGaussian(mean, y.var(0))
         if isinstance(g, BlockGaussian):
             return BlockGaussian(mean, _sample_cov(y, mean))
+        if isinstance(g, LowRankGaussian):  # sample covariance over the flat event, cut to g's rank
+            flat = y.reshape(y.shape[0], *g.batch_shape, g.n)
+            return LowRankGaussian.from_cov(mean, _sample_cov(flat, flat.mean(0)), g.rank, g.event_ndim)
         return Gaussian(mean, _sample_cov(y, mean))
 
     def vector(self, act, g):
