@@ -14,6 +14,8 @@ import importlib
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "moments": ("trustnav_core.bench.moments", "moment forward vs deterministic vs MC weight sampling (time, action-cov error)"),
     "env": ("trustnav_core.bench.env", "env steps/s with 360 beams and the EKF vs the bare 360-beam cast"),
+    "rules": ("trustnav_core.bench.rules", "activation moment rules (Taylor, unscented, exact ReLU) vs MC: error vs σ/|μ| and depth, cost"),
+    "structures": ("trustnav_core.bench.structures", "conv-trunk covariance structures (diag, channel, low rank, full): time, memory, error vs layer size"),
 }
 
 

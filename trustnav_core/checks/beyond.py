@@ -245,7 +245,7 @@ def check_lowrank_conv(case: str = "exact", n_samples: int = 200_000, seed: int 
 
 
 # --------------------------------------------------------------------------- structures against layer size
-def conv_stack(channels: int, cov: str, rank: int = 16, noise_rank: int = 1, depth: int = 3, seed: int = 0,
+def conv_stack(channels: int, cov: str, rank: int | None = None, noise_rank: int = 1, depth: int = 3, seed: int = 0,
                var_scale: float = 1.0, dtype=F64, rule="taylor") -> MomentSequential:
     """``depth`` conv layers 1 → C → … → C (kernel 5 then 3, stride 1, "same" padding), each followed
     by ELU: the map keeps its length, so the layer size is ``C × L``. Same weights for every
@@ -292,7 +292,7 @@ def structure_errors(channels: int, length: int, modes, depth: int = 3, seed: in
                      input_noise: float = 0.0, reference: Gaussian | None = None) -> dict:
     """Each trunk structure against the exact ``"full"`` mode (same weights, same Taylor rule), so
     that only the structure differs. ``modes``: names like ``"diag"``, ``"channel"``,
-    ``"lowrank:16"`` (rank 16). Returns, per mode, an :class:`ApproximationReport` of the read-out
+    ``"lowrank"`` (rank = C) or ``"lowrank:16"`` (rank 16). Returns, per mode, an :class:`ApproximationReport` of the read-out
     covariance ``H Σ Hᵀ`` (3 random unit-norm read-outs, what a policy head sees) with
     ``extra`` = ``cov_rel`` (that error, relative Frobenius), ``var_rel`` (largest relative
     variance error), ``trunk_rel`` (relative Frobenius error of the whole trunk covariance) and
@@ -309,7 +309,7 @@ def structure_errors(channels: int, length: int, modes, depth: int = 3, seed: in
         out = {}
         for mode in modes:
             cov, _, rank = mode.partition(":")
-            net = conv_stack(channels, cov, rank=int(rank) if rank else 16, depth=depth, seed=seed, var_scale=var_scale)
+            net = conv_stack(channels, cov, rank=int(rank) if rank else None, depth=depth, seed=seed, var_scale=var_scale)
             g = net(inp)
             full = g.to_full() if not isinstance(g, DiagGaussian) else Gaussian(g.mean.flatten(-2), torch.diag_embed(g.var.flatten(-2)))
             c = full.cov[0]

@@ -26,7 +26,7 @@ from trustnav_core.moments.activations import ELU, MomentActivation, ReLU, Sigmo
 from trustnav_core.moments.container import MomentSequential
 from trustnav_core.moments.exact_relu import ExactReLURule
 from trustnav_core.moments.rules import resolve_rule
-from trustnav_core.moments.conv import CONV_COVS, DEFAULT_RANK, VariationalConv1d, conv_output_length
+from trustnav_core.moments.conv import CONV_COVS, VariationalConv1d, conv_output_length
 from trustnav_core.moments.linear import VariationalLinear
 from trustnav_core.moments.reshape import ConcatExtra, Flatten
 
@@ -59,7 +59,7 @@ def trunk_lengths(n_beams: int = N_BEAMS, layers=TRUNK_LAYERS) -> list[int]:
 def build_policy(n_beams: int = N_BEAMS, n_extra: int = POSE_DIM, n_outputs: int = N_ACTIONS, *,
                  trunk_cov: str = "diag", head_cov: str = "full", activation: str = "elu", output: str = "softmax",
                  rule="taylor", prior_var: float = 1.0, init_var: float | None = None, layers=TRUNK_LAYERS,
-                 mode: str = "moments", dtype: torch.dtype | None = None, trunk_rank: int = DEFAULT_RANK) -> MomentSequential:
+                 mode: str = "moments", dtype: torch.dtype | None = None, trunk_rank: int | None = None) -> MomentSequential:
     """The §4.1 network as a :class:`MomentSequential`: ``net(ranges [B, 1, n_beams], extra=pose [B, n_extra])``.
 
     Parameters
@@ -75,7 +75,8 @@ def build_policy(n_beams: int = N_BEAMS, n_extra: int = POSE_DIM, n_outputs: int
         ``"taylor"`` (Eq. 8), ``"unscented"``, ``"unscented-joint"``, ``"exact-relu"`` (needs
         ``activation="relu"``; its softmax head falls back to Taylor), ``"exact-relu-linear"``,
         ``"mc"`` (book chapter 10 compares them).
-    trunk_rank : columns kept by ``trunk_cov="lowrank"`` (ignored otherwise).
+    trunk_rank : columns kept by ``trunk_cov="lowrank"`` in every conv layer (default ``None``:
+        each layer's ``out_channels``); ignored by the other structures.
     n_extra : length of the extra vector joined before the head (0 for none).
     mode : ``"moments"`` (Trust-Nav) or ``"mean"`` (Det-Nav: same module, point weights).
 

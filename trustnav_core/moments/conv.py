@@ -56,10 +56,9 @@ import torch.nn.functional as F
 from trustnav_core.moments.base import VariationalLayer
 from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian, LowRankGaussian
 
-__all__ = ["VariationalConv1d", "CONV_COVS", "conv_output_length", "DEFAULT_RANK", "DEFAULT_NOISE_RANK"]
+__all__ = ["VariationalConv1d", "CONV_COVS", "conv_output_length", "DEFAULT_NOISE_RANK"]
 
 CONV_COVS = ("diag", "channel", "full", "lowrank")
-DEFAULT_RANK = 16  # columns kept by cov="lowrank"
 DEFAULT_NOISE_RANK = 1  # eigen-directions of the weight noise per output channel (cov="lowrank")
 
 
@@ -85,7 +84,9 @@ class VariationalConv1d(VariationalLayer):
     cov : ``"diag"`` | ``"channel"`` | ``"full"`` | ``"lowrank"`` — output covariance structure
         (module docstring).
     init_var : initial σ_j (default 0.01 / (in_channels · kernel_size)).
-    rank, noise_rank : r and q of ``cov="lowrank"`` (module docstring; ignored by other modes).
+    rank, noise_rank : r and q of ``cov="lowrank"`` (module docstring; ignored by other modes);
+        ``rank=None`` means ``out_channels``: room for the leading direction of every filter's
+        weight noise (on the §4.1 policy that reaches the Monte Carlo noise floor; chapter 10).
 
     Shapes: ``DiagGaussian``/``BlockGaussian`` maps are ``[..., C, L]``; a full ``Gaussian`` holds
     the channel-major flattened map ``[..., C L]`` (L is inferred as n / in_channels).
@@ -95,7 +96,7 @@ class VariationalConv1d(VariationalLayer):
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1,
                  padding: int | str = 0, prior_var: float = 1.0, bias: bool = True, cov: str = "diag", *,
                  init_var: float | None = None, dtype: torch.dtype | None = None, device=None,
-                 rank: int = DEFAULT_RANK, noise_rank: int = DEFAULT_NOISE_RANK):
+                 rank: int | None = None, noise_rank: int = DEFAULT_NOISE_RANK):
         for name, v in (("in_channels", in_channels), ("out_channels", out_channels),
                         ("kernel_size", kernel_size), ("stride", stride), ("noise_rank", noise_rank)):
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -108,8 +109,10 @@ class VariationalConv1d(VariationalLayer):
             raise ValueError(f"padding must be a non-negative int or 'same', got {padding!r}")
         if cov not in CONV_COVS:
             raise ValueError(f"cov must be one of {CONV_COVS}, got {cov!r}")
+        if rank is None:
+            rank = out_channels  # one direction per filter's weight noise (chapter 10 measures why)
         if not isinstance(rank, int) or isinstance(rank, bool) or rank < 0:
-            raise ValueError(f"rank must be a non-negative int, got {rank!r}")
+            raise ValueError(f"rank must be a non-negative int or None, got {rank!r}")
         super().__init__(out_channels, (in_channels, kernel_size), prior_var=prior_var, bias=bias,
                          init_var=init_var, dtype=dtype, device=device)
         self.in_channels = in_channels

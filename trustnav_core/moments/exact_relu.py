@@ -98,7 +98,7 @@ def relu_cross_cov(mean: torch.Tensor, cov: torch.Tensor) -> torch.Tensor:
 
     Every entry is exact (module docstring); the diagonal is the rectified-Gaussian variance.
     Pairs with ``cov[k, l] = 0`` or a zero-variance unit are exactly uncorrelated and skipped.
-    Time O(20 n²) (the Φ₂ quadrature on the non-zero pairs), memory O(n²). Float64 inside.
+    Time O(20 n²/2) (the Φ₂ quadrature on the non-zero pairs k < l), memory O(n²). Float64 inside.
     """
     dtype = cov.dtype
     mu, c = mean.to(torch.float64), cov.to(torch.float64)
@@ -112,8 +112,8 @@ def relu_cross_cov(mean: torch.Tensor, cov: torch.Tensor) -> torch.Tensor:
     ai = a.unsqueeze(-1).expand(shape)
     bj = a.unsqueeze(-2).expand(shape)
     ss = (sigma.unsqueeze(-1) * sigma.unsqueeze(-2)).expand(shape)
-    eye = torch.eye(n, dtype=torch.bool, device=c.device)
-    pair = (c != 0) & active.unsqueeze(-1) & active.unsqueeze(-2) & ~eye
+    upper = torch.ones(n, n, dtype=torch.bool, device=c.device).triu(1)  # each pair once, mirrored below
+    pair = (c != 0) & active.unsqueeze(-1) & active.unsqueeze(-2) & upper
     out = torch.zeros(shape, dtype=torch.float64, device=c.device)
     if bool(pair.any()):
         a_, b_, s_ = ai[pair], bj[pair], ss[pair]
@@ -128,8 +128,8 @@ def relu_cross_cov(mean: torch.Tensor, cov: torch.Tensor) -> torch.Tensor:
                + (s * torch.exp(-(a_ * a_ - 2.0 * rho * a_ * b_ + b_ * b_) / (2.0 * s * s))
                   - torch.exp(-0.5 * (a_ * a_ + b_ * b_))) / (2.0 * math.pi))
         out = out.index_put(torch.nonzero(pair, as_tuple=True), val * s_)
-    out = out + torch.diag_embed(out_var)
-    return (0.5 * (out + out.transpose(-1, -2))).to(dtype)
+    out = out + out.transpose(-1, -2) + torch.diag_embed(out_var)
+    return out.to(dtype)
 
 
 class ExactReLURule(MomentRule):

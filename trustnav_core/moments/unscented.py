@@ -79,7 +79,8 @@ class UnscentedRule(MomentRule):
     ----------
     cross : ``"linear"`` (per-unit transform, statistically linearised cross-covariances) or
         ``"joint"`` (one sigma-point set over the whole covariance).
-    alpha, beta, kappa : scaled-UT parameters; ``kappa=None`` means ``max(3 − d, 0)``.
+    alpha, beta, kappa : scaled-UT parameters, applied in the dimension ``d`` of each sigma-point
+        set (1 per unit, n joint); ``kappa=None`` means ``max(3 − d, 0)``.
     """
 
     name = "unscented"
@@ -96,8 +97,7 @@ class UnscentedRule(MomentRule):
             raise ValueError(f"kappa must be a finite number or None, got {kappa!r}")
         self.cross, self.alpha, self.beta, self.kappa = cross, float(alpha), float(beta), kappa
         self.name = "unscented" if cross == "linear" else "unscented-joint"
-        c, _, w0c, _ = sigma_weights(1, self.alpha, self.beta, kappa)
-        if w0c < 0:
+        if cross == "linear" and sigma_weights(1, self.alpha, self.beta, kappa)[2] < 0:
             raise ValueError("these parameters give a negative centre covariance weight in one dimension; "
                              "the per-unit variance could be negative")
 
@@ -133,9 +133,8 @@ class UnscentedRule(MomentRule):
         return m, 0.5 * (out + out.transpose(-1, -2))
 
     def elementwise(self, act, g):
-        m, v, slope = self._marginal(act, g.mean, g.var)
         if isinstance(g, DiagGaussian) or self.cross == "linear":
-            return linearised_moments(g, m, v, slope)
+            return linearised_moments(g, *self._marginal(act, g.mean, g.var))
         if isinstance(g, LowRankGaussian):
             raise TypeError("the joint unscented transform needs a full or block covariance; "
                             "for a low-rank trunk use rule='unscented'")
