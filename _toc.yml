@@ -12,6 +12,9 @@ parts:
     chapters:
       - file: book/05_world
       - file: book/06_ekf_slam_d_optimality
+  - caption: Beyond the paper
+    chapters:
+      - file: book/10_beyond_the_paper
   - caption: Appendix
     chapters:
       - file: book/appendix_errata

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 
 RULES_RELU = ("taylor", "unscented", "unscented-joint", "exact-relu", "exact-relu-linear")
@@ -120,34 +121,38 @@ def cost_table(rounds: int = 3, dtype=None, mc_samples: int = 1000) -> list[dict
     return rows
 
 
-def policy_table(var_scales=(1.0, 10.0), ref_samples: int = 20_000, threads: int = 1, rounds: int = 3,
-                 states: int = 2, seed: int = 0) -> list[dict]:
-    """The 360-beam ReLU policy: forward time × Taylor and action-covariance error vs MC, per rule and trunk."""
-    import os
+POLICY_CONTENDERS = tuple([("diag", r) for r in ("taylor", "unscented", "exact-relu")]
+                          + [("channel", r) for r in RULES_RELU])
 
+
+def policy_table(var_scales=(1.0, 10.0), ref_samples: int = 20_000, threads: int = 1, rounds: int = 3,
+                 states: int = 2, seed: int = 0, contenders=POLICY_CONTENDERS, ref_threads: int | None = None) -> list[dict]:
+    """The 360-beam ReLU policy (float32): forward time × Taylor and action-covariance error vs MC,
+    per ``(trunk, rule)`` in ``contenders`` (each trunk needs its ``"taylor"`` entry). The reference
+    runs with ``ref_threads`` threads (default: the current setting), the timings with ``threads``."""
     import torch
 
     from trustnav_core.bench.moments import _cov_error, _interleaved_times, synthetic_scans
     from trustnav_core.moments import build_policy, streaming_moments
     from trustnav_core.moments.architectures import N_BEAMS
 
-    x, pose = synthetic_scans(states, N_BEAMS, seed)
-    contenders = [("diag", r) for r in ("taylor", "unscented", "exact-relu")]
-    contenders += [("channel", r) for r in RULES_RELU]
+    f32 = torch.float32
+    x, pose = (t.to(f32) for t in synthetic_scans(states, N_BEAMS, seed))
     rows = []
     for vs in var_scales:
         torch.manual_seed(seed)
-        base = build_policy(activation="relu")
+        base = build_policy(activation="relu", dtype=f32)
         with torch.no_grad():
             for layer in base.variational_layers():
                 layer.weight_rho.copy_(torch.log(torch.expm1(layer.weight_var * vs)))
-        torch.set_num_threads(os.cpu_count() or 1)
+        if ref_threads:
+            torch.set_num_threads(ref_threads)
         ref = streaming_moments(base, x, ref_samples, extra=pose, generator=torch.Generator().manual_seed(seed + 1),
                                 chunk_size=500).cov
         torch.set_num_threads(threads)
         nets = {}
         for trunk, rule in contenders:
-            nets[(trunk, rule)] = build_policy(activation="relu", trunk_cov=trunk, rule=rule)
+            nets[(trunk, rule)] = build_policy(activation="relu", trunk_cov=trunk, rule=rule, dtype=f32)
             nets[(trunk, rule)].load_state_dict(base.state_dict())
         with torch.no_grad():
             times = _interleaved_times({k: (lambda n: lambda: n(x, extra=pose))(n) for k, n in nets.items()}, rounds,
@@ -225,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n5. §4.1 policy with ReLU, 360 beams, 2 states, float32: forward time × taylor (same trunk) and "
               f"action-cov error vs {ref:,} weight samples (reference noise ≈ {100 * math.sqrt(2 / ref):.1f} %)")
         rows = policy_table(var_scales=(1.0,) if args.quick else (1.0, 10.0), ref_samples=ref, threads=args.threads,
-                            rounds=2 if args.quick else 3)
+                            rounds=2 if args.quick else 3, ref_threads=os.cpu_count() or 1)
         for r in rows:
             r["cell"] = f"{100 * r['action-cov error']:.1f} % ({r['× taylor (same trunk)']:.1f}×)"
         _print(rows, ["weight var", "trunk"], "rule", "cell", fmt="{}")

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 
 def _modes(ranks) -> list[str]:
@@ -61,10 +62,9 @@ def size_table(channels=(8, 16, 32), lengths=(32, 64, 128), ranks=(8,), rounds: 
 
 
 def policy_table(trunks=("diag", "channel", "lowrank:32", "lowrank", "lowrank:128"), ref_samples: int = 20_000, threads: int = 1,
-                 rounds: int = 3, states: int = 2, seed: int = 0) -> list[dict]:
-    """The 360-beam policy per trunk: time [ms], × diag, action-covariance error vs MC."""
-    import os
-
+                 rounds: int = 3, states: int = 2, seed: int = 0, ref_threads: int | None = None) -> list[dict]:
+    """The 360-beam policy (ELU, float32) per trunk: time [ms], × the first trunk, peak memory of the
+    trunk's moments, action-covariance error vs MC (``ref_threads`` threads; default: current)."""
     import torch
 
     from trustnav_core.bench.moments import _cov_error, _interleaved_times, synthetic_scans
@@ -72,17 +72,19 @@ def policy_table(trunks=("diag", "channel", "lowrank:32", "lowrank", "lowrank:12
     from trustnav_core.moments import as_moments, build_policy, streaming_moments
     from trustnav_core.moments.architectures import N_BEAMS
 
-    x, pose = synthetic_scans(states, N_BEAMS, seed)
+    f32 = torch.float32
+    x, pose = (t.to(f32) for t in synthetic_scans(states, N_BEAMS, seed))
     torch.manual_seed(seed)
-    base = build_policy()
-    torch.set_num_threads(os.cpu_count() or 1)
+    base = build_policy(dtype=f32)
+    if ref_threads:
+        torch.set_num_threads(ref_threads)
     ref = streaming_moments(base, x, ref_samples, extra=pose, generator=torch.Generator().manual_seed(seed + 1),
                             chunk_size=500).cov
     torch.set_num_threads(threads)
     nets = {}
     for t in trunks:
         cov, _, rank = t.partition(":")
-        nets[t] = build_policy(trunk_cov=cov, trunk_rank=int(rank) if rank else None)
+        nets[t] = build_policy(trunk_cov=cov, trunk_rank=int(rank) if rank else None, dtype=f32)
         nets[t].load_state_dict(base.state_dict())
     with torch.no_grad():
         times = _interleaved_times({k: (lambda n: lambda: n(x, extra=pose))(n) for k, n in nets.items()}, rounds,
@@ -137,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_policy:
         print(f"\n2. §4.1 policy (ELU, 360 beams, 2 states, float32, {args.threads} thread(s)): action-cov error vs "
               f"{args.ref_samples:,} weight samples (reference noise ≈ {100 * math.sqrt(2 / args.ref_samples):.1f} %)")
-        rows = policy_table(ref_samples=args.ref_samples, threads=args.threads, rounds=2 if args.quick else 3)
+        rows = policy_table(ref_samples=args.ref_samples, threads=args.threads, rounds=2 if args.quick else 3,
+                            ref_threads=os.cpu_count() or 1)
         _table(rows, ["trunk", "time [ms]", "× diag", "peak state [MB]", "action-cov error"],
                {"time [ms]": "{:.1f}", "× diag": "{:.1f}", "peak state [MB]": "{:.2f}", "action-cov error": "{:.1%}"})
     print(f"\ntotal benchmark time {time.perf_counter() - t0:.0f} s")
