@@ -166,22 +166,23 @@ def policy_table(var_scales=(1.0, 10.0), ref_samples: int = 20_000, threads: int
 
 
 def _print(rows: list[dict], index: list[str], column: str, value: str, fmt: str = "{:.3f}") -> None:
-    """A small pivot table on stdout (no pandas dependency at import)."""
-    keys = []
-    cols = []
+    """A small pivot table on stdout (no pandas dependency at import); columns sized to their cells."""
+    keys, cols = [], []
     for r in rows:
         k = tuple(r[i] for i in index)
         if k not in keys:
             keys.append(k)
         if r[column] not in cols:
             cols.append(r[column])
-    cell = {(tuple(r[i] for i in index), r[column]): r[value] for r in rows}
-    widths = [max(len(str(i)), *(len(str(k[j])) for k in keys)) for j, i in enumerate(index)]
-    head = "  ".join(f"{i:<{w}}" for i, w in zip(index, widths))
-    print(head + "  " + "  ".join(f"{str(c):>10}" for c in cols))
-    for k in keys:
-        vals = [fmt.format(cell[(k, c)]) if (k, c) in cell else "—" for c in cols]
-        print("  ".join(f"{str(v):<{w}}" for v, w in zip(k, widths)) + "  " + "  ".join(f"{v:>10}" for v in vals))
+    cell = {(tuple(r[i] for i in index), r[column]): fmt.format(r[value]) for r in rows}
+    body = [[str(v) for v in k] + [cell.get((k, c), "—") for c in cols] for k in keys]
+    head = [str(i) for i in index] + [str(c) for c in cols]
+    widths = [max(len(head[j]), *(len(b[j]) for b in body)) for j in range(len(head))]
+    n_idx = len(index)
+    line = lambda cells: "  ".join(f"{v:<{w}}" if j < n_idx else f"{v:>{w}}" for j, (v, w) in enumerate(zip(cells, widths)))
+    print(line(head))
+    for b in body:
+        print(line(b))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -206,9 +207,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     scale = 5 if args.quick else 1
     print("rules benchmark: taylor (Eq. 8), unscented, unscented-joint, exact-relu, exact-relu-linear vs Monte Carlo\n")
-    print(f"1. variance relative error, scalar z ~ N(1, σ²)  ({100_000 // scale:,} samples; MC rel. SE ≈ 0.5 %)")
+    print(f"1. variance relative error, scalar z ~ N(1, σ²)  ({100_000 // scale:,} samples)")
     rows = noise_table((ReLU, Tanh), n_samples=100_000 // scale)
     _print(rows, ["activation", "rule"], "σ/|μ|", "var error")
+    print(f"   (MC relative SE of the reference ≤ {max(r['MC rel. SE'] for r in rows):.3f})")
     print(f"\n2. cross-covariance relative error, pair with ρ = 0.6, μ = (1, 0.6), σ_k = r |μ_k|  ({200_000 // scale:,} samples)")
     rows = cross_table((ReLU, Tanh), n_samples=200_000 // scale)
     _print(rows, ["activation", "rule"], "σ/|μ|", "cov error")

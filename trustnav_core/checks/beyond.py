@@ -297,6 +297,7 @@ def structure_errors(channels: int, length: int, modes, depth: int = 3, seed: in
     ``extra`` = ``cov_rel`` (that error, relative Frobenius), ``var_rel`` (largest relative
     variance error), ``trunk_rel`` (relative Frobenius error of the whole trunk covariance) and
     ``bytes`` (the output moment object). The full-mode output can be passed as ``reference``.
+    The reference is exact (no sampling), so the reports' ``reference_stderr`` is zero.
     """
     x = smooth_scan(length, seed)
     inp = DiagGaussian(x, torch.full_like(x, input_noise**2)) if input_noise > 0 else x
