@@ -16,6 +16,9 @@ parts:
     chapters:
       - file: book/08_noise_fgsm_snr
       - file: book/09_robustness
+  - caption: Beyond the paper
+    chapters:
+      - file: book/10_beyond_the_paper
   - caption: Appendix
     chapters:
       - file: book/appendix_errata

@@ -16,6 +16,8 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "env": ("trustnav_core.bench.env", "env steps/s with 360 beams and the EKF vs the bare 360-beam cast"),
     "train": ("trustnav_core.bench.train", "training env steps/s of Trust-Nav and Det-Nav, teaching and paper presets, projected paper wall time"),
     "robustness": ("trustnav_core.bench.robustness", "evaluation frames/s: one episode at a time vs lockstep batches (clean, Gaussian, FGSM)"),
+    "rules": ("trustnav_core.bench.rules", "activation moment rules (Taylor, unscented, exact ReLU) vs MC: error vs σ/|μ| and depth, cost"),
+    "structures": ("trustnav_core.bench.structures", "conv-trunk covariance structures (diag, channel, low rank, full): time, memory, error vs layer size"),
 }
 
 
