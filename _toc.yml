@@ -12,6 +12,9 @@ parts:
     chapters:
       - file: book/05_world
       - file: book/06_ekf_slam_d_optimality
+  - caption: Learning to navigate
+    chapters:
+      - file: book/07_variational_actor_critic
   - caption: Appendix
     chapters:
       - file: book/appendix_errata

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from trustnav_core.agents import RandomAgent, TrainConfig, get_preset, load_agent, make_agent, train
-from trustnav_core.agents.networks import OBS_DIM, build_actor, signal_spread
+from trustnav_core.agents.networks import OBS_DIM, build_actor, signal_spread, split_obs
 from trustnav_core.experiments.evaluate import evaluate_agent, summarise
 from trustnav_core.moments import Gaussian
 
@@ -85,7 +85,7 @@ def test_trust_nav_moment_mean_is_the_det_forward_of_the_same_weights(agents, ob
     """Eq. 8's first-order mean is f(μ): Trust-Nav's μ_a equals the point-weight forward of its means."""
     trust = agents["trust-nav"]
     x = trust.obs_tensor(obs)
-    ranges, pose = x[:, None, :360], x[:, 360:]
+    ranges, pose = split_obs(x, trust.config.scan_shift)
     det_forward = trust.actor.mean_forward(ranges, pose)
     assert torch.allclose(trust.policy(x).mean, det_forward, atol=1e-6)
 
@@ -96,7 +96,7 @@ def test_paper_preset_is_table_1_exactly():
     for c in (t, d):
         assert (c.batch_size, c.gamma, c.replay_capacity, c.max_steps, c.episodes, c.epsilon_decay) == \
             (16, 0.95, 100_000, 1500, 200, 0.999)
-        assert c.total_steps == 0 and c.gae_lambda == 0.0 and not c.advantage_norm and c.uses_replay
+        assert c.total_steps == 0 and c.gae_lambda == 0.0 and c.advantage_norm == "none" and c.uses_replay
 
 
 def test_teaching_agents_share_everything_but_what_only_one_has():
@@ -160,6 +160,17 @@ def test_random_agent_baseline_collides_quickly():
     res = evaluate_agent(RandomAgent(), episodes=3, seed=0, env_kwargs={"zeta": 1e-6})
     assert np.mean([r["steps"] for r in res]) < 300 and all(r["collisions"] == 1 for r in res)
     assert evaluate_agent(RandomAgent(), episodes=1, seed=0, max_steps=40) == evaluate_agent(RandomAgent(5), episodes=1, seed=0, max_steps=40)
+
+
+def test_scan_is_rotated_so_the_heading_sits_in_the_middle():
+    obs = torch.zeros(2, OBS_DIM)
+    obs[:, 0] = 1.0  # the beam straight ahead
+    obs[:, 360:] = torch.tensor([0.1, 0.2, 0.3])
+    ranges, pose = split_obs(obs)
+    assert ranges.shape == (2, 1, 360) and int(ranges[0, 0].argmax()) == 180
+    assert torch.equal(pose, obs[:, 360:])
+    with pytest.raises(ValueError, match="shape"):
+        split_obs(torch.zeros(2, 360))
 
 
 def test_make_agent_rejects_unknown_names():

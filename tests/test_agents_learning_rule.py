@@ -14,6 +14,17 @@ from trustnav_core.checks import agents as checks
 from trustnav_core.checks.result import CheckResult, sample_moments
 
 
+# ---------------------------------------------------------------------------------- Eq. 9
+def test_eq09_td_error_of_a_rollout_spanning_episodes():
+    res = checks.check_eq09_td_error()
+    assert res.passed and "1 collision(s), 1 truncation(s)" in res.name, res.summary()
+
+
+@pytest.mark.parametrize("wrong", [checks.td_through_terminals, checks.td_truncation_as_terminal])
+def test_eq09_check_fails_on_wrong_bootstrapping(wrong):
+    assert not checks.check_eq09_td_error(wrong).passed
+
+
 # ---------------------------------------------------------------------------------- Eq. 17
 @pytest.mark.parametrize("agent", ["trust-nav", "det-nav"])
 def test_eq17_actor_gradient_matches_finite_differences(agent):
@@ -61,7 +72,7 @@ def test_algorithm1_step13_printed_sign_lowers_the_likelihood_of_a_good_action()
 
 
 # ---------------------------------------------------------------------------------- losses
-def test_td_error_bootstraps_truncation_but_not_termination():
+def test_eq09_td_error_bootstraps_truncation_but_not_termination():
     d = losses.td_error(torch.tensor([1.0, 1.0]), torch.tensor([2.0, 2.0]), torch.tensor([3.0, 3.0]),
                         torch.tensor([0.0, 1.0]), 0.9)
     assert torch.allclose(d, torch.tensor([1.0 + 0.9 * 3.0 - 2.0, 1.0 - 2.0]))

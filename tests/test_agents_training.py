@@ -53,11 +53,16 @@ def test_cli_module_is_cheap_to_import():
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).returncode == 0
 
 
-@pytest.mark.parametrize("agent,overrides", [("trust-nav", None), ("det-nav", REPLAY)], ids=["on-policy", "replay"])
+VECTOR = {"num_envs": 3, "episodes": 7, "rollout_steps": 8}  # rounds of 3 episodes started together
+
+
+@pytest.mark.parametrize("agent,overrides", [("trust-nav", None), ("det-nav", REPLAY), ("det-nav", VECTOR)],
+                         ids=["on-policy", "replay", "3-envs"])
 def test_resume_after_a_kill_equals_the_uninterrupted_run(tmp_path, agent, overrides):
     full = train(agent, "smoke", 5, tmp_path / "full", progress=False, overrides=overrides)
     killed = train(agent, "smoke", 5, tmp_path / "killed", progress=False, overrides=overrides, stop_after=1)
-    assert not killed.finished and len(rows(tmp_path / "killed")) == 1
+    n_first = (overrides or {}).get("num_envs", 1)  # a kill lands between rounds
+    assert not killed.finished and len(rows(tmp_path / "killed")) == n_first
     pending = torch.load(tmp_path / "killed" / "checkpoint.pt", weights_only=True)["rollout"]
     if overrides is None:  # the on-policy rollout not yet used for an update travels in the checkpoint
         assert pending is not None and 0 < len(pending["reward"]) < 16
@@ -67,8 +72,9 @@ def test_resume_after_a_kill_equals_the_uninterrupted_run(tmp_path, agent, overr
     a, b = load_agent(tmp_path / "full"), load_agent(tmp_path / "killed")
     for (name, p), q in zip(a.actor.state_dict().items(), b.actor.state_dict().values()):
         assert torch.equal(p, q), name
-    if overrides:
+    if overrides and overrides.get("replay_capacity"):
         assert (tmp_path / "killed" / "replay.npz").is_file()
+    assert [int(r["episode"]) for r in rows(tmp_path / "full")] == list(range(len(full.metrics)))
 
 
 def test_resume_with_sparse_checkpoints_redoes_unsaved_episodes(tmp_path):

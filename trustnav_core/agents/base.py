@@ -88,9 +88,22 @@ class Agent:
         """ℓ_t ``[B]`` of the training rule at ``obs [B, 363]``."""
         return self.loglik_from(self.policy(obs), action, target)
 
-    def explore(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
-        """Training-time action (Algorithm 1 step 7 + ε-greedy)."""
+    def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
+        """Training-time action at one state from its action moments (``mean [3]``, ``cov [3, 3]``,
+        float64): Algorithm 1 step 7 + ε-greedy."""
         raise NotImplementedError
+
+    @torch.no_grad()
+    def explore_batch(self, obs_list, epsilon: float, rngs) -> list[ExploreStep]:
+        """:meth:`select` for several states at once (one batched policy forward); ``rngs[i]`` draws
+        the randomness of state ``i``."""
+        g = self.policy(self.obs_tensor(np.stack(obs_list)))
+        mean, cov = g.mean.double().numpy(), g.cov.double().numpy()
+        return [self.select(mean[i], cov[i], epsilon, rngs[i]) for i in range(len(obs_list))]
+
+    def explore(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
+        """Training-time action at one observation ``[363]`` (Algorithm 1 step 7 + ε-greedy)."""
+        return self.explore_batch([obs], epsilon, [rng])[0]
 
     def kl(self) -> torch.Tensor:
         """KL[q ‖ p] of the policy's weights (Eq. 4); 0 for a deterministic policy."""
@@ -130,7 +143,7 @@ class Agent:
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         """V(s; U) ``[B]`` for ``obs [B, 363]`` (Eq. 9's value network)."""
-        ranges, pose = split_obs(obs)
+        ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
         return self.critic(ranges, extra=pose)[:, 0]
 
     def parameters_frozen(self) -> "Agent":

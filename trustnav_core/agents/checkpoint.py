@@ -137,14 +137,21 @@ def agent_from_checkpoint(ckpt: dict, source: str = "checkpoint"):
     return agent
 
 
-def load_agent(path):
-    """The agent saved in ``path`` (a ``checkpoint.pt`` or a run directory), parameters frozen.
+def load_agent(path, which: str = "best"):
+    """The agent saved in ``path``, parameters frozen.
 
-    Returns a :class:`~trustnav_core.agents.TrustNavAgent` or :class:`~trustnav_core.agents.DetNavAgent`
-    with ``act``, ``action_distribution``, ``action_variance``, ``attack_objective``, ``name``.
+    ``path`` is a file (``checkpoint.pt``, ``best.pt``) or a run directory; for a directory,
+    ``which="best"`` (default) loads the best validated snapshot ``best.pt`` when the run kept one
+    (``eval_every > 0``) and the last state ``checkpoint.pt`` otherwise; ``which="last"`` always
+    loads ``checkpoint.pt``. Returns a :class:`~trustnav_core.agents.TrustNavAgent` or
+    :class:`~trustnav_core.agents.DetNavAgent` with ``act``, ``action_distribution``,
+    ``action_variance``, ``attack_objective``, ``name``.
     """
+    if which not in ("best", "last"):
+        raise ValueError(f"which must be 'best' or 'last', got {which!r}")
     path = pathlib.Path(path)
     if path.is_dir():
-        path = path / "checkpoint.pt"
+        best = path / "best.pt"
+        path = best if (which == "best" and best.is_file()) else path / "checkpoint.pt"
     agent = agent_from_checkpoint(load_checkpoint(path), str(path))
     return agent.parameters_frozen()

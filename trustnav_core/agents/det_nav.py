@@ -33,7 +33,7 @@ class DetNavAgent(Agent):
 
     def probs(self, obs: torch.Tensor) -> torch.Tensor:
         """π(·|s) ``[B, 3]``."""
-        ranges, pose = split_obs(obs)
+        ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
         return self.actor(ranges, extra=pose)
 
     def policy(self, obs: torch.Tensor) -> Gaussian:
@@ -49,11 +49,9 @@ class DetNavAgent(Agent):
         """ℓ_t = log π(a_t | s_t) ``[B]`` at ``obs [B, 363]``."""
         return det_log_likelihood(self.probs(obs), action)
 
-    @torch.no_grad()
-    def explore(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
-        """``k ~ π(·|s)``, then ε-greedy; target = the executed one-hot action."""
-        p = self.probs(self.obs_tensor(obs))[0].double().numpy()
-        action, from_policy = epsilon_greedy(sample_categorical(p, rng), epsilon, N_ACTIONS, rng)
+    def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
+        """``k ~ π(·|s)`` (``mean`` is π), then ε-greedy; target = the executed one-hot action."""
+        action, from_policy = epsilon_greedy(sample_categorical(mean, rng), epsilon, N_ACTIONS, rng)
         target = np.zeros(N_ACTIONS, dtype=np.float32)
         target[action] = 1.0
         return ExploreStep(action, target, 0.0, from_policy)

@@ -28,7 +28,7 @@ import torch
 from trustnav_core.moments import MomentSequential, build_policy
 from trustnav_core.moments.base import VariationalLayer
 
-__all__ = ["N_BEAMS", "POSE_DIM", "OBS_DIM", "N_ACTIONS", "split_obs", "build_actor", "build_critic",
+__all__ = ["N_BEAMS", "POSE_DIM", "OBS_DIM", "N_ACTIONS", "SCAN_SHIFT", "SCAN_TRANSFORMS", "scan_features", "split_obs", "build_actor", "build_critic",
            "orthogonal_init", "signal_spread"]
 
 N_BEAMS = 360  # LiDAR beams in the observation
@@ -38,13 +38,45 @@ N_ACTIONS = 3  # forward, left, right
 HIDDEN_GAIN = math.sqrt(2.0)  # orthogonal gain of conv layers (ELU ≈ ReLU for positive inputs)
 
 
-def split_obs(obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``obs [B, 363]`` → ``(ranges [B, 1, 360], pose [B, 3])`` as the networks take them."""
+SCAN_SHIFT = N_BEAMS // 2  # beams the scan is rotated by before the trunk: the heading lands at index 180
+RANGE_MAX = 3.5  # LiDAR range the observation is normalised by [m]
+NEAR_RANGE = 0.12  # range that maps to 1 in the "inverse" scan transform [m] (≈ the collision distance)
+SCAN_TRANSFORMS = ("linear", "inverse")
+
+
+def scan_features(ranges: torch.Tensor, transform: str = "linear") -> torch.Tensor:
+    """The LiDAR part of the observation (range / 3.5 m, in [0, 1]) as the conv trunk sees it.
+
+    ``"linear"``: unchanged. ``"inverse"``: ``min(1, NEAR_RANGE / range)`` — proximity, still in
+    [0, 1], 1 at the collision distance and 0.034 at the sensor's 3.5 m: the centimetres that
+    decide a collision become large input differences (0.15 m → 0.8, 0.3 m → 0.4) instead of
+    1 % of the input range. Differentiable (FGSM goes through it).
+    """
+    if transform == "linear":
+        return ranges
+    if transform == "inverse":
+        near = NEAR_RANGE / RANGE_MAX
+        return near / ranges.clamp_min(near)
+    raise ValueError(f"scan transform must be one of {SCAN_TRANSFORMS}, got {transform!r}")
+
+
+def split_obs(obs: torch.Tensor, shift: int = SCAN_SHIFT, transform: str = "linear") -> tuple[torch.Tensor, torch.Tensor]:
+    """``obs [B, 363]`` → ``(ranges [B, 1, 360], pose [B, 3])`` as the networks take them.
+
+    The env lists beam i at i° counter-clockwise from the heading, so straight ahead is at both ends
+    of the array (beams 355…359, 0…5), where the zero-padded convolutions cut it in two. The scan
+    is rotated by ``shift`` = 180 beams (a fixed permutation, differentiable) so that the front
+    cone — what a collision depends on — is contiguous in the middle of the trunk's input and the
+    cut falls behind the robot. ``transform``: see :func:`scan_features`.
+    """
     if not isinstance(obs, torch.Tensor):
         raise TypeError(f"obs must be a torch.Tensor, got {type(obs).__name__}")
     if obs.ndim != 2 or obs.shape[-1] != OBS_DIM:
         raise ValueError(f"obs must have shape [B, {OBS_DIM}], got {tuple(obs.shape)}")
-    return obs[:, :N_BEAMS].unsqueeze(1), obs[:, N_BEAMS:]
+    ranges = scan_features(obs[:, :N_BEAMS], transform)
+    if shift:
+        ranges = torch.roll(ranges, shifts=shift, dims=1)
+    return ranges.unsqueeze(1), obs[:, N_BEAMS:]
 
 
 def orthogonal_init(net: MomentSequential, head_gain: float, hidden_gain: float = HIDDEN_GAIN) -> MomentSequential:
@@ -92,10 +124,10 @@ def build_critic(*, init: str = "orthogonal", head_gain: float = 1.0) -> MomentS
 
 
 @torch.no_grad()
-def signal_spread(net: MomentSequential, obs: torch.Tensor) -> list[float]:
+def signal_spread(net: MomentSequential, obs: torch.Tensor, shift: int = SCAN_SHIFT) -> list[float]:
     """Std across a batch of states of each variational layer's output (mean forward), averaged
     over units: how much the layer's output still depends on the input. ``obs [B, 363]``."""
-    ranges, pose = split_obs(obs)
+    ranges, pose = split_obs(obs, shift)
     from trustnav_core.moments.reshape import ConcatExtra
 
     h = ranges

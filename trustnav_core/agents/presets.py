@@ -34,6 +34,7 @@ EPSILON_SCHEDULES = ("step", "episode")
 LIKELIHOOD_TARGETS = ("executed", "sampled")
 CRITIC_GRADIENTS = ("semi", "residual")
 INITS = ("orthogonal", "default")
+ADVANTAGE_NORMS = ("none", "batch", "running")
 
 
 @dataclass(frozen=True)
@@ -59,16 +60,23 @@ class TrainConfig:
     lr_actor: float = 2e-4  # η of the policy network
     lr_critic: float = 2e-4  # η of the value network (Table 1 gives one η per agent)
     adam_eps: float = 1e-8  # Adam's ε
+    lr_anneal: bool = False  # decay both η linearly to 0 at total_steps (needs total_steps > 0)
     reward_scale: float = 1.0  # rewards are multiplied by this before δ is formed
-    advantage_norm: bool = False  # standardise δ (or the λ-advantage) over each batch before the actor loss
+    advantage_norm: str = "none"  # "none" | "batch" (standardise per batch) | "running" (centre per batch,
+    #                               divide by a running RMS over updates, decay advantage_decay)
+    advantage_decay: float = 0.99  # EMA decay of the running advantage variance (advantage_norm="running")
     grad_clip: float = 0.0  # max global gradient norm per network (0 = off)
     entropy_coef: float = 0.0  # bonus on the entropy of the mean action probabilities μ_a
+    entropy_anneal: bool = False  # decay entropy_coef linearly to 0 at total_steps (a decisive final policy)
     critic_gradient: str = "semi"  # "semi": target r + γV(s') held fixed (TD(0)); "residual": Eq. 18 literally
     # --- how transitions reach the update (Table 1: batch, replay memory)
     batch_size: int = 16  # transitions per update (replay mode)
     replay_capacity: int = 0  # transitions kept; 0 = on-policy rollouts, no replay
-    rollout_steps: int = 128  # on-policy mode: update every this many steps (a rollout may span episodes)
+    num_envs: int = 1  # environments stepped together (on-policy mode); episodes start in rounds of num_envs
+    rollout_steps: int = 128  # on-policy mode: update every this many time steps, on each env's steps since then
+    minibatch_size: int = 0  # on-policy mode: split each rollout into shuffled minibatches, one update each (0 = off)
     learning_starts: int = 16  # replay mode: first update once the memory holds this many transitions
+    actor_starts: int = 0  # env steps before the first actor update (the critic learns from the start)
     # --- exploration (Algorithm 1 step 7 + ε-greedy, Table 1 "exploration decay rate")
     epsilon_start: float = 1.0  # ε at the first step
     epsilon_decay: float = 0.999  # ε ← max(ε_min, ε · decay) after every step / episode
@@ -83,21 +91,28 @@ class TrainConfig:
     likelihood_target: str = "executed"  # a_t in ℓ_t: "executed" one-hot or the "sampled" vector of step 7
     trunk_cov: str = "diag"  # covariance kept through the conv trunk ("diag" | "channel")
     # --- networks
+    scan_shift: int = 180  # beams the LiDAR scan is rotated by before the conv trunk (heading in the middle)
+    scan_transform: str = "linear"  # LiDAR features for the trunk: "linear" (range/3.5) or "inverse" (proximity)
     init: str = "orthogonal"  # weight-mean initialisation ("orthogonal" gains √2 / head, or torch "default")
     policy_head_gain: float = 0.01  # orthogonal gain of the policy's output layer (near-uniform start)
     value_head_gain: float = 1.0  # orthogonal gain of the value's output layer
+    # --- validation: greedy episodes on held-out start poses; the best snapshot is kept as best.pt
+    eval_every: int = 0  # env steps between validations (0 = off; the trained agent is then the last one)
+    eval_episodes: int = 3  # greedy validation episodes per validation
+    eval_max_steps: int = 300  # their length [steps]
     # --- bookkeeping
-    checkpoint_every: int = 1  # save the checkpoint every this many episodes (and at the end)
+    checkpoint_every: int = 1  # save the checkpoint every this many rounds of num_envs episodes (and at the end)
     notes: str = field(default="", compare=False)
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
         _check(self.agent in AGENTS, f"agent must be one of {AGENTS}, got {self.agent!r}")
         _check(self.fd_cov in ("pose", "full"), f"fd_cov must be 'pose' or 'full', got {self.fd_cov!r}")
-        for name in ("episodes", "max_steps", "batch_size", "rollout_steps", "checkpoint_every"):
+        for name in ("episodes", "max_steps", "batch_size", "rollout_steps", "checkpoint_every", "num_envs",
+                     "eval_episodes", "eval_max_steps"):
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, f"{name} must be a positive int, got {v!r}")
-        for name in ("total_steps", "replay_capacity", "learning_starts"):
+        for name in ("total_steps", "replay_capacity", "learning_starts", "actor_starts", "minibatch_size", "eval_every"):
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= 0, f"{name} must be a non-negative int, got {v!r}")
         _check(0.0 <= self.gamma < 1.0, f"gamma must lie in [0, 1), got {self.gamma!r}")
@@ -115,9 +130,16 @@ class TrainConfig:
         _check(self.critic_gradient in CRITIC_GRADIENTS, f"critic_gradient must be one of {CRITIC_GRADIENTS}")
         _check(self.trunk_cov in ("diag", "channel"), f"trunk_cov must be 'diag' or 'channel', got {self.trunk_cov!r}")
         _check(self.init in INITS, f"init must be one of {INITS}, got {self.init!r}")
+        _check(self.advantage_norm in ADVANTAGE_NORMS, f"advantage_norm must be one of {ADVANTAGE_NORMS}, got {self.advantage_norm!r}")
+        _check(0.0 < self.advantage_decay < 1.0, "advantage_decay must lie in (0, 1)")
+        _check(isinstance(self.scan_shift, int) and 0 <= self.scan_shift < 360, "scan_shift must be an int in [0, 360)")
+        _check(self.scan_transform in ("linear", "inverse"), f"scan_transform must be 'linear' or 'inverse', got {self.scan_transform!r}")
         if self.replay_capacity:
             _check(self.replay_capacity >= self.batch_size, "replay_capacity must be >= batch_size")
             _check(self.gae_lambda == 0.0, "gae_lambda > 0 needs on-policy rollouts (replay_capacity = 0)")
+            _check(self.num_envs == 1, "the replay memory of Table 1 is filled by one env (num_envs = 1)")
+        if self.lr_anneal or self.entropy_anneal:
+            _check(self.total_steps > 0, "lr_anneal and entropy_anneal need a step budget (total_steps > 0)")
         if self.likelihood_target == "sampled":
             _check(self.agent == "trust-nav", "likelihood_target='sampled' applies to trust-nav only")
 
@@ -171,7 +193,7 @@ PRESETS: dict[str, dict] = {
             replay_capacity=100_000,  # Table 1: replay memory
             epsilon_decay=0.999,  # Table 1: exploration decay rate (per step: see chapter 7)
             epsilon_start=1.0, epsilon_min=0.01, epsilon_schedule="step",
-            learning_starts=16, gae_lambda=0.0, reward_scale=1.0, advantage_norm=False, grad_clip=0.0,
+            learning_starts=16, gae_lambda=0.0, reward_scale=1.0, advantage_norm="none", grad_clip=0.0,
             entropy_coef=0.0, zeta=1e-5,  # ζ ~ f_D of the pose block (chapter 6): an informative bonus
             beta=1.0 / 300_000,  # β = 1 / (K T): the KL of one ELBO over all 300,000 transitions, per transition
             init="orthogonal",
@@ -184,7 +206,7 @@ PRESETS: dict[str, dict] = {
             episodes=10_000, max_steps=500, total_steps=30_000,
             gamma=0.95, gae_lambda=0.95, rollout_steps=128, replay_capacity=0,
             epsilon_start=1.0, epsilon_decay=0.999, epsilon_min=0.02, epsilon_schedule="step",
-            reward_scale=0.1, advantage_norm=True, grad_clip=0.5, entropy_coef=0.01, zeta=1e-6,
+            reward_scale=0.1, advantage_norm="batch", grad_clip=0.5, entropy_coef=0.01, zeta=1e-6,
             lr_critic=1e-3, beta=1.0 / 30_000, init="orthogonal",
         ),
         "trust-nav": dict(lr_actor=3e-4),
@@ -194,7 +216,7 @@ PRESETS: dict[str, dict] = {
         "shared": dict(
             episodes=3, max_steps=40, total_steps=0, gamma=0.95, gae_lambda=0.95, rollout_steps=16,
             replay_capacity=0, epsilon_start=1.0, epsilon_decay=0.99, epsilon_min=0.05, reward_scale=0.1,
-            advantage_norm=True, grad_clip=0.5, entropy_coef=0.01, zeta=1e-6, lr_critic=1e-3, beta=1e-4,
+            advantage_norm="batch", grad_clip=0.5, entropy_coef=0.01, zeta=1e-6, lr_critic=1e-3, beta=1e-4,
         ),
         "trust-nav": dict(lr_actor=3e-4),
         "det-nav": dict(lr_actor=3e-4),

@@ -65,6 +65,8 @@ METRIC_COLUMNS = (
     "actor_loss",  # mean −(Eq. 14 objective + entropy bonus) over this episode's updates
     "critic_loss",  # mean Eq. 15 loss over this episode's updates
     "kl",  # KL[q‖p] after the episode (Eq. 4) [nats]; 0 for Det-Nav
+    "val_reward",  # mean greedy validation reward if a validation ran after this episode, else empty
+    "best_val_reward",  # best validation reward so far (the snapshot in best.pt)
     "wall_s",  # wall-clock seconds since the run started (not reproducible; excluded from comparisons)
 )
 
@@ -124,9 +126,18 @@ def rollout_arrays(rollout: list[tuple]) -> dict[str, np.ndarray]:
             for name, col, dt in zip(ROLLOUT_FIELDS, cols, dtypes)}
 
 
-def rollout_batch(rollout: list[tuple]) -> Batch:
-    """The on-policy batch of a rollout (transitions in time order)."""
-    return Batch.from_arrays(rollout_arrays(rollout), consecutive=True)
+def rollout_batch(segments) -> Batch:
+    """The on-policy batch of one rollout (a list of transitions in time order) or of several
+    (a list of such lists, one per env): segments are concatenated and the last step of each is
+    marked as a boundary (``episode_end``), where λ-returns stop and V(s_{t+1}) is evaluated."""
+    if segments and isinstance(segments[0], tuple):
+        segments = [segments]
+    flat = []
+    for seg in segments:
+        if seg:
+            flat.extend(seg[:-1])
+            flat.append((*seg[-1][:7], True))
+    return Batch.from_arrays(rollout_arrays(flat), consecutive=True)
 
 
 class Learner:
@@ -138,6 +149,25 @@ class Learner:
         self.opt_critic = torch.optim.Adam(agent.critic.parameters(), lr=config.lr_critic, eps=config.adam_eps)
         self.opt_actor = torch.optim.Adam(agent.actor.parameters(), lr=config.lr_actor, eps=config.adam_eps)
         self.is_trust = agent.name == "trust-nav"
+        self.actor_active = config.actor_starts == 0
+        self.entropy_coef = config.entropy_coef  # current bonus weight (entropy_anneal decays it)
+        self.adv_var = torch.zeros((), dtype=torch.float64)  # running variance of advantages ("running")
+        self.adv_count = 0  # updates that fed it (bias correction, like Adam's)
+
+    def normalise(self, adv: torch.Tensor) -> torch.Tensor:
+        """The advantage weights of the actor loss (``advantage_norm``): as they are, standardised per
+        batch, or centred per batch and divided by the running RMS of past batches' advantages."""
+        mode = self.config.advantage_norm
+        if mode == "none":
+            return adv
+        if mode == "batch":
+            return losses.standardise(adv)
+        centred = adv - adv.mean() if adv.numel() > 1 else adv
+        d = self.config.advantage_decay
+        self.adv_var = d * self.adv_var + (1 - d) * centred.detach().double().pow(2).mean()
+        self.adv_count += 1
+        var = self.adv_var / (1 - d ** self.adv_count)
+        return centred / (var.sqrt().to(adv.dtype) + 1e-8)
 
     def losses(self, b: Batch, actor_objective=losses.actor_objective) -> dict[str, torch.Tensor]:
         """Critic loss (Eq. 15 / λ-return), actor loss −(Eq. 14 + entropy bonus) and parts, with graphs.
@@ -168,7 +198,7 @@ class Learner:
             critic = losses.critic_loss(delta)
         # Step 11: actor objective δ·ℓ − β KL (Eq. 14), plus the entropy bonus. δ still carries the critic's
         # graph here: actor_objective detaches it — the one place, checked by check_delta_detached.
-        weight = losses.standardise(adv) if cfg.advantage_norm else adv
+        weight = self.normalise(adv)
         g = agent.policy(b.obs)
         ell = agent.loglik_from(g, b.action, b.target)
         kl = agent.kl() if self.is_trust and cfg.beta > 0 else torch.zeros(())
@@ -177,33 +207,86 @@ class Learner:
         on_policy_only = cfg.actor_on_policy or (self.is_trust and cfg.likelihood_target == "sampled")
         mask = b.from_policy if on_policy_only else None
         objective = actor_objective(weight, ell, kl, cfg.beta, mask)
-        entropy = losses.mean_entropy(g.mean) if cfg.entropy_coef > 0 else torch.zeros(())
-        actor = -(objective + cfg.entropy_coef * entropy)
+        entropy = losses.mean_entropy(g.mean) if self.entropy_coef > 0 else torch.zeros(())
+        actor = -(objective + self.entropy_coef * entropy)
         return {"critic": critic, "actor": actor, "delta": delta.detach(), "advantage": adv.detach(), "loglik": ell, "kl": kl,
                 "entropy": entropy}
 
-    def update(self, b: Batch) -> dict[str, float]:
-        """Steps 12–13: one descent step on the critic loss, one ascent step on Eq. 14."""
+    def set_progress(self, env_steps: int) -> None:
+        """Before an update after ``env_steps`` steps: whether the actor learns yet (``actor_starts``),
+        and the linear annealing of the entropy weight (``entropy_anneal``) and of the learning rates
+        (``lr_anneal``): x_n = x (1 − n / total_steps)."""
         cfg = self.config
-        parts = self.losses(b)
+        self.actor_active = env_steps >= cfg.actor_starts
+        frac = max(0.0, 1.0 - env_steps / cfg.total_steps) if cfg.total_steps else 1.0
+        self.entropy_coef = cfg.entropy_coef * (frac if cfg.entropy_anneal else 1.0)
+        if not cfg.lr_anneal:
+            return
+        for opt, lr in ((self.opt_actor, cfg.lr_actor), (self.opt_critic, cfg.lr_critic)):
+            for group in opt.param_groups:
+                group["lr"] = lr * frac
+
+    def update(self, b: Batch, rng: np.random.Generator | None = None) -> dict[str, float]:
+        """Steps 12–13: one descent step on the critic loss, one ascent step on Eq. 14.
+
+        With ``minibatch_size`` set, a rollout is first scored whole (δ, λ-advantages and value
+        targets from the current networks, no gradients), then cut into shuffled minibatches (order
+        from ``rng``), and each minibatch gets one critic and one actor step — every transition is
+        still used once, but consecutive gradient steps see decorrelated samples.
+        """
+        cfg = self.config
+        if cfg.minibatch_size and b.consecutive and b.obs.shape[0] > cfg.minibatch_size:
+            return self._minibatch_update(b, rng if rng is not None else np.random.default_rng(0))
+        return self._step(self.losses(b))
+
+    def _minibatch_update(self, b: Batch, rng: np.random.Generator) -> dict[str, float]:
+        cfg, agent = self.config, self.agent
+        n = b.obs.shape[0]
+        with torch.no_grad():
+            v = agent.value(b.obs)
+            ends = torch.nonzero(b.episode_end[:-1] > 0).flatten().tolist() + [n - 1]
+            v_next = torch.cat([v[1:], v.new_zeros(1)]).index_put((torch.tensor(ends),), agent.value(b.next_obs[ends]))
+            delta = losses.td_error(b.reward * cfg.reward_scale, v, v_next, b.terminated, cfg.gamma)
+            adv = losses.lambda_advantages(delta, b.episode_end, cfg.gamma, cfg.gae_lambda)
+            target = adv + v  # the λ-return (λ = 0: r + γV(s'), the bootstrapped target of Eq. 15)
+        order = torch.from_numpy(rng.permutation(n))
+        stats = []
+        for idx in order.split(cfg.minibatch_size):
+            critic = 0.5 * (target[idx] - agent.value(b.obs[idx])).pow(2).mean()
+            g = agent.policy(b.obs[idx])
+            ell = agent.loglik_from(g, b.action[idx], b.target[idx])
+            kl = agent.kl() if self.is_trust and cfg.beta > 0 else torch.zeros(())
+            on_policy_only = cfg.actor_on_policy or (self.is_trust and cfg.likelihood_target == "sampled")
+            mask = b.from_policy[idx] if on_policy_only else None
+            objective = losses.actor_objective(self.normalise(adv[idx]), ell, kl, cfg.beta, mask)
+            entropy = losses.mean_entropy(g.mean) if self.entropy_coef > 0 else torch.zeros(())
+            stats.append(self._step({"critic": critic, "actor": -(objective + self.entropy_coef * entropy), "kl": kl}))
+        return {k: float(np.mean([s[k] for s in stats])) for k in stats[0]}
+
+    def _step(self, parts: dict) -> dict[str, float]:
+        cfg = self.config
         self.opt_critic.zero_grad(set_to_none=True)
         self.opt_actor.zero_grad(set_to_none=True)
         parts["critic"].backward()
         if cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.agent.critic.parameters(), cfg.grad_clip)
         self.opt_critic.step()
-        parts["actor"].backward()
-        if cfg.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(self.agent.actor.parameters(), cfg.grad_clip)
-        self.opt_actor.step()
+        if self.actor_active:
+            parts["actor"].backward()
+            if cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(self.agent.actor.parameters(), cfg.grad_clip)
+            self.opt_actor.step()
         return {k: float(parts[v].detach()) for k, v in (("actor_loss", "actor"), ("critic_loss", "critic"), ("kl", "kl"))}
 
     def state_dict(self) -> dict:
-        return {"actor_optimizer": self.opt_actor.state_dict(), "critic_optimizer": self.opt_critic.state_dict()}
+        return {"actor_optimizer": self.opt_actor.state_dict(), "critic_optimizer": self.opt_critic.state_dict(),
+                "advantage_stats": {"var": self.adv_var.clone(), "count": self.adv_count}}
 
     def load_state_dict(self, d: dict) -> None:
         self.opt_actor.load_state_dict(d["actor_optimizer"])
         self.opt_critic.load_state_dict(d["critic_optimizer"])
+        stats = d.get("advantage_stats") or {"var": torch.zeros((), dtype=torch.float64), "count": 0}
+        self.adv_var, self.adv_count = stats["var"].clone().double(), int(stats["count"])
 
 
 # ---------------------------------------------------------------------------------- run files
@@ -314,7 +397,9 @@ def _train(cfg: TrainConfig, seed: int, out: pathlib.Path, resume_from, tensorbo
     learner = Learner(agent, cfg)
     memory = ReplayMemory(cfg.replay_capacity, OBS_DIM) if cfg.uses_replay else None
     metrics: list[dict] = []
-    rollout: list[tuple] = []  # on-policy transitions since the last update (may span episodes)
+    rollout: list[list[tuple]] = [[] for _ in range(cfg.num_envs)]  # per env: steps since the last update
+    since = 0  # time steps since the last on-policy update
+    best = {"reward": -math.inf, "env_steps": -1, "next": cfg.eval_every}  # validation bookkeeping
     episodes_done = env_steps = updates = 0
     wall_before = 0.0
     if resume_from is not None:
@@ -335,7 +420,8 @@ def _train(cfg: TrainConfig, seed: int, out: pathlib.Path, resume_from, tensorbo
         wall_before = float(ckpt["wall_s"])
         if memory is not None:
             memory = _load_replay(out, ckpt)
-        rollout = _rollout_from_state(ckpt.get("rollout"))
+        rollout, since = _rollout_from_state(ckpt.get("rollout"), cfg.num_envs)
+        best = dict(ckpt.get("validation") or best)
         if ckpt.get("finished"):
             _write_metrics(out / "metrics.csv", metrics)
             return TrainResult(agent.parameters_frozen(), metrics, out, True, cfg)
@@ -345,7 +431,9 @@ def _train(cfg: TrainConfig, seed: int, out: pathlib.Path, resume_from, tensorbo
 
     writer = _tensorboard_writer(out) if tensorboard else None
     schedule = EpsilonSchedule(cfg.epsilon_start, cfg.epsilon_decay, cfg.epsilon_min, cfg.epsilon_schedule)
-    env = make_env(cfg)
+    n_envs = cfg.num_envs
+    envs = [make_env(cfg) for _ in range(n_envs)]
+    val_env = make_env(cfg.replace(max_steps=cfg.eval_max_steps)) if cfg.eval_every else None
     bar = _progress_bar(cfg, seed, episodes_done, env_steps, progress)
     t_start = time.perf_counter()
     finished = False
@@ -357,95 +445,177 @@ def _train(cfg: TrainConfig, seed: int, out: pathlib.Path, resume_from, tensorbo
                 break
             if stop_after is not None and episode >= stop_after:
                 break
-            # ---- Algorithm 1, line 4: reset; every random number of this episode from (seed, episode)
-            env_seed, rng = episode_streams(seed, episode)
-            obs, info = env.reset(seed=env_seed)
-            ep = {"reward": 0.0, "max_r": -math.inf, "forward": 0, "var": 0.0, "f_d": 0.0, "steps": 0,
-                  "collision": False, "truncated": False, "stats": []}
-            eps = schedule.value(env_steps, episode)
-            for t in range(cfg.max_steps):  # line 5
+            # ---- Algorithm 1, line 4: a round of num_envs episodes started together (one, in the paper);
+            # every random number of episode k comes from (seed, k), so a round is reproducible on its own.
+            n_round = min(n_envs, cfg.episodes - episode)
+            streams = [episode_streams(seed, episode + i) for i in range(n_round)]
+            rngs = [rng for _, rng in streams]
+            obs = [envs[i].reset(seed=streams[i][0])[0] for i in range(n_round)]
+            eps_stats = [_new_episode_stats() for _ in range(n_round)]
+            active = list(range(n_round))
+            t = 0
+            while active:  # line 5, for every env still running
                 eps = schedule.value(env_steps, episode)
-                step = agent.explore(obs, eps, rng)  # lines 6–7: policy forward, action selection
-                next_obs, reward, terminated, truncated, info = env.step(step.action)  # line 8
-                truncated = bool(truncated or t == cfg.max_steps - 1)
-                env_steps += 1
-                ep["reward"] += reward
-                ep["max_r"] = max(ep["max_r"], reward)
-                ep["forward"] += step.action == 0
-                ep["var"] += step.variance
-                ep["f_d"] += info["f_d"]
-                ep["steps"] += 1
-                transition = (obs, step.action, step.target, reward, next_obs, terminated, step.from_policy)
-                # ---- lines 9–13: when and on what the networks are updated
-                if memory is not None:  # Table 1: every step, a batch from the replay memory (off-policy)
-                    memory.add(*transition)
-                    if len(memory) >= max(cfg.learning_starts, 1):
-                        batch = Batch.from_arrays(memory.sample(cfg.batch_size, rng), consecutive=False)
-                        ep["stats"].append(learner.update(batch))
+                steps = agent.explore_batch([obs[i] for i in active], eps, [rngs[i] for i in active])  # lines 6–7
+                for i, step in zip(list(active), steps):
+                    next_obs, reward, terminated, truncated, info = envs[i].step(step.action)  # line 8
+                    truncated = bool(truncated or t == cfg.max_steps - 1)
+                    env_steps += 1
+                    _record(eps_stats[i], step, reward, info)
+                    transition = (obs[i], step.action, step.target, reward, next_obs, terminated, step.from_policy)
+                    if memory is not None:  # Table 1: every step, a batch from the replay memory (off-policy)
+                        memory.add(*transition)
+                        if len(memory) >= max(cfg.learning_starts, 1):
+                            learner.set_progress(env_steps)
+                            batch = Batch.from_arrays(memory.sample(cfg.batch_size, rngs[i]), consecutive=False)
+                            eps_stats[i]["stats"].append(learner.update(batch))
+                            updates += 1
+                    else:
+                        rollout[i].append((*transition, terminated or truncated))
+                    obs[i] = next_obs
+                    if terminated or truncated:
+                        eps_stats[i]["collision"] = bool(info.get("collision", terminated))
+                        eps_stats[i]["truncated"] = truncated and not terminated
+                        eps_stats[i]["epsilon"] = eps
+                        active.remove(i)
+                t += 1
+                # ---- lines 9–13 on-policy: every rollout_steps time steps, on every env's steps since the
+                # last update (each env's segment in time order), used once
+                if memory is None:
+                    since += 1
+                    if since == cfg.rollout_steps:
+                        learner.set_progress(env_steps)
+                        stats = learner.update(rollout_batch(rollout), rngs[0])
+                        for i in range(n_round):
+                            eps_stats[i]["stats"].append(stats)
                         updates += 1
-                else:  # on-policy: every rollout_steps steps, the steps since the last update, used once
-                    rollout.append((*transition, terminated or truncated))
-                    if len(rollout) == cfg.rollout_steps:
-                        ep["stats"].append(learner.update(rollout_batch(rollout)))
-                        updates += 1
-                        rollout = []
-                obs = next_obs
-                if terminated or truncated:
-                    ep["collision"] = bool(info.get("collision", terminated))
-                    ep["truncated"] = truncated and not terminated
-                    break
-            # ---- bookkeeping: one metrics row, a checkpoint, the CSV line, the progress bar
-            row = _episode_row(episode, env_steps, ep, eps, updates, agent,
-                               wall_before + time.perf_counter() - t_start)
-            metrics.append(row)
-            episode += 1
+                        rollout = [[] for _ in range(n_envs)]
+                        since = 0
+            # ---- bookkeeping: metrics rows (episode order), a checkpoint, the CSV lines, the progress bar
+            wall = wall_before + time.perf_counter() - t_start
+            rows = [_episode_row(episode + i, env_steps, eps_stats[i], updates, agent, wall) for i in range(n_round)]
+            # ---- validation (greedy, held-out start poses) when the step counter has passed the next mark
+            if cfg.eval_every and env_steps >= best["next"]:
+                score = validate(agent, cfg, seed, val_env)
+                while best["next"] <= env_steps:
+                    best["next"] += cfg.eval_every
+                rows[-1]["val_reward"] = score
+                if score >= best["reward"]:
+                    best.update(reward=score, env_steps=env_steps)
+                    _save_best(out, agent, cfg, seed, best)
+            for row in rows:
+                row["best_val_reward"] = best["reward"] if best["env_steps"] >= 0 else ""
+            metrics.extend(rows)
+            episode += n_round
             last = episode >= cfg.episodes or (cfg.total_steps and env_steps >= cfg.total_steps)
-            if episode % cfg.checkpoint_every == 0 or last:
-                _save(out, agent, learner, memory, rollout, cfg, seed, metrics, episode, env_steps, updates,
-                      row["wall_s"], finished=bool(last))
-            _append_metrics(out / "metrics.csv", row)
-            if writer is not None:
-                for key in ("reward", "steps", "mean_action_variance", "mean_f_d", "epsilon", "actor_loss",
-                            "critic_loss", "kl"):
-                    writer.add_scalar(f"episode/{key}", row[key], episode)
-            bar.update(row["steps"] if cfg.total_steps else 1)
-            bar.set_postfix(episode=episode, reward=f"{row['reward']:.1f}", eps=f"{eps:.3f}", refresh=False)
+            if (episode // n_envs) % cfg.checkpoint_every == 0 or last:
+                _save(out, agent, learner, memory, rollout, since, cfg, seed, metrics, episode, env_steps, updates,
+                      wall, finished=bool(last), validation=best)
+            for row in rows:
+                _append_metrics(out / "metrics.csv", row)
+                if writer is not None:
+                    for key in ("reward", "steps", "mean_action_variance", "mean_f_d", "epsilon", "actor_loss",
+                                "critic_loss", "kl"):
+                        writer.add_scalar(f"episode/{key}", row[key], row["episode"])
+            bar.update(sum(r["steps"] for r in rows) if cfg.total_steps else n_round)
+            bar.set_postfix(episode=episode, reward=f"{rows[-1]['reward']:.1f}", eps=f"{eps:.3f}", refresh=False)
     finally:
         bar.close()
-        env.close()
+        for env in envs + ([val_env] if val_env is not None else []):
+            env.close()
         if writer is not None:
             writer.close()
     return TrainResult(agent.parameters_frozen() if finished else agent, metrics, out, finished, cfg)
 
 
-def _rollout_from_state(state) -> list[tuple]:
-    """The pending rollout saved in a checkpoint (dict of tensors, or None) → list of transitions."""
+VALIDATION_SEED_OFFSET = 1_000_003  # validation start poses: never a training episode's (seed, k)
+
+
+def validate(agent, cfg: TrainConfig, seed: int, env=None) -> float:
+    """Mean Eq. 10 reward of ``cfg.eval_episodes`` greedy episodes of at most ``cfg.eval_max_steps``
+    steps, from start poses drawn from ``seed`` alone (the same at every validation of a run)."""
+    own = env is None
+    env = env or make_env(cfg.replace(max_steps=cfg.eval_max_steps))
+    total = 0.0
+    try:
+        for j in range(cfg.eval_episodes):
+            env_seed, _ = episode_streams(seed + VALIDATION_SEED_OFFSET, j)
+            obs, _ = env.reset(seed=env_seed)
+            for _ in range(cfg.eval_max_steps):
+                obs, reward, terminated, truncated, _ = env.step(agent.act(obs))
+                total += reward
+                if terminated or truncated:
+                    break
+    finally:
+        if own:
+            env.close()
+    return total / cfg.eval_episodes
+
+
+def _new_episode_stats() -> dict:
+    return {"reward": 0.0, "max_r": -math.inf, "forward": 0, "var": 0.0, "f_d": 0.0, "steps": 0,
+            "collision": False, "truncated": False, "epsilon": 0.0, "stats": []}
+
+
+def _record(ep: dict, step, reward: float, info: dict) -> None:
+    ep["reward"] += reward
+    ep["max_r"] = max(ep["max_r"], reward)
+    ep["forward"] += step.action == 0
+    ep["var"] += step.variance
+    ep["f_d"] += info["f_d"]
+    ep["steps"] += 1
+
+
+def _rollout_to_state(rollout: list[list[tuple]], since: int):
+    """Pending on-policy transitions (per env) → a dict of tensors for the checkpoint (or None)."""
+    flat = [tr for seg in rollout for tr in seg]
+    if not flat:
+        return None
+    state = {k: torch.from_numpy(v) for k, v in rollout_arrays(flat).items()}
+    state["slot"] = torch.tensor([i for i, seg in enumerate(rollout) for _ in seg], dtype=torch.int64)
+    state["since"] = torch.tensor(since, dtype=torch.int64)
+    return state
+
+
+def _rollout_from_state(state, n_envs: int) -> tuple[list[list[tuple]], int]:
+    """The checkpoint's pending rollout → (per-env lists of transitions, time steps since the update)."""
+    rollout: list[list[tuple]] = [[] for _ in range(n_envs)]
     if not state:
-        return []
+        return rollout, 0
     cols = [state[name].numpy() for name in ROLLOUT_FIELDS]
-    out = []
-    for i in range(len(cols[0])):
-        obs, action, target, reward, next_obs, terminated, from_policy, end = (c[i] for c in cols)
-        out.append((obs, int(action), target, float(reward), next_obs, bool(terminated), bool(from_policy), bool(end)))
-    return out
+    for j, slot in enumerate(state["slot"].tolist()):
+        obs, action, target, reward, next_obs, terminated, from_policy, end = (c[j] for c in cols)
+        rollout[slot].append((obs, int(action), target, float(reward), next_obs, bool(terminated),
+                              bool(from_policy), bool(end)))
+    return rollout, int(state["since"])
 
 
-def _episode_row(episode, env_steps, ep, eps, updates, agent, wall_s) -> dict:
+def _episode_row(episode, env_steps, ep, updates, agent, wall_s) -> dict:
     n = max(ep["steps"], 1)
     stats = ep["stats"]
     return {
         "episode": episode, "env_steps": env_steps, "steps": ep["steps"], "reward": float(ep["reward"]),
         "max_step_reward": float(ep["max_r"]), "collisions": int(ep["collision"]), "truncated": int(ep["truncated"]),
         "forward_fraction": ep["forward"] / n, "mean_action_variance": ep["var"] / n, "mean_f_d": ep["f_d"] / n,
-        "epsilon": float(eps), "updates": updates,
+        "epsilon": float(ep["epsilon"]), "updates": updates,
         "actor_loss": float(np.mean([s["actor_loss"] for s in stats])) if stats else float("nan"),
         "critic_loss": float(np.mean([s["critic_loss"] for s in stats])) if stats else float("nan"),
         "kl": float(agent.kl().detach()) if agent.name == "trust-nav" else 0.0,
+        "val_reward": "", "best_val_reward": "",
         "wall_s": round(float(wall_s), 3),
     }
 
 
-def _save(out, agent, learner, memory, rollout, cfg, seed, metrics, episodes_done, env_steps, updates, wall_s, finished):
+def _save_best(out, agent, cfg, seed, best):
+    """The best validated snapshot: networks and config only (``load_agent`` reads it like a checkpoint)."""
+    atomic_save({"format": FORMAT, "version": VERSION, "agent": agent.name, "config": cfg.to_dict(), "seed": seed,
+                 "actor": agent.actor.state_dict(), "critic": agent.critic.state_dict(),
+                 "validation": {"reward": float(best["reward"]), "env_steps": int(best["env_steps"])}},
+                out / "best.pt")
+
+
+def _save(out, agent, learner, memory, rollout, since, cfg, seed, metrics, episodes_done, env_steps, updates, wall_s,
+          finished, validation):
     replay = None
     if memory is not None:
         atomic_savez(memory.state(), out / "replay.npz")
@@ -454,7 +624,7 @@ def _save(out, agent, learner, memory, rollout, cfg, seed, metrics, episodes_don
             "actor": agent.actor.state_dict(), "critic": agent.critic.state_dict(), **learner.state_dict(),
             "episodes_done": episodes_done, "env_steps": env_steps, "updates": updates, "wall_s": float(wall_s),
             "finished": finished, "metrics": metrics, "replay": replay,
-            "rollout": {k: torch.from_numpy(v) for k, v in rollout_arrays(rollout).items()} if rollout else None}
+            "rollout": _rollout_to_state(rollout, since), "validation": dict(validation)}
     atomic_save(ckpt, out / "checkpoint.pt")
 
 
@@ -522,9 +692,9 @@ def ensure_trained(agent: str, preset: str | TrainConfig, seed: int, out_dir, *,
             if on_mismatch == "error":
                 raise CheckpointError(f"{out} holds another run than ({agent}, {cfg.preset}, seed {seed}); "
                                       "delete it or pass on_mismatch='retrain'")
-            for name in ("checkpoint.pt", "metrics.csv", "config.json", "replay.npz"):
+            for name in ("checkpoint.pt", "metrics.csv", "config.json", "replay.npz", "best.pt"):
                 (out / name).unlink(missing_ok=True)
         elif ckpt.get("finished"):
-            return load_agent(ckpt_path)
+            return load_agent(out)
     train(agent, cfg, seed, out, resume=True, progress=progress)
-    return load_agent(ckpt_path)
+    return load_agent(out)

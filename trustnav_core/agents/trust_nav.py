@@ -36,7 +36,7 @@ class TrustNavAgent(Agent):
 
     def policy(self, obs: torch.Tensor) -> Gaussian:
         """Eq. 5–8: moments of the action probabilities, ``Gaussian([B, 3], [B, 3, 3])``."""
-        ranges, pose = split_obs(obs)
+        ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
         g = self.actor(ranges, extra=pose)
         return g if isinstance(g, Gaussian) else g.to_full()
 
@@ -53,15 +53,12 @@ class TrustNavAgent(Agent):
         """KL[q_φ ‖ N(0, c I)] of all policy weights (Eq. 4, corrected) [nats]."""
         return self.actor.kl()
 
-    @torch.no_grad()
-    def explore(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
+    def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
         """Step 7: ``a ~ N(μ_a, Σ_a + r² I)``, execute ``argmax a``; then ε-greedy.
 
         ``target`` is the executed one-hot action (``likelihood_target="executed"``) or the sampled
         vector (``"sampled"``; an ε-greedy step then has no matching vector and is masked out).
         """
-        g = self.policy(self.obs_tensor(obs))
-        mean, cov = g.mean[0].double().numpy(), g.cov[0].double().numpy()
         k, a_vec = sample_gaussian_argmax(mean, cov, self.noise_std, rng)
         action, from_policy = epsilon_greedy(k, epsilon, N_ACTIONS, rng)
         if self.config.likelihood_target == "sampled":

@@ -36,38 +36,51 @@ def _contender(agent_name: str, preset: str, seed: int = 0):
     torch.manual_seed(seed)
     agent = make_agent(agent_name, cfg)
     learner = Learner(agent, cfg)
-    env = make_env(cfg)
-    rng = np.random.default_rng(seed)
+    n_envs = cfg.num_envs
+    envs = [make_env(cfg) for _ in range(n_envs)]
+    rngs = [np.random.default_rng(seed + i) for i in range(n_envs)]
     memory = ReplayMemory(cfg.replay_capacity, OBS_DIM) if cfg.uses_replay else None
-    state = {"obs": env.reset(seed=seed)[0], "segment": [], "episode": 0}
+    state = {"obs": [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)], "rollout": [[] for _ in envs],
+             "since": 0, "episode": n_envs}
 
     def run(n_steps: int) -> dict[str, float]:
+        """At least ``n_steps`` env steps (whole time steps of all envs)."""
         t_act = t_env = t_upd = 0.0
-        for _ in range(n_steps):
+        done = 0
+        while done < n_steps:
             t0 = time.perf_counter()
-            step = agent.explore(state["obs"], 0.05, rng)
+            steps = agent.explore_batch(state["obs"], 0.05, rngs)
             t1 = time.perf_counter()
-            next_obs, reward, term, trunc, _ = env.step(step.action)
-            t2 = time.perf_counter()
-            tr = (state["obs"], step.action, step.target, reward, next_obs, term, step.from_policy)
-            if memory is not None:
-                memory.add(*tr)
-                if len(memory) >= cfg.batch_size:
-                    learner.update(Batch.from_arrays(memory.sample(cfg.batch_size, rng), consecutive=False))
-            else:
-                state["segment"].append((*tr, term or trunc))
-                if len(state["segment"]) == cfg.rollout_steps:
-                    learner.update(rollout_batch(state["segment"]))
-                    state["segment"] = []
-            t3 = time.perf_counter()
-            state["obs"] = next_obs
-            if term or trunc:
-                state["episode"] += 1
-                state["obs"] = env.reset(seed=seed + state["episode"])[0]
+            t_e = t_u = 0.0
+            for i, (env, step) in enumerate(zip(envs, steps)):
+                a = time.perf_counter()
+                next_obs, reward, term, trunc, _ = env.step(step.action)
+                b = time.perf_counter()
+                tr = (state["obs"][i], step.action, step.target, reward, next_obs, term, step.from_policy)
+                if memory is not None:
+                    memory.add(*tr)
+                    if len(memory) >= cfg.batch_size:
+                        learner.update(Batch.from_arrays(memory.sample(cfg.batch_size, rngs[i]), consecutive=False))
+                else:
+                    state["rollout"][i].append((*tr, term or trunc))
+                state["obs"][i] = next_obs
+                if term or trunc:
+                    state["episode"] += 1
+                    state["obs"][i] = env.reset(seed=seed + state["episode"])[0]
+                t_e += b - a
+                t_u += time.perf_counter() - b
+            done += n_envs
+            c = time.perf_counter()
+            if memory is None:
+                state["since"] += 1
+                if state["since"] == cfg.rollout_steps:
+                    learner.update(rollout_batch(state["rollout"]), rngs[0])
+                    state["rollout"] = [[] for _ in envs]
+                    state["since"] = 0
+            t_upd += t_u + time.perf_counter() - c
             t_act += t1 - t0
-            t_env += t2 - t1
-            t_upd += t3 - t2
-        return {"act": t_act, "env": t_env, "update": t_upd}
+            t_env += t_e
+        return {"act": t_act, "env": t_env, "update": t_upd, "steps": done}
 
     return cfg, run
 
@@ -89,7 +102,7 @@ def _env_only(seed: int = 0):
             if term or trunc:
                 env.reset()
             t += time.perf_counter() - t0
-        return {"act": 0.0, "env": t, "update": 0.0}
+        return {"act": 0.0, "env": t, "update": 0.0, "steps": n_steps}
 
     return None, run
 
@@ -121,21 +134,24 @@ def main(argv: list[str] | None = None) -> int:
     # warm-up: a replay batch needs 16 transitions; first calls allocate
     for _, run in contenders.values():
         run(20)
+    # (the teaching rollouts' first update happens inside the timed rounds: --steps ≥ 2 rollouts is advised)
     totals = {key: {"act": 0.0, "env": 0.0, "update": 0.0} for key in contenders}
+    counts = {key: 0 for key in contenders}
     for _ in range(args.rounds):
         for key, (_, run) in contenders.items():
-            for part, t in run(args.steps).items():
+            res = run(args.steps)
+            counts[key] += res.pop("steps")
+            for part, t in res.items():
                 totals[key][part] += t
-    n = args.steps * args.rounds
-    print(f"training throughput, {args.rounds} interleaved rounds × {args.steps} steps each, one thread "
+    print(f"training throughput, {args.rounds} interleaved rounds × ≥{args.steps} steps each, one thread "
           f"(torch {torch.__version__})")
     print(f"{'agent':<10} {'preset':<9} {'steps/s':>8} {'ms/step':>8} {'act':>6} {'env':>6} {'update':>7} "
           f"{'vs det':>7} {'full run':>14}")
-    rates = {key: n / sum(t.values()) for key, t in totals.items()}
+    rates = {key: counts[key] / sum(t.values()) for key, t in totals.items()}
     for key, t in totals.items():
         agent, preset = key
         cfg = contenders[key][0]
-        ms = {p: 1e3 * v / n for p, v in t.items()}
+        ms = {p: 1e3 * v / counts[key] for p, v in t.items()}
         ratio = ""
         full = ""
         if cfg is not None:

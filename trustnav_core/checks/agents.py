@@ -28,7 +28,7 @@ from trustnav_core.agents import losses
 from trustnav_core.agents.networks import OBS_DIM
 from trustnav_core.checks.result import CheckResult
 
-__all__ = ["GradientProbe", "small_agent", "random_batch", "eq17_gradient", "eq17_unweighted", "eq17_printed_sign",
+__all__ = ["check_eq09_td_error", "td_reference", "td_through_terminals", "td_truncation_as_terminal", "GradientProbe", "small_agent", "random_batch", "eq17_gradient", "eq17_unweighted", "eq17_printed_sign",
            "check_eq17_actor_gradient", "eq18_gradient", "check_eq18_critic_gradient", "check_delta_detached",
            "undetached_objective", "step13_effect"]
 
@@ -114,6 +114,73 @@ class GradientProbe:
         floor = 8 * np.finfo(np.float64).eps * scale / (h / 2)
         err = np.abs(d_h - d_h2) / 3 + floor
         return CheckResult(name, analytic, d_h2, err, k=k, notes=notes or f"central differences, h = {h:g}")
+
+
+# ---------------------------------------------------------------------------------- Eq. 9
+def td_reference(reward, v, v_next, terminated, truncated, gamma):
+    """Eq. 9 per transition, from the definition: r + γ V(s') − V(s), V(s') = 0 after a terminal step."""
+    return np.array([r + (0.0 if term else gamma * vn) - vv
+                     for r, vv, vn, term in zip(reward, v, v_next, terminated)])
+
+
+def td_through_terminals(reward, v, v_next, terminated, truncated, gamma):
+    """A wrong Eq. 9: bootstraps from V(s') after a collision too (terminal treated as truncation)."""
+    return np.array([r + gamma * vn - vv for r, vv, vn in zip(reward, v, v_next)])
+
+
+def td_truncation_as_terminal(reward, v, v_next, terminated, truncated, gamma):
+    """A wrong Eq. 9: no bootstrap after the time limit either (truncation treated as a collision)."""
+    return np.array([r + (0.0 if (term or tr) else gamma * vn) - vv
+                     for r, vv, vn, term, tr in zip(reward, v, v_next, terminated, truncated)])
+
+
+def check_eq09_td_error(reference_fn: Callable | None = None, n_steps: int = 40, seed: int = 0,
+                        gamma: float = 0.95) -> CheckResult:
+    """δ of Eq. 9 as the training loop computes it for an on-policy rollout that spans episodes (a
+    collision, a time-limit truncation and a mid-episode end), against ``reference_fn`` (default
+    :func:`td_reference`) evaluated transition by transition with V(s) and V(s') of each
+    transition's own observations. Exact up to float32 round-off, which is the "standard error".
+    """
+    from trustnav_core.agents.checkpoint import make_agent
+    from trustnav_core.agents.presets import get_preset
+    from trustnav_core.agents.training import Learner, make_env, rollout_batch
+
+    cfg = get_preset("smoke", "det-nav").replace(gamma=gamma, max_steps=20, reward_scale=1.0, gae_lambda=0.0)
+    torch.manual_seed(seed)
+    agent = make_agent("det-nav", cfg)
+    learner = Learner(agent, cfg)
+    env = make_env(cfg)
+    rng = np.random.default_rng(seed)
+    facing_wall = {"pose": [3.0, 0.0, np.pi / 2]}  # corridor centre, 0.5 m from the wall ahead
+    rollout, truncs = [], []
+    obs, _ = env.reset(seed=seed, options=facing_wall)
+    t_ep = episode = 0
+    while len(rollout) < n_steps:
+        # episode 0: forward into the wall (a collision); then turning on the spot (time-limit truncations)
+        action = 0 if episode == 0 else int(rng.integers(1, 3))
+        next_obs, reward, term, trunc, _ = env.step(action)
+        t_ep += 1
+        trunc = bool(trunc or t_ep == cfg.max_steps)
+        rollout.append((obs, action, np.eye(3, dtype=np.float32)[action], reward, next_obs, term, True, term or trunc))
+        truncs.append(trunc and not term)
+        obs = next_obs
+        if term or trunc:
+            episode += 1
+            obs, _ = env.reset(seed=seed + episode, options=facing_wall)
+            t_ep = 0
+    env.close()
+    b = rollout_batch(rollout)
+    with torch.no_grad():
+        delta = learner.losses(b)["delta"].double().numpy()
+        v = agent.value(b.obs).double().numpy()
+        v_next = agent.value(b.next_obs).double().numpy()
+    ref = (reference_fn or td_reference)(b.reward.double().numpy(), v, v_next, b.terminated.numpy() > 0,
+                                         np.array(truncs), gamma)
+    scale = np.abs(ref) + np.abs(v) + 1.0
+    stderr = 1e-5 * scale  # float32 network arithmetic
+    n_term, n_trunc = int(b.terminated.sum()), int(np.sum(truncs))
+    return CheckResult(f"Eq. 9 δ over a rollout ({n_steps} steps, {n_term} collision(s), {n_trunc} truncation(s))",
+                       ref, delta, stderr, notes="float32 round-off as the error scale")
 
 
 # ---------------------------------------------------------------------------------- Eq. 17
