@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from trustnav_core.agents import losses
-from trustnav_core.agents.exploration import EpsilonSchedule, epsilon_greedy, sample_categorical, sample_gaussian_argmax
+from trustnav_core.agents.exploration import (EpsilonSchedule, epsilon_greedy, sample_categorical, sample_gaussian_argmax,
+                                              sample_gaussian_categorical)
 from trustnav_core.agents.replay import ReplayMemory
 from trustnav_core.checks import agents as checks
 from trustnav_core.checks.result import CheckResult, sample_moments
@@ -138,6 +139,23 @@ def test_gaussian_step7_samples_have_the_moments_of_sigma_plus_r2():
     assert not wrong.passed
     k, a = sample_gaussian_argmax(mean, cov, 0.0, rng)  # r = 0: the printed step 7, singular Σ
     assert k == int(np.argmax(a)) and abs(a.sum() - 1.0) < 1e-9
+
+
+def test_step7_categorical_rule_executes_with_the_mean_probabilities():
+    """action_rule="categorical": a ~ N(μ, Σ) on the simplex, k ~ Cat(a) ⇒ P(k) = μ_k when the
+    samples stay positive (binomial standard errors); the argmax rule is measurably sharper."""
+    rng = np.random.default_rng(3)
+    mean = np.array([0.6, 0.25, 0.15])
+    u = np.array([[1, -1, 0], [1, 1, -2]], dtype=float).T / np.array([np.sqrt(2), np.sqrt(6)])
+    cov = u @ np.diag([4e-4, 1e-4]) @ u.T  # softmax-like: rows sum to zero, samples stay > 0
+    n = 30_000
+    freq = np.bincount([sample_gaussian_categorical(mean, cov, rng)[0] for _ in range(n)], minlength=3) / n
+    se = np.sqrt(mean * (1 - mean) / n)
+    assert CheckResult("categorical step 7", mean, freq, se).passed
+    argmax = np.bincount([sample_gaussian_argmax(mean, cov, 0.2, rng)[0] for _ in range(n)], minlength=3) / n
+    assert not CheckResult("argmax step 7 at μ", mean, argmax, se).passed  # ≈ [0.86, 0.10, 0.05]
+    k, a = sample_gaussian_categorical(np.array([-0.1, -0.2, -0.3]), np.zeros((3, 3)), rng)  # all ≤ 0: falls back
+    assert k in (0, 1, 2)
 
 
 def test_categorical_and_epsilon_greedy_frequencies():

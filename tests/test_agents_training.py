@@ -199,3 +199,38 @@ def test_ensure_trained_trains_once_then_loads(tmp_path, monkeypatch):
         assert torch.equal(p, q)
     with pytest.raises(CheckpointError, match="another run"):
         ensure_trained("det-nav", "smoke", 2, tmp_path / "r")
+
+
+def test_validation_lockstep_equals_one_episode_at_a_time_with_act(tmp_path):
+    """validate() runs its episodes in lockstep with one batched forward; the score must equal the
+    same episodes driven one at a time by Agent.act (greedy argmax μ_a)."""
+    from trustnav_core.agents import get_preset, make_agent
+    from trustnav_core.agents.training import VALIDATION_SEED_OFFSET, episode_streams, make_env, validate
+
+    cfg = get_preset("smoke", "trust-nav").replace(eval_every=10, eval_episodes=3, eval_max_steps=60)
+    torch.manual_seed(0)
+    agent = make_agent("trust-nav", cfg)
+    total = 0.0
+    env = make_env(cfg.replace(max_steps=cfg.eval_max_steps))
+    for j in range(cfg.eval_episodes):
+        obs, _ = env.reset(seed=episode_streams(4 + VALIDATION_SEED_OFFSET, j)[0])
+        for _ in range(cfg.eval_max_steps):
+            obs, r, term, trunc, _ = env.step(agent.act(obs))
+            total += r
+            if term or trunc:
+                break
+    assert validate(agent, cfg, 4) == pytest.approx(total / cfg.eval_episodes, rel=1e-12)
+
+
+def test_validation_snapshots_survive_resume(tmp_path):
+    ov = {"eval_every": 30, "eval_episodes": 2, "eval_max_steps": 20, "episodes": 4}
+    train("det-nav", "smoke", 3, tmp_path / "full", progress=False, overrides=ov)
+    train("det-nav", "smoke", 3, tmp_path / "k", progress=False, overrides=ov, stop_after=2)
+    train("det-nav", "smoke", 3, tmp_path / "k", progress=False, overrides=ov, resume=True)
+    full, resumed = rows(tmp_path / "full"), rows(tmp_path / "k")
+    assert strip(resumed) == strip(full)
+    assert any(r["val_reward"] != "" for r in full)  # a validation ran and was recorded
+    assert (tmp_path / "full" / "best.pt").is_file() and (tmp_path / "k" / "best.pt").is_file()
+    best = torch.load(tmp_path / "full" / "best.pt", weights_only=True)
+    assert float(full[-1]["best_val_reward"]) == max(float(r["val_reward"]) for r in full if r["val_reward"] != "")
+    assert best is not None

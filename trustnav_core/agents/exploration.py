@@ -3,7 +3,13 @@
 **Trust-Nav.** Step 7 samples ``a_t ~ N(μ_a, Σ_a)``, a Gaussian over the three action
 probabilities. We sample from ``N(μ_a, Σ_a + r² I)`` — the moment-matched marginal policy under
 the observation model ``p(a | s, W) = N(a; f_W(s), r² I)`` of chapter 4 (with r = 0 this is the
-printed step 7) — and execute ``argmax(a_t)``, the action whose probability came out largest.
+printed step 7) — and execute ``argmax(a_t)``, the action whose probability came out largest
+(``action_rule="argmax"``). Or (``action_rule="categorical"``) we read the sample as what it is, a
+vector of action probabilities: ``a ~ N(μ_a, Σ_a)``, projected onto the simplex (negative entries
+clipped to 0, renormalised), and the executed action drawn from it, ``k ~ Categorical(a)``. Then
+``P(k) = E[a_k] ≈ μ_k`` (exactly, when no clipping occurs): the robot explores with its mean
+policy's own probabilities plus the epistemic spread of Σ_a, whereas the argmax of a sample is far
+more decisive than μ_a (book chapter 7, "Line 7").
 
 **Det-Nav.** Samples the executed action from its softmax, ``k ~ Categorical(π(·|s))``.
 
@@ -25,7 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["EpsilonSchedule", "sample_gaussian_argmax", "sample_categorical", "epsilon_greedy"]
+ACTION_RULES = ("argmax", "categorical")  # how step 7's Gaussian sample becomes a discrete action
+
+__all__ = ["EpsilonSchedule", "ACTION_RULES", "sample_gaussian_argmax", "sample_gaussian_categorical", "sample_categorical", "epsilon_greedy"]
 
 
 @dataclass(frozen=True)
@@ -65,6 +73,24 @@ def sample_gaussian_argmax(mean: np.ndarray, cov: np.ndarray, noise_std: float,
     root = evecs * np.sqrt(np.clip(evals, 0.0, None))
     a = mean + root @ rng.standard_normal(k)
     return int(np.argmax(a)), a
+
+
+def sample_gaussian_categorical(mean: np.ndarray, cov: np.ndarray,
+                                rng: np.random.Generator) -> tuple[int, np.ndarray]:
+    """Step 7, ``action_rule="categorical"``: ``a ~ N(mean, cov)`` ``[K]``, projected onto the simplex
+    (``max(a, 0)`` renormalised; the clipped mean, or uniform, if every entry is ≤ 0), then ``k ~ Categorical(a)``.
+    Returns ``(k, a)`` with ``a`` the raw Gaussian sample. ``P(k) = μ_k`` whenever the sample stays
+    inside the simplex's positive orthant, since E[a] = μ and the draw is linear in a.
+    """
+    mean = np.asarray(mean, dtype=np.float64)
+    cov = np.asarray(cov, dtype=np.float64)
+    k = mean.shape[0]
+    evals, evecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    a = mean + (evecs * np.sqrt(np.clip(evals, 0.0, None))) @ rng.standard_normal(k)
+    p = np.clip(a, 0.0, None)
+    if p.sum() <= 0.0:  # every sampled probability ≤ 0 (only for a huge Σ): fall back to the mean, then uniform
+        p = np.clip(mean, 0.0, None) if np.clip(mean, 0.0, None).sum() > 0 else np.ones(k)
+    return sample_categorical(p, rng), a
 
 
 def sample_categorical(probs: np.ndarray, rng: np.random.Generator) -> int:

@@ -88,6 +88,7 @@ class TrainConfig:
     prior_var: float = 1.0  # c, prior N(0, c I) of every weight
     init_var: float = 0.0  # initial weight variance σ_j; 0 = the layer default 0.01 / fan-in
     likelihood_noise: float = 0.2  # r: p(a | s, W) = N(a; f_W(s), r² I) (chapter 4); Σ_a + r²I in ℓ_t and sampling
+    action_rule: str = "argmax"  # step 7: "argmax" of a ~ N(μ_a, Σ_a + r²I), or k ~ "categorical"(a), a ~ N(μ_a, Σ_a)
     likelihood_target: str = "executed"  # a_t in ℓ_t: "executed" one-hot or the "sampled" vector of step 7
     trunk_cov: str = "diag"  # covariance kept through the conv trunk ("diag" | "channel")
     # --- networks
@@ -127,6 +128,7 @@ class TrainConfig:
                "epsilon_start and epsilon_min must lie in [0, 1] and epsilon_decay in (0, 1]")
         _check(self.epsilon_schedule in EPSILON_SCHEDULES, f"epsilon_schedule must be one of {EPSILON_SCHEDULES}")
         _check(self.likelihood_target in LIKELIHOOD_TARGETS, f"likelihood_target must be one of {LIKELIHOOD_TARGETS}")
+        _check(self.action_rule in ("argmax", "categorical"), f"action_rule must be 'argmax' or 'categorical', got {self.action_rule!r}")
         _check(self.critic_gradient in CRITIC_GRADIENTS, f"critic_gradient must be one of {CRITIC_GRADIENTS}")
         _check(self.trunk_cov in ("diag", "channel"), f"trunk_cov must be 'diag' or 'channel', got {self.trunk_cov!r}")
         _check(self.init in INITS, f"init must be one of {INITS}, got {self.init!r}")

@@ -433,7 +433,8 @@ def _train(cfg: TrainConfig, seed: int, out: pathlib.Path, resume_from, tensorbo
     schedule = EpsilonSchedule(cfg.epsilon_start, cfg.epsilon_decay, cfg.epsilon_min, cfg.epsilon_schedule)
     n_envs = cfg.num_envs
     envs = [make_env(cfg) for _ in range(n_envs)]
-    val_env = make_env(cfg.replace(max_steps=cfg.eval_max_steps)) if cfg.eval_every else None
+    val_envs = ([make_env(cfg.replace(max_steps=cfg.eval_max_steps)) for _ in range(cfg.eval_episodes)]
+                if cfg.eval_every else [])
     bar = _progress_bar(cfg, seed, episodes_done, env_steps, progress)
     t_start = time.perf_counter()
     finished = False
@@ -496,7 +497,7 @@ def _train(cfg: TrainConfig, seed: int, out: pathlib.Path, resume_from, tensorbo
             rows = [_episode_row(episode + i, env_steps, eps_stats[i], updates, agent, wall) for i in range(n_round)]
             # ---- validation (greedy, held-out start poses) when the step counter has passed the next mark
             if cfg.eval_every and env_steps >= best["next"]:
-                score = validate(agent, cfg, seed, val_env)
+                score = validate(agent, cfg, seed, val_envs)
                 while best["next"] <= env_steps:
                     best["next"] += cfg.eval_every
                 rows[-1]["val_reward"] = score
@@ -521,7 +522,7 @@ def _train(cfg: TrainConfig, seed: int, out: pathlib.Path, resume_from, tensorbo
             bar.set_postfix(episode=episode, reward=f"{rows[-1]['reward']:.1f}", eps=f"{eps:.3f}", refresh=False)
     finally:
         bar.close()
-        for env in envs + ([val_env] if val_env is not None else []):
+        for env in envs + val_envs:
             env.close()
         if writer is not None:
             writer.close()
@@ -531,25 +532,40 @@ def _train(cfg: TrainConfig, seed: int, out: pathlib.Path, resume_from, tensorbo
 VALIDATION_SEED_OFFSET = 1_000_003  # validation start poses: never a training episode's (seed, k)
 
 
-def validate(agent, cfg: TrainConfig, seed: int, env=None) -> float:
+def validate(agent, cfg: TrainConfig, seed: int, envs=None) -> float:
     """Mean Eq. 10 reward of ``cfg.eval_episodes`` greedy episodes of at most ``cfg.eval_max_steps``
-    steps, from start poses drawn from ``seed`` alone (the same at every validation of a run)."""
-    own = env is None
-    env = env or make_env(cfg.replace(max_steps=cfg.eval_max_steps))
+    steps, from start poses drawn from ``seed`` alone (the same at every validation of a run).
+
+    The episodes run in lockstep, one batched policy forward per step for all that are still
+    driving (``envs``: one env per episode, or None to make them); greedy = ``argmax μ_a``, as
+    :meth:`Agent.act`.
+    """
+    own = envs is None
+    envs = envs or [make_env(cfg.replace(max_steps=cfg.eval_max_steps)) for _ in range(cfg.eval_episodes)]
     total = 0.0
     try:
-        for j in range(cfg.eval_episodes):
+        obs = {}
+        for j, env in enumerate(envs):
             env_seed, _ = episode_streams(seed + VALIDATION_SEED_OFFSET, j)
-            obs, _ = env.reset(seed=env_seed)
-            for _ in range(cfg.eval_max_steps):
-                obs, reward, terminated, truncated, _ = env.step(agent.act(obs))
+            obs[j] = env.reset(seed=env_seed)[0]
+        for _ in range(cfg.eval_max_steps):
+            if not obs:
+                break
+            live = sorted(obs)
+            with torch.no_grad():
+                actions = agent.policy(agent.obs_tensor(np.stack([obs[j] for j in live]))).mean.argmax(-1).tolist()
+            for j, a in zip(live, actions):
+                o, reward, terminated, truncated, _ = envs[j].step(int(a))
                 total += reward
                 if terminated or truncated:
-                    break
+                    del obs[j]
+                else:
+                    obs[j] = o
     finally:
         if own:
-            env.close()
-    return total / cfg.eval_episodes
+            for env in envs:
+                env.close()
+    return total / len(envs)
 
 
 def _new_episode_stats() -> dict:

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from trustnav_core.agents.base import Agent, ExploreStep
-from trustnav_core.agents.exploration import epsilon_greedy, sample_gaussian_argmax
+from trustnav_core.agents.exploration import epsilon_greedy, sample_gaussian_argmax, sample_gaussian_categorical
 from trustnav_core.agents.losses import trust_log_likelihood
 from trustnav_core.agents.networks import N_ACTIONS, build_actor, split_obs
 from trustnav_core.agents.presets import TrainConfig
@@ -54,12 +54,16 @@ class TrustNavAgent(Agent):
         return self.actor.kl()
 
     def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
-        """Step 7: ``a ~ N(μ_a, Σ_a + r² I)``, execute ``argmax a``; then ε-greedy.
+        """Step 7, then ε-greedy. ``action_rule="argmax"``: ``a ~ N(μ_a, Σ_a + r² I)``, execute
+        ``argmax a``; ``"categorical"``: ``a ~ N(μ_a, Σ_a)`` on the simplex, execute ``k ~ Cat(a)``.
 
         ``target`` is the executed one-hot action (``likelihood_target="executed"``) or the sampled
         vector (``"sampled"``; an ε-greedy step then has no matching vector and is masked out).
         """
-        k, a_vec = sample_gaussian_argmax(mean, cov, self.noise_std, rng)
+        if self.config.action_rule == "categorical":
+            k, a_vec = sample_gaussian_categorical(mean, cov, rng)
+        else:
+            k, a_vec = sample_gaussian_argmax(mean, cov, self.noise_std, rng)
         action, from_policy = epsilon_greedy(k, epsilon, N_ACTIONS, rng)
         if self.config.likelihood_target == "sampled":
             target = a_vec.astype(np.float32)
