@@ -205,11 +205,13 @@ PRESETS: dict[str, dict] = {
     },
     "teaching": {
         "shared": dict(
-            episodes=10_000, max_steps=500, total_steps=30_000,
+            episodes=10_000, max_steps=500, total_steps=40_000,
             gamma=0.95, gae_lambda=0.95, rollout_steps=128, replay_capacity=0,
-            epsilon_start=1.0, epsilon_decay=0.999, epsilon_min=0.02, epsilon_schedule="step",
-            reward_scale=0.1, advantage_norm="batch", grad_clip=0.5, entropy_coef=0.01, zeta=1e-6,
-            lr_critic=1e-3, beta=1.0 / 30_000, init="orthogonal",
+            epsilon_start=1.0, epsilon_decay=0.999, epsilon_min=0.05, epsilon_schedule="step",
+            reward_scale=0.1, advantage_norm="running", grad_clip=0.5, entropy_coef=0.03, zeta=1e-6,
+            lr_critic=1e-3, beta=1.0 / 40_000, init="orthogonal", action_rule="categorical",
+            # early stopping on held-out start poses: the policy kept is the best validated snapshot
+            eval_every=2_000, eval_episodes=3, eval_max_steps=1_500,
         ),
         "trust-nav": dict(lr_actor=3e-4),
         "det-nav": dict(lr_actor=3e-4),
