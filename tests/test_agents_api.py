@@ -176,3 +176,23 @@ def test_scan_is_rotated_so_the_heading_sits_in_the_middle():
 def test_make_agent_rejects_unknown_names():
     with pytest.raises(ValueError, match="unknown agent"):
         make_agent("ppo", get_preset("smoke", "det-nav"))
+
+
+def test_trust_nav_greedy_shortcut_equals_the_moment_mean():
+    """Under Eq. 8 the propagated mean is the point-weight forward: greedy_actions (cheap path) must
+    pick argmax μ_a of the moment forward, and a non-Taylor rule must take the moment path."""
+    import torch
+
+    from trustnav_core.agents import get_preset, make_agent
+    from trustnav_core.moments.activations import ELU
+
+    torch.manual_seed(0)
+    agent = make_agent("trust-nav", get_preset("smoke", "trust-nav"))
+    x = torch.rand(64, 363)
+    assert agent._mean_is_point_forward()
+    assert torch.equal(agent.greedy_actions(x), agent.policy(x).mean.argmax(-1))
+    from trustnav_core.moments.rules import resolve_rule
+    for m in agent.actor.modules():
+        if isinstance(m, ELU):
+            m.rule = resolve_rule("mc")
+    assert not agent._mean_is_point_forward()  # a rule whose mean depends on the variance: moment path

@@ -122,11 +122,16 @@ class Agent:
         return Gaussian(g.mean[0], g.cov[0]) if single else Gaussian(g.mean, g.cov)
 
     @torch.no_grad()
+    def greedy_actions(self, obs: torch.Tensor) -> torch.Tensor:
+        """``argmax μ_a`` ``[B]`` (LongTensor) for ``obs [B, 363]``: :meth:`act` for a batch."""
+        return self.policy(obs).mean.argmax(-1)
+
+    @torch.no_grad()
     def act(self, obs) -> int:
         """Greedy action ``argmax μ_a`` for one observation ``[363]`` (evaluation)."""
         if np.ndim(obs) != 1:
             raise ValueError(f"act takes one observation [{OBS_DIM}], got shape {np.shape(obs)}")
-        return int(self.policy(self.obs_tensor(obs)).mean[0].argmax())
+        return int(self.greedy_actions(self.obs_tensor(obs))[0])
 
     @torch.no_grad()
     def action_variance(self, obs) -> float:

@@ -553,7 +553,7 @@ def validate(agent, cfg: TrainConfig, seed: int, envs=None) -> float:
                 break
             live = sorted(obs)
             with torch.no_grad():
-                actions = agent.policy(agent.obs_tensor(np.stack([obs[j] for j in live]))).mean.argmax(-1).tolist()
+                actions = agent.greedy_actions(agent.obs_tensor(np.stack([obs[j] for j in live]))).tolist()
             for j, a in zip(live, actions):
                 o, reward, terminated, truncated, _ = envs[j].step(int(a))
                 total += reward

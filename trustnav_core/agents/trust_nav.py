@@ -49,6 +49,21 @@ class TrustNavAgent(Agent):
         """ℓ_t ``[B]`` at ``obs [B, 363]`` (one moment forward, then :meth:`loglik_from`)."""
         return self.loglik_from(self.policy(obs), action, target)
 
+    @torch.no_grad()
+    def greedy_actions(self, obs: torch.Tensor) -> torch.Tensor:
+        """``argmax μ_a`` ``[B]`` for ``obs [B, 363]``. Under the first-order rule of Eq. 8 the
+        propagated mean is the mean network's output (E[Wx] = μ_W x and μ_y = f(μ_z) layer by layer,
+        softmax included), so the cheap point-weight forward gives the same μ_a; other rules
+        (unscented, exact ReLU) move the mean with the variance and take the moment forward."""
+        if self._mean_is_point_forward():
+            ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
+            return self.actor.mean_forward(ranges, extra=pose).argmax(-1)
+        return self.policy(obs).mean.argmax(-1)
+
+    def _mean_is_point_forward(self) -> bool:
+        rules = [m.rule for m in self.actor.modules() if hasattr(m, "rule") and hasattr(m.rule, "name")]
+        return all(r.name == "taylor" for r in rules)
+
     def kl(self) -> torch.Tensor:
         """KL[q_φ ‖ N(0, c I)] of all policy weights (Eq. 4, corrected) [nats]."""
         return self.actor.kl()

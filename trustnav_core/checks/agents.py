@@ -341,3 +341,45 @@ def step13_effect(eta: float = 1e-4, seed: int = 0) -> dict[str, float]:
             for p, g in zip(params, grads):
                 p.sub_(sign * eta * g)
     return out
+
+
+def actor_gradient_scales(n_states: int = 64, seed: int = 0, preset: str = "teaching") -> dict[str, dict[str, float]]:
+    """Per agent at initialisation: the global gradient norm of the actor objective mean(A·ℓ_t)
+    (A standard normal advantages, random executed actions) and of the mean entropy of μ_a, on
+    ``n_states`` states visited by a random policy on the default map (book chapter 7, "evidence").
+
+    Both agents get the same states, advantages and actions. The ratio ``actor / entropy`` is how
+    strongly the advantage term outweighs an entropy bonus of weight 1 before gradient clipping;
+    Trust-Nav's Gaussian ℓ_t carries a 1/r² that Det-Nav's log π does not.
+    """
+    from trustnav_core.agents import get_preset, make_agent
+    from trustnav_core.agents.training import make_env
+
+    rng = np.random.default_rng(seed)
+    env = make_env(get_preset(preset, "det-nav"))
+    obs, _ = env.reset(seed=seed)
+    states = []
+    for t in range(n_states):
+        obs, _, terminated, truncated, _ = env.step(int(rng.integers(3)))
+        states.append(obs)
+        if terminated or truncated:
+            obs, _ = env.reset(seed=seed + t + 1)
+    env.close()
+    x = torch.tensor(np.array(states), dtype=torch.float32)
+    action = torch.as_tensor(rng.integers(3, size=n_states))
+    target = torch.nn.functional.one_hot(action, 3).to(torch.float32)
+    adv = torch.as_tensor(rng.standard_normal(n_states), dtype=torch.float32)
+    out = {}
+    for name in ("trust-nav", "det-nav"):
+        torch.manual_seed(seed)
+        agent = make_agent(name, get_preset(preset, name))
+        params = [p for p in agent.actor.parameters() if p.requires_grad]
+        g = agent.policy(x)
+        norms = {}
+        for label, scalar in (("actor", (adv * agent.loglik_from(g, action, target)).mean()),
+                              ("entropy", losses.mean_entropy(g.mean))):
+            grads = torch.autograd.grad(scalar, params, retain_graph=True, allow_unused=True)
+            norms[label] = float(torch.sqrt(sum((q.double() ** 2).sum() for q in grads if q is not None)))
+        norms["ratio"] = norms["actor"] / norms["entropy"]
+        out[name] = norms
+    return out
