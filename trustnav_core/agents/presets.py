@@ -213,7 +213,9 @@ PRESETS: dict[str, dict] = {
             # early stopping on held-out start poses: the policy kept is the best validated snapshot
             eval_every=2_000, eval_episodes=3, eval_max_steps=1_500,
         ),
-        "trust-nav": dict(lr_actor=3e-4),
+        # Trust-Nav's δ·ℓ gradient is ~8× Det-Nav's δ·log π at the same advantages (the 1/r² of the
+        # Gaussian ℓ), so after clipping the same bonus pulls ~8× less: a larger bonus (chapter 7)
+        "trust-nav": dict(lr_actor=3e-4, entropy_coef=0.1),
         "det-nav": dict(lr_actor=3e-4),
     },
     "smoke": {
