@@ -660,7 +660,7 @@ def _load_replay(out: pathlib.Path, ckpt: dict) -> ReplayMemory:
 
 
 def _progress_bar(cfg: TrainConfig, seed: int, episodes_done: int, env_steps: int, enabled: bool):
-    from tqdm.auto import tqdm
+    from tqdm import tqdm  # the text bar: tqdm.auto warns on stderr in kernels without ipywidgets
 
     by_steps = bool(cfg.total_steps)
     return tqdm(total=cfg.total_steps if by_steps else cfg.episodes, initial=env_steps if by_steps else episodes_done,
