@@ -4,6 +4,8 @@ Book chapter 8. Modules (one concept each):
 
 - :mod:`.noise`       :func:`gaussian_noise` — additive N(0, σ²) noise, clipped to [0, 1] (Table 2 stds)
 - :mod:`.fgsm`        :func:`fgsm` — the fast gradient sign attack of Eq. 19 *with the corrected sign*
+- :mod:`.pgd`         :func:`pgd`, :func:`eot_fgsm`, :func:`eot_pgd` — the attack audit (chapter 10b):
+  multi-step projected gradient and expectation over transformation, same objective and sign as FGSM
 - :mod:`.snr`         :func:`snr_db` — Eq. 20 per frame, signal = the clean state, noise = the
   perturbation actually applied
 - :mod:`.transforms`  ``obs_transform`` factories for :func:`~trustnav_core.experiments.evaluate.evaluate_agent`,
@@ -19,10 +21,12 @@ from __future__ import annotations
 
 from trustnav_core.attacks.fgsm import FGSMResult, fgsm, fgsm_details
 from trustnav_core.attacks.noise import PARTS, gaussian_noise, part_mask
+from trustnav_core.attacks.pgd import PGDResult, eot_fgsm, eot_pgd, pgd, pgd_details
 from trustnav_core.attacks.snr import snr_db, snr_db_from_noise
-from trustnav_core.attacks.transforms import (PERTURBATIONS, GaussianNoiseObservation, Perturbation,
-                                              fgsm_transform, gaussian_transform, make_transform)
+from trustnav_core.attacks.transforms import (ATTACKS, PERTURBATIONS, GaussianNoiseObservation, Perturbation,
+                                              fgsm_transform, gaussian_transform, make_transform, pgd_transform)
 
 __all__ = ["gaussian_noise", "fgsm", "fgsm_details", "FGSMResult", "snr_db", "snr_db_from_noise", "part_mask",
            "PARTS", "PERTURBATIONS", "Perturbation", "gaussian_transform", "fgsm_transform", "make_transform",
-           "GaussianNoiseObservation"]
+           "GaussianNoiseObservation", "pgd", "pgd_details", "PGDResult", "eot_fgsm", "eot_pgd", "pgd_transform",
+           "ATTACKS"]

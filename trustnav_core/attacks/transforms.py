@@ -18,18 +18,22 @@ import numpy as np
 
 from trustnav_core.attacks.fgsm import fgsm_details
 from trustnav_core.attacks.noise import PARTS, check_level, gaussian_noise
+from trustnav_core.attacks.pgd import pgd_details
 from trustnav_core.attacks.snr import snr_db, snr_db_from_noise
 
 __all__ = ["PERTURBATIONS", "Perturbation", "PerturbedFrames", "apply_perturbations", "ObsTransform", "gaussian_transform",
-           "fgsm_transform", "make_transform", "GaussianNoiseObservation"]
+           "fgsm_transform", "pgd_transform", "make_transform", "GaussianNoiseObservation", "ATTACKS", "PGD_STEPS"]
 
-PERTURBATIONS = ("none", "gaussian", "fgsm")
+PERTURBATIONS = ("none", "gaussian", "fgsm", "pgd")
+PGD_STEPS = 10  # default PGD iterations of the "pgd" perturbation (step size 2.5 ε / steps)
+ATTACKS = ("fgsm", "pgd")  # the gradient attacks (ε-levels in [0, 1], an attacked clean action)
 
 
 class PerturbedFrames:
     """Output of :meth:`Perturbation.apply`: ``seen [B, n]`` (what the agent sees), ``snr_db [B]``
     (Eq. 20, applied perturbation; +inf for ``none``), ``snr_db_nominal [B]`` (unclipped σn or
-    ε·sign(∇ℓ)), ``clean_action [B]`` (FGSM's attacked action; None otherwise)."""
+    ε·sign(∇ℓ); for PGD the final iterate's displacement, which is inside the ball already),
+    ``clean_action [B]`` (the attacked action of FGSM/PGD frames, −1 elsewhere; None if none)."""
 
     __slots__ = ("seen", "snr_db", "snr_db_nominal", "clean_action")
 
@@ -38,10 +42,15 @@ class PerturbedFrames:
 
 
 class Perturbation:
-    """A test-time perturbation of the state: ``kind`` ∈ {"none", "gaussian", "fgsm"}, ``level``
-    (σ for Gaussian noise, ε for FGSM; Table 2), ``part`` ∈ {"all", "ranges"}."""
+    """A test-time perturbation of the state: ``kind`` ∈ {"none", "gaussian", "fgsm", "pgd"}, ``level``
+    (σ for Gaussian noise, ε for FGSM and PGD; Table 2), ``part`` ∈ {"all", "ranges"}.
 
-    def __init__(self, kind: str = "none", level: float = 0.0, part: str = "all"):
+    ``"pgd"``: :func:`~trustnav_core.attacks.pgd_details` with ``steps`` iterations (default 10,
+    step 2.5 ε / steps, no random start: deterministic) and ``samples`` forwards per gradient (EOT;
+    1 = plain PGD; more for the sampled baselines)."""
+
+    def __init__(self, kind: str = "none", level: float = 0.0, part: str = "all", *, steps: int = PGD_STEPS,
+                 samples: int = 1):
         if kind not in PERTURBATIONS:
             raise ValueError(f"perturbation must be one of {PERTURBATIONS}, got {kind!r}")
         if part not in PARTS:
@@ -49,12 +58,17 @@ class Perturbation:
         level = check_level(level, "level")
         if kind == "none" and level != 0.0:
             raise ValueError(f"perturbation 'none' takes level 0, got {level}")
-        if kind == "fgsm" and level > 1.0:
-            raise ValueError(f"an FGSM eps must lie in [0, 1] (the observation box), got {level}")
+        if kind in ATTACKS and level > 1.0:
+            raise ValueError(f"an {kind.upper()} eps must lie in [0, 1] (the observation box), got {level}")
+        for name, v in (("steps", steps), ("samples", samples)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"{name} must be a positive int, got {v!r}")
         self.kind, self.level, self.part = kind, level, part
+        self.steps, self.samples = int(steps), int(samples)
 
     def __repr__(self) -> str:
-        return f"Perturbation({self.kind!r}, {self.level:g}, part={self.part!r})"
+        extra = f", steps={self.steps}, samples={self.samples}" if self.kind == "pgd" else ""
+        return f"Perturbation({self.kind!r}, {self.level:g}, part={self.part!r}{extra})"
 
     def apply(self, agent, obs: np.ndarray, rngs) -> PerturbedFrames:
         """Perturb ``obs [B, n]`` (float32, one frame per episode); ``rngs``: B generators (Gaussian
@@ -74,23 +88,31 @@ def apply_perturbations(agent, obs: np.ndarray, rngs, perturbations) -> Perturbe
     snr = np.full(b, np.inf)
     nominal = np.full(b, np.inf)
     clean_action = np.full(b, -1, dtype=np.int64)
-    groups: dict[tuple[str, str], list[int]] = {}
+    groups: dict[tuple, list[int]] = {}
     for i, p in enumerate(perturbations):
         if p.kind != "none":
-            groups.setdefault((p.kind, p.part), []).append(i)
-    for (kind, part), idx in groups.items():
+            key = (p.kind, p.part) + ((p.steps, p.samples) if p.kind == "pgd" else ())
+            groups.setdefault(key, []).append(i)
+    for (kind, part, *pgd_args), idx in groups.items():
         if kind == "gaussian":
             for i in idx:
                 seen[i], noise = gaussian_noise(obs[i], perturbations[i].level, rngs[i], part=part, return_noise=True)
                 nominal[i] = snr_db_from_noise(obs[i], noise)
-        else:
+        elif kind == "fgsm":
             res = fgsm_details(agent, obs[idx], np.array([perturbations[i].level for i in idx]), part=part)
             seen[idx] = res.adversarial
             nominal[idx] = snr_db_from_noise(obs[idx], res.step)
             clean_action[idx] = res.action
+        else:
+            steps, samples = pgd_args
+            res = pgd_details(agent, obs[idx], np.array([perturbations[i].level for i in idx]), steps=steps,
+                              samples=samples, part=part)
+            seen[idx] = res.adversarial
+            nominal[idx] = snr_db_from_noise(obs[idx], res.adversarial.astype(np.float64) - obs[idx])
+            clean_action[idx] = res.action
         snr[idx] = snr_db(obs[idx], seen[idx])
-    has_fgsm = any(k == "fgsm" for k, _ in groups)
-    return PerturbedFrames(seen, snr, nominal, clean_action if has_fgsm else None)
+    has_attack = any(key[0] in ATTACKS for key in groups)
+    return PerturbedFrames(seen, snr, nominal, clean_action if has_attack else None)
 
 
 class ObsTransform:
@@ -122,8 +144,13 @@ def fgsm_transform(eps: float, part: str = "all") -> ObsTransform:
     return ObsTransform(Perturbation("fgsm", eps, part))
 
 
+def pgd_transform(eps: float, part: str = "all", *, steps: int = PGD_STEPS, samples: int = 1) -> ObsTransform:
+    """``obs_transform`` applying PGD (``samples > 1``: EOT-PGD) against the evaluated agent."""
+    return ObsTransform(Perturbation("pgd", eps, part, steps=steps, samples=samples))
+
+
 def make_transform(kind: str, level: float, part: str = "all") -> ObsTransform | None:
-    """The ``obs_transform`` of ``kind`` ∈ {"none", "gaussian", "fgsm"} (None for "none")."""
+    """The ``obs_transform`` of ``kind`` ∈ {"none", "gaussian", "fgsm", "pgd"} (None for "none")."""
     p = Perturbation(kind, level, part)
     return None if kind == "none" else ObsTransform(p)
 

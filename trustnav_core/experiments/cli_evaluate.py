@@ -1,6 +1,6 @@
 """``trustnav evaluate``: greedy episodes of one checkpoint under one perturbation (book chapter 9).
 
-    trustnav evaluate --checkpoint PATH --perturbation none|gaussian|fgsm --level X --episodes N
+    trustnav evaluate --checkpoint PATH --perturbation none|gaussian|fgsm|pgd --level X --episodes N
                       --seed S --out FILE [--max-steps T] [--part all|ranges] [--batch B] [--quiet]
 
 Writes one row per episode to FILE (CSV; JSON lines if FILE ends in ``.jsonl``/``.json``): the
@@ -19,8 +19,9 @@ from trustnav_core.experiments.cli_common import level, nonneg_int, positive_int
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", required=True, help="a checkpoint.pt or a run directory")
-    parser.add_argument("--perturbation", default="none", choices=["none", "gaussian", "fgsm"])
-    parser.add_argument("--level", type=level, default=0.0, help="Gaussian std or FGSM ε (0 for none)")
+    parser.add_argument("--perturbation", default="none", choices=["none", "gaussian", "fgsm", "pgd"],
+                        help="pgd: 10-step PGD in the ε-ball (the attack audit of chapter 10b)")
+    parser.add_argument("--level", type=level, default=0.0, help="Gaussian std or FGSM/PGD ε (0 for none)")
     parser.add_argument("--episodes", type=positive_int, default=10)
     parser.add_argument("--seed", type=nonneg_int, default=0, help="evaluation seed (episode k: its own reset seed)")
     parser.add_argument("--out", required=True, help="output file (.csv, or .json/.jsonl for JSON lines)")

@@ -1,7 +1,8 @@
 """``trustnav robustness``: the sweep of chapter 9 — both agents × every Table 2 level × N episodes.
 
     trustnav robustness --preset smoke|teaching|paper --out DIR [--runs RUNS] [--seeds S ...]
-                        [--episodes N] [--max-steps T] [--engine local] [--workers W]
+                        [--episodes N] [--max-steps T] [--pgd-levels EPS ...]
+                        [--engine local|serial|ray] [--address RAY_ADDRESS] [--workers W]
                         [--restart-mismatched] [--quiet]
 
 Reads the checkpoints ``RUNS/<agent>-seed<k>/checkpoint.pt`` (default ``RUNS = DIR/runs``, where
@@ -15,7 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from trustnav_core.experiments.cli_common import engine_names, nonneg_int, positive_int
+from trustnav_core.experiments.cli_common import engine_names, level, nonneg_int, positive_int
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,6 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=nonneg_int, nargs="+", default=None, help="training seeds (default: the preset's)")
     parser.add_argument("--episodes", type=positive_int, default=None, help="episodes per condition and seed")
     parser.add_argument("--max-steps", type=positive_int, default=None, help="episode length (default: the preset's)")
+    parser.add_argument("--pgd-levels", type=level, nargs="+", default=None,
+                        help="also run the 10-step PGD audit at these ε (chapter 10b)")
     parser.add_argument("--engine", default="local", choices=engine_names(), help="where the work units run")
     parser.add_argument("--workers", type=positive_int, default=None, help="processes (default: one per core)")
     parser.add_argument("--restart-mismatched", action="store_true",
@@ -41,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
     from trustnav_core.experiments.tables import reward_table, reward_table_markdown
 
     changes = {k: v for k, v in (("seeds", tuple(args.seeds) if args.seeds else None), ("episodes", args.episodes),
-                                 ("max_steps", args.max_steps)) if v is not None}
+                                 ("max_steps", args.max_steps),
+                                 ("pgd_levels", tuple(args.pgd_levels) if args.pgd_levels else None)) if v is not None}
     out = pathlib.Path(args.out)
     runs = pathlib.Path(args.runs) if args.runs else out / "runs"
     try:
@@ -56,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, SweepMismatchError) as err:
         print(f"trustnav robustness: error: {err}", file=sys.stderr)
         return 2
-    for pert in ("gaussian", "fgsm"):
+    for pert in ("gaussian", "fgsm") + (("pgd",) if config.pgd_levels else ()):
         print(reward_table_markdown(reward_table(df, pert), pert))
     print(f"{len(df)} episodes in {out / 'results.csv'}")
     return 0

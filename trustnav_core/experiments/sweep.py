@@ -79,6 +79,7 @@ class SweepConfig:
     eval_seed: int = EVAL_SEED
     gaussian_levels: tuple = GAUSSIAN_LEVELS
     fgsm_levels: tuple = FGSM_LEVELS
+    pgd_levels: tuple = ()  # ε of the PGD audit (chapter 10b; 10 steps of 2.5 ε / 10); none by default
     clean: bool = True  # also evaluate unperturbed (the baseline of Fig. 6)
     agents: tuple = AGENTS
     part: str = "all"  # perturbed entries: "all" (ranges + pose) or "ranges"
@@ -102,13 +103,14 @@ class SweepConfig:
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         if not self.seeds or min(self.seeds) < 0 or len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"seeds must be distinct non-negative ints, got {self.seeds!r}")
-        for name in ("gaussian_levels", "fgsm_levels"):
+        for name in ("gaussian_levels", "fgsm_levels", "pgd_levels"):
             levels = tuple(float(x) for x in getattr(self, name))
             if any(not math.isfinite(x) or x <= 0 for x in levels) or len(set(levels)) != len(levels):
                 raise ValueError(f"{name} must be distinct positive numbers, got {levels!r}")
             object.__setattr__(self, name, tuple(sorted(levels)))
-        if any(x > 1 for x in self.fgsm_levels):
-            raise ValueError(f"FGSM ε must lie in (0, 1], got {self.fgsm_levels!r}")
+        for name in ("fgsm_levels", "pgd_levels"):
+            if any(x > 1 for x in getattr(self, name)):
+                raise ValueError(f"{name}: ε must lie in (0, 1], got {getattr(self, name)!r}")
         unknown = [a for a in self.agents if a not in AGENTS]
         if unknown or not self.agents:
             raise ValueError(f"agents must be among {AGENTS}, got {self.agents!r}")
@@ -117,10 +119,11 @@ class SweepConfig:
             raise ValueError(f"part must be one of {PARTS}, got {self.part!r}")
 
     def conditions(self) -> list[tuple[str, float]]:
-        """``[(perturbation, level), ...]``: clean (level 0), Gaussian stds, FGSM ε."""
+        """``[(perturbation, level), ...]``: clean (level 0), Gaussian stds, FGSM ε, PGD ε."""
         out = [("none", 0.0)] if self.clean else []
         out += [("gaussian", x) for x in self.gaussian_levels]
         out += [("fgsm", x) for x in self.fgsm_levels]
+        out += [("pgd", x) for x in self.pgd_levels]
         return out
 
     def replace(self, **changes) -> "SweepConfig":
@@ -346,7 +349,7 @@ def run_unit(task: dict) -> list[dict]:
     return [{**row_of(r), "wall_s": wall} for r in res]
 
 
-COST = {"fgsm": 2.0, "gaussian": 1.2, "none": 1.0}  # relative cost per frame (bench robustness; longest units first)
+COST = {"pgd": 12.0, "fgsm": 2.0, "gaussian": 1.2, "none": 1.0}  # relative cost per frame (bench robustness; longest units first)
 
 
 def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=None) -> list[dict]:
@@ -354,7 +357,7 @@ def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=No
     and training seed, the missing (perturbation, level, episode) runs, FGSM first, in chunks of
     ``config.chunk`` runs (one lockstep each); the most expensive units first."""
     units = []
-    order = {"fgsm": 0, "gaussian": 1, "none": 2}
+    order = {"pgd": -1, "fgsm": 0, "gaussian": 1, "none": 2}
     for agent in config.agents:
         for seed in config.seeds:
             runs = [(kind, float(level), k) for kind, level in config.conditions() for k in range(config.episodes)

@@ -38,7 +38,8 @@ __all__ = ["ALPHA", "agent_comparison", "condition_summary", "reward_table", "re
 ALPHA = 0.01  # significance level of the Wilcoxon test (§5.2: p < 0.01)
 AGENT_LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav"}
 TABLE_NAMES = {"gaussian": "table3", "fgsm": "table4"}
-LEVEL_LABEL = {"gaussian": "std", "fgsm": "ε"}
+AUDIT_TABLES = {"pgd": "table4_pgd"}  # the PGD audit of chapter 10b (no paper counterpart); written when present
+LEVEL_LABEL = {"gaussian": "std", "fgsm": "ε", "pgd": "ε"}
 
 
 def load_results(path):
@@ -93,8 +94,8 @@ def condition_summary(df):
 def reward_table(df, perturbation: str, include_clean: bool = True):
     """Table 3 (``"gaussian"``) or Table 4 (``"fgsm"``) from our results, tidy: one row per level
     and agent (``include_clean`` adds the unperturbed condition as level 0)."""
-    if perturbation not in TABLE_NAMES:
-        raise ValueError(f"perturbation must be 'gaussian' or 'fgsm', got {perturbation!r}")
+    if perturbation not in TABLE_NAMES and perturbation not in AUDIT_TABLES:
+        raise ValueError(f"perturbation must be one of {sorted(TABLE_NAMES) + sorted(AUDIT_TABLES)}, got {perturbation!r}")
     s = condition_summary(df)
     keep = (s["perturbation"] == perturbation) | ((s["perturbation"] == "none") & include_clean)
     cols = ["perturbation", "level", "agent", "episodes", "seeds", "max_reward_mean", "max_reward_std",
@@ -319,6 +320,12 @@ def write_tables(df, out_dir) -> dict[str, pathlib.Path]:
         paths[name] = out / f"{name}.csv"
         paths[f"{name}_md"] = out / f"{name}.md"
         paths[f"{name}_vs_paper"] = out / f"{name}_vs_paper.md"
+    for pert, name in AUDIT_TABLES.items():
+        if (df["perturbation"] == pert).any():
+            t = reward_table(df, pert)
+            t.to_csv(out / f"{name}.csv", index=False)
+            (out / f"{name}.md").write_text(reward_table_markdown(t, pert))
+            paths[name], paths[f"{name}_md"] = out / f"{name}.csv", out / f"{name}.md"
     drops, pdrops = relative_drops(df), paper_drops()
     drops.to_csv(out / "drops.csv", index=False)
     pdrops.to_csv(out / "drops_paper.csv", index=False)

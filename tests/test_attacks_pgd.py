@@ -1,0 +1,169 @@
+"""The attack audit (chapter 10b): PGD and EOT next to FGSM — the constraints, PGD(1 step) = FGSM,
+and PGD lowering the clean action's objective at least as much as FGSM (measured on fixed seeds)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from trustnav_core.attacks import Perturbation, eot_fgsm, eot_pgd, fgsm, fgsm_details, pgd, pgd_details
+from trustnav_core.attacks.pgd import attack_objective_values, expected_gradient
+
+
+def _agent(name: str):
+    from trustnav_core.agents import get_preset, make_agent
+
+    torch.manual_seed(0)  # a decisive random policy with non-negligible weight variance (as test_attacks_eq19)
+    cfg = get_preset("smoke", name).replace(policy_head_gain=1.0, init_var=1e-3)
+    return make_agent(name, cfg).parameters_frozen()
+
+
+@pytest.fixture(scope="module")
+def agents():
+    return {name: _agent(name) for name in ("trust-nav", "det-nav")}
+
+
+@pytest.fixture(scope="module")
+def frames():
+    import gymnasium
+
+    import trustnav_core  # noqa: F401
+
+    env = gymnasium.make("trustnav/TurtleBot-v0")
+    obs, _ = env.reset(seed=1)
+    out = [obs]
+    for t in range(25):
+        obs, _, term, _, _ = env.step(0 if t % 3 else 1)
+        out.append(obs)
+        if term:
+            break
+    env.close()
+    return np.stack(out[::4])
+
+
+def linf_violation(clean: np.ndarray, adv: np.ndarray, eps: float) -> float:
+    """Largest amount [normalised units] by which ``adv`` leaves the ε-ball around ``clean`` or [0, 1]
+    (computed in float64; float32 storage of the iterate may add one ulp, ~6e-8)."""
+    d = np.abs(adv.astype(np.float64) - clean.astype(np.float64)).max()
+    out_box = max(0.0, -adv.min(), adv.max() - 1.0)
+    return max(0.0, d - eps, out_box)
+
+
+ULP = 1e-6  # float32 storage of an iterate in [0, 1] [normalised units]
+
+
+@pytest.mark.parametrize("name", ["trust-nav", "det-nav"])
+@pytest.mark.parametrize("eps", [1e-3, 0.05, 0.1])
+def test_pgd_one_step_without_random_start_is_fgsm(agents, frames, name, eps):
+    a = pgd(agents[name], frames, eps, steps=1)
+    b = fgsm(agents[name], frames, eps)
+    assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("name", ["trust-nav", "det-nav"])
+@pytest.mark.parametrize("eps", [0.01, 0.05])
+def test_pgd_lowers_clean_action_objective_at_least_as_much_as_fgsm(agents, frames, name, eps):
+    agent = agents[name]
+    f = fgsm_details(agent, frames, eps)
+    after_fgsm = attack_objective_values(agent, f.adversarial, f.action)
+    res = pgd_details(agent, frames, eps, steps=10)
+    np.testing.assert_array_equal(res.action, f.action)
+    np.testing.assert_allclose(res.objective, f.objective, rtol=1e-6, atol=1e-9)
+    # the last row of the trajectory is ℓ at the returned state: recompute it independently
+    np.testing.assert_allclose(res.trajectory[-1], attack_objective_values(agent, res.adversarial, res.action),
+                               rtol=1e-6, atol=1e-9)
+    assert (after_fgsm < f.objective).all(), "FGSM must lower the clean action's objective on these frames"
+    # measured, frame by frame (values on this seed: see chapter 10b): PGD never does worse than FGSM ...
+    assert (res.trajectory[-1] <= after_fgsm + 1e-6).all(), (res.trajectory[-1], after_fgsm)
+    # ... and on average strictly better
+    assert res.trajectory[-1].mean() < after_fgsm.mean()
+
+
+@pytest.mark.parametrize("name", ["trust-nav", "det-nav"])
+def test_pgd_stays_in_eps_ball_and_unit_box(agents, frames, name):
+    rng = np.random.default_rng(3)
+    for eps in (1e-3, 0.05, 0.3):
+        for kw in ({}, {"rng": rng}, {"step_size": 0.5 * eps}, {"steps": 3, "step_size": 10.0}):
+            adv = pgd(agents[name], frames, eps, **kw)
+            assert adv.shape == frames.shape and adv.dtype == frames.dtype
+            assert linf_violation(frames, adv, eps) <= ULP, (eps, kw)
+    # clipping bites at ε = 0.3 (ranges near 1 and 0): the box is active, not vacuous
+    adv = pgd(agents[name], frames, 0.3)
+    assert ((frames + 0.3 > 1) & (adv == 1)).any() or ((frames - 0.3 < 0) & (adv == 0)).any()
+
+
+def test_linf_violation_detects_an_unprojected_step(agents, frames):
+    """The constraint measure is not vacuous: a gradient-sign walk of 10 steps of ε without
+    projection leaves the ball."""
+    agent, eps = agents["trust-nav"], 0.02
+    x = frames.astype(np.float64)
+    a = None
+    for _ in range(10):
+        _, g, a = expected_gradient(agent, x, a)
+        x = np.clip(x - eps * np.sign(g), 0, 1)
+    assert linf_violation(frames, x, eps) > 5 * eps
+
+
+def test_pgd_random_start_is_seeded_and_differs(agents, frames):
+    agent = agents["det-nav"]
+    a = pgd(agent, frames, 0.05, rng=np.random.default_rng(1))
+    b = pgd(agent, frames, 0.05, rng=np.random.default_rng(1))
+    c = pgd(agent, frames, 0.05)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_pgd_part_ranges_leaves_pose_alone(agents, frames):
+    adv = pgd(agents["trust-nav"], frames, 0.05, part="ranges", rng=np.random.default_rng(0))
+    np.testing.assert_array_equal(adv[:, 360:], frames[:, 360:])
+    assert (adv[:, :360] != frames[:, :360]).any()
+
+
+def test_eot_on_a_deterministic_agent_equals_plain_attacks(agents, frames):
+    agent = agents["trust-nav"]
+    np.testing.assert_array_equal(eot_fgsm(agent, frames, 0.05, samples=3), fgsm(agent, frames, 0.05))
+    np.testing.assert_array_equal(eot_pgd(agent, frames, 0.05, samples=2, steps=4), pgd(agent, frames, 0.05, steps=4))
+
+
+def test_single_frame_and_torch_input(agents, frames):
+    one = pgd(agents["det-nav"], frames[0], 0.05, steps=3)
+    assert one.shape == frames[0].shape
+    np.testing.assert_array_equal(one, pgd(agents["det-nav"], torch.from_numpy(frames[:1]), 0.05, steps=3)[0])
+
+
+@pytest.mark.parametrize("kw, err", [({"steps": 0}, ValueError), ({"steps": 2.5}, ValueError),
+                                     ({"step_size": -0.1}, ValueError), ({"random_start": True}, ValueError),
+                                     ({"samples": 0}, ValueError)])
+def test_pgd_bad_arguments(agents, frames, kw, err):
+    with pytest.raises(err):
+        pgd_details(agents["det-nav"], frames, 0.05, **kw)
+
+
+def test_pgd_bad_eps(agents, frames):
+    with pytest.raises(ValueError):
+        pgd(agents["det-nav"], frames, 1.5)
+    with pytest.raises(ValueError):
+        Perturbation("pgd", 2.0)
+    with pytest.raises(ValueError):
+        Perturbation("pgd", 0.1, steps=0)
+
+
+def test_pgd_perturbation_in_lockstep(agents):
+    """``Perturbation("pgd")`` runs in the batched evaluation and records flips and SNR."""
+    from trustnav_core.experiments.rollout import evaluate_lockstep
+
+    res = evaluate_lockstep(agents["det-nav"], 2, 5, [Perturbation("pgd", 0.05, steps=3), Perturbation("fgsm", 0.05)],
+                            max_steps=6)
+    assert [r["perturbation"] for r in res] == ["pgd", "fgsm"]
+    for r in res:
+        assert np.isfinite(r["mean_snr_db"]) and 0.0 <= r["action_flip_fraction"] <= 1.0
+
+
+def test_sweep_config_pgd_levels():
+    from trustnav_core.experiments.sweep import SweepConfig
+
+    cfg = SweepConfig(preset="smoke", episodes=1, pgd_levels=(0.05, 0.01))
+    assert cfg.pgd_levels == (0.01, 0.05) and ("pgd", 0.05) in cfg.conditions()
+    assert ("pgd", 0.05) not in SweepConfig(preset="smoke").conditions()  # off by default: old sweeps unchanged
+    with pytest.raises(ValueError):
+        SweepConfig(pgd_levels=(1.5,))
