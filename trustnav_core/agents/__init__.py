@@ -10,7 +10,8 @@ Book chapter 7. Modules (one concept each):
 - :mod:`.trust_nav`, :mod:`.det_nav`   the two agents (API in :mod:`.base`)
 - :mod:`.training`     the loop (Algorithm 1), :func:`train`, :func:`ensure_trained`
 - :mod:`.checkpoint`   atomic, ``weights_only``-loadable checkpoints, :func:`load_agent`
-- :mod:`.cli`          ``trustnav train …``
+- :mod:`.export`       :func:`export_torchscript` — TorchScript policy (mean, cov) for deployment
+- :mod:`.cli`          ``trustnav train …``; :mod:`.cli_export` ``trustnav export …``
 
 Names are imported lazily, so ``trustnav --help`` does not import torch.
 """
@@ -27,6 +28,7 @@ _EXPORTS = {
     "load_agent": "checkpoint", "make_agent": "checkpoint", "load_checkpoint": "checkpoint",
     "CheckpointError": "checkpoint",
     "RandomAgent": "random_agent",
+    "export_torchscript": "export", "load_exported": "export", "exported_metadata": "export", "ExportError": "export",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -146,6 +146,13 @@ class Agent:
         ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
         return self.critic(ranges, extra=pose)[:, 0]
 
+    def export(self, path):
+        """The policy as TorchScript, ``forward(obs [B, 363]) -> (mean [B, 3], cov [B, 3, 3])``;
+        see :func:`~trustnav_core.agents.export_torchscript`. Returns the path."""
+        from trustnav_core.agents.export import export_torchscript
+
+        return export_torchscript(self, path)
+
     def parameters_frozen(self) -> "Agent":
         """Set ``requires_grad=False`` on every parameter (evaluation, attacks) and eval mode."""
         for net in (self.actor, self.critic):

@@ -1,0 +1,89 @@
+"""TorchScript export (chapter 10b, "Deployment"): the reloaded module reproduces
+action_distribution for every agent kind, checks its input, and the CLI writes it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from trustnav_core.agents import ExportError, export_torchscript, exported_metadata, get_preset, load_exported, make_agent
+from trustnav_core.agents.networks import OBS_DIM
+
+KINDS = ("trust-nav", "det-nav")
+pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit:DeprecationWarning")
+
+
+def _agent(name: str):
+    torch.manual_seed(0)
+    cfg = get_preset("smoke", name).replace(policy_head_gain=1.0, init_var=1e-3)
+    return make_agent(name, cfg).parameters_frozen()
+
+
+@pytest.mark.parametrize("name", KINDS)
+def test_exported_module_matches_action_distribution(tmp_path, name):
+    agent = _agent(name)
+    path = export_torchscript(agent, tmp_path / "policy.pt")
+    module = torch.jit.load(str(path))
+    obs = torch.rand(9, OBS_DIM, generator=torch.Generator().manual_seed(5))
+    mean, cov = module(obs)
+    ref = agent.action_distribution(obs)
+    assert mean.shape == (9, 3) and cov.shape == (9, 3, 3) and mean.dtype == torch.float32
+    torch.testing.assert_close(mean, ref.mean, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(cov, ref.cov, rtol=1e-5, atol=1e-6)
+    if name == "det-nav":
+        assert torch.count_nonzero(cov) == 0
+    else:
+        assert (cov.diagonal(dim1=-2, dim2=-1) > 0).all()  # a real covariance, not a zero placeholder
+    # a float64 input is cast; the greedy action and tr Σ_a follow from the outputs
+    m64, _ = module(obs.double())
+    torch.testing.assert_close(m64, mean)
+    assert [agent.act(o) for o in obs.numpy()] == mean.argmax(-1).tolist()
+    meta = exported_metadata(path)
+    assert meta["agent"] == name and meta["config"]["agent"] == name
+
+
+def test_export_verification_catches_a_wrong_module(tmp_path, monkeypatch):
+    """The built-in verification is not vacuous: a forward that drops the covariance fails it."""
+    from trustnav_core.agents import export as ex
+
+    agent = _agent("trust-nav")
+    monkeypatch.setattr(ex._PolicyForward, "forward", lambda self, obs: (self._agent[0].policy(obs).mean,
+                                                                        torch.zeros(obs.shape[0], 3, 3)))
+    with pytest.raises(ExportError, match="disagrees"):
+        export_torchscript(agent, tmp_path / "bad.pt")
+
+
+def test_exported_module_rejects_bad_shapes(tmp_path):
+    module = load_exported(export_torchscript(_agent("det-nav"), tmp_path / "p.pt"))
+    for bad in (torch.rand(OBS_DIM), torch.rand(2, 360)):
+        with pytest.raises(Exception, match="363"):
+            module(bad)
+
+
+def test_export_bad_arguments(tmp_path):
+    with pytest.raises(TypeError):
+        export_torchscript(object(), tmp_path / "x.pt")
+    with pytest.raises(IsADirectoryError):
+        export_torchscript(_agent("det-nav"), tmp_path)
+    with pytest.raises(FileNotFoundError):
+        load_exported(tmp_path / "missing.pt")
+
+
+def test_export_cli(tmp_path, capsys):
+    from trustnav_core import cli
+    from trustnav_core.agents import load_agent, train
+
+    run = tmp_path / "run"
+    train("trust-nav", "smoke", 0, run, progress=False, overrides={"episodes": 1, "max_steps": 10})
+    out = tmp_path / "deploy" / "policy.pt"
+    assert cli.main(["export", "--checkpoint", str(run), "--out", str(out)]) == 0
+    assert "torch.jit.load" in capsys.readouterr().out
+    agent = load_agent(run)
+    obs = np.random.default_rng(0).uniform(size=(3, OBS_DIM)).astype(np.float32)
+    mean, cov = torch.jit.load(str(out))(torch.from_numpy(obs))
+    ref = agent.action_distribution(obs)
+    torch.testing.assert_close(mean, ref.mean, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(cov, ref.cov, rtol=1e-5, atol=1e-6)
+    assert cli.main(["export", "--checkpoint", str(tmp_path / "nothing"), "--out", str(out)]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
