@@ -1,7 +1,7 @@
 """``trustnav reproduce``: train both agents, run the sweep, write Tables 3–4 and Figs. 3–6.
 
     trustnav reproduce --preset smoke|teaching|paper --out DIR [--seeds S ...] [--episodes N]
-                       [--max-steps T] [--runs RUNS] [--engine local] [--workers W]
+                       [--max-steps T] [--runs RUNS] [--engine local|serial|ray] [--address A] [--workers W]
                        [--restart-mismatched] [--quiet]
 
 End to end and resumable (see :mod:`trustnav_core.experiments.reproduce`): ``DIR/runs/`` (the
@@ -25,6 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-steps", type=positive_int, default=None, help="evaluation episode length")
     parser.add_argument("--runs", default=None, help="where the trained agents live (default: OUT/runs)")
     parser.add_argument("--engine", default="local", choices=engine_names())
+    parser.add_argument("--address", default=None, help="Ray cluster address for --engine ray (default: a local instance)")
     parser.add_argument("--workers", type=positive_int, default=None, help="processes (default: one per core)")
     parser.add_argument("--restart-mismatched", action="store_true",
                         help="retrain runs / discard sweep rows made with other settings instead of stopping")
@@ -33,12 +34,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from trustnav_core.agents import CheckpointError
+    from trustnav_core.experiments.engine import get_engine
     from trustnav_core.experiments.reproduce import reproduce
     from trustnav_core.experiments.sweep import SweepMismatchError
 
     try:
         reproduce(args.preset, args.out, seeds=args.seeds, episodes=args.episodes, max_steps=args.max_steps,
-                  engine=args.engine, workers=args.workers, runs_dir=args.runs, progress=not args.quiet,
+                  engine=get_engine(args.engine, args.workers, args.address), workers=args.workers, runs_dir=args.runs, progress=not args.quiet,
                   on_mismatch="restart" if args.restart_mismatched else "error")
     except (ValueError, SweepMismatchError, CheckpointError, FileNotFoundError) as err:
         print(f"trustnav reproduce: error: {err}", file=sys.stderr)

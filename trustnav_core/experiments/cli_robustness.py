@@ -30,6 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pgd-levels", type=level, nargs="+", default=None,
                         help="also run the 10-step PGD audit at these ε (chapter 10b)")
     parser.add_argument("--engine", default="local", choices=engine_names(), help="where the work units run")
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster address for --engine ray (default: start a local Ray instance)")
     parser.add_argument("--workers", type=positive_int, default=None, help="processes (default: one per core)")
     parser.add_argument("--restart-mismatched", action="store_true",
                         help="discard rows made with other settings or checkpoints instead of stopping")
@@ -39,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import pathlib
 
+    from trustnav_core.experiments.engine import get_engine
     from trustnav_core.experiments.sweep import (SweepMismatchError, checkpoint_paths, get_sweep_preset,
                                                  run_sweep)
     from trustnav_core.experiments.tables import reward_table, reward_table_markdown
@@ -50,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     runs = pathlib.Path(args.runs) if args.runs else out / "runs"
     try:
         config = get_sweep_preset(args.preset, **changes)
-        df = run_sweep(config, checkpoint_paths(runs, config.agents, config.seeds), out, engine=args.engine,
+        engine = get_engine(args.engine, args.workers, args.address)
+        df = run_sweep(config, checkpoint_paths(runs, config.agents, config.seeds), out, engine=engine,
                        workers=args.workers, progress=not args.quiet,
                        on_mismatch="restart" if args.restart_mismatched else "error")
     except FileNotFoundError as err:

@@ -2,11 +2,16 @@
 
 An engine maps a picklable module-level function over a list of picklable tasks and yields
 ``(task, result)`` pairs as they finish (in any order). The sweep and ``reproduce`` only talk to
-this interface, so another backend (a later ``--engine ray``) is one class in :data:`ENGINES`.
+this interface, so another backend is one class in :data:`ENGINES`.
 
 - ``"local"`` (default): a ``ProcessPoolExecutor`` of ``workers`` processes started with *spawn*
   (fork after torch has started threads can deadlock), each running torch single-threaded.
 - ``"serial"``: in this process, one task after another (tests, ``workers=1``, debugging).
+- ``"ray"``: one Ray task per work unit (``num_cpus=1`` each), on the cluster at ``address``
+  (``trustnav robustness --engine ray --address HOST:PORT``; the package must be importable on
+  every node — ``pip install -r requirements.txt`` there) or, without an address, on a local Ray
+  instance started for the sweep with ``workers`` CPUs (default: one per core) and shut down after
+  it. Ray is imported only here, when the engine runs (book chapter 10b, "Paper scale on Ray").
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ from __future__ import annotations
 import os
 from typing import Callable, Iterable, Iterator
 
-__all__ = ["ENGINES", "Engine", "SerialEngine", "LocalEngine", "get_engine", "default_workers"]
+__all__ = ["ENGINES", "Engine", "SerialEngine", "LocalEngine", "RayEngine", "get_engine", "default_workers"]
 
 
 def default_workers() -> int:
@@ -99,13 +104,93 @@ class LocalEngine(Engine):
                 raise
 
 
-ENGINES: dict[str, type[Engine]] = {"local": LocalEngine, "serial": SerialEngine}
+def _ray_task(fn, task):
+    """What a Ray worker runs: torch single-threaded (one task per CPU), then ``fn(task)``."""
+    _init_worker()
+    return fn(task)
 
 
-def get_engine(engine: str | Engine = "local", workers: int | None = None) -> Engine:
-    """An engine instance from its name in :data:`ENGINES` (or an instance, returned as is)."""
+class RayEngine(Engine):
+    """Work units as Ray tasks (one CPU each); results are yielded as they finish (``ray.wait``).
+
+    ``address``: a running cluster (``"HOST:PORT"``, ``"auto"``, ``"ray://HOST:10001"``); ``None``
+    starts a local instance with ``workers`` CPUs (default one per core), without dashboard, whose
+    workers find this checkout through ``PYTHONPATH``; it is shut down when the map ends. An
+    exception in a task is re-raised here after the pending tasks are cancelled.
+    """
+
+    name = "ray"
+
+    def __init__(self, workers: int | None = None, address: str | None = None):
+        workers = default_workers() if workers is None else workers
+        if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+            raise ValueError(f"workers must be a positive int, got {workers!r}")
+        if address is not None and (not isinstance(address, str) or not address.strip()):
+            raise ValueError(f"address must be a Ray address such as 'HOST:6379' or 'auto', got {address!r}")
+        self.workers, self.address = workers, address
+
+    @staticmethod
+    def _import_ray():
+        try:
+            import ray
+        except ImportError:  # pragma: no cover - ray is in requirements.txt
+            raise ImportError("the ray engine needs Ray: pip install 'ray>=2.9' (pinned in requirements.txt)") from None
+        return ray
+
+    def _start(self, ray) -> bool:
+        """Connect or start; True if this engine started (and so must stop) the instance."""
+        if ray.is_initialized():
+            return False
+        quiet = dict(include_dashboard=False, log_to_driver=False, configure_logging=True, logging_level="ERROR")
+        if self.address is not None:
+            ray.init(address=self.address, **({} if self.address.startswith("ray://") else quiet))
+            return True
+        import pathlib
+
+        root = str(pathlib.Path(__file__).resolve().parents[2])  # the checkout holding trustnav_core
+        paths = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+        if root not in paths:
+            os.environ["PYTHONPATH"] = os.pathsep.join([root, *paths])  # local workers inherit it
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+        ray.init(num_cpus=self.workers, object_store_memory=200 * 1024 * 1024, **quiet)
+        return True
+
+    def map(self, fn, tasks):
+        tasks = list(tasks)
+        if not tasks:
+            return
+        ray = self._import_ray()
+        started = self._start(ray)
+        try:
+            remote = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
+            refs = {remote.remote(fn, t): t for t in tasks}
+            pending = list(refs)
+            try:
+                while pending:
+                    done, pending = ray.wait(pending, num_returns=1)
+                    for ref in done:
+                        yield refs[ref], ray.get(ref)
+            except BaseException:
+                for ref in pending:
+                    ray.cancel(ref, force=True)
+                raise
+        finally:
+            if started:
+                ray.shutdown()
+
+
+ENGINES: dict[str, type[Engine]] = {"local": LocalEngine, "serial": SerialEngine, "ray": RayEngine}
+
+
+def get_engine(engine: str | Engine = "local", workers: int | None = None, address: str | None = None) -> Engine:
+    """An engine instance from its name in :data:`ENGINES` (or an instance, returned as is).
+    ``address`` is the Ray cluster of the ``"ray"`` engine (other engines refuse one)."""
     if isinstance(engine, Engine):
         return engine
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; choose one of {sorted(ENGINES)}")
+    if engine == "ray":
+        return RayEngine(workers, address)
+    if address is not None:
+        raise ValueError(f"--address is for the ray engine, not {engine!r}")
     return ENGINES[engine](workers)
