@@ -8,6 +8,7 @@ Book chapter 7. Modules (one concept each):
 - :mod:`.replay`       the replay memory of Table 1
 - :mod:`.presets`      :class:`TrainConfig`, presets ``smoke`` / ``teaching`` / ``paper`` (Table 1)
 - :mod:`.trust_nav`, :mod:`.det_nav`   the two agents (API in :mod:`.base`)
+- :mod:`.bbb`, :mod:`.mc_dropout`, :mod:`.sampling`   the sampling baselines (chapter 10b)
 - :mod:`.training`     the loop (Algorithm 1), :func:`train`, :func:`ensure_trained`
 - :mod:`.checkpoint`   atomic, ``weights_only``-loadable checkpoints, :func:`load_agent`
 - :mod:`.export`       :func:`export_torchscript` — TorchScript policy (mean, cov) for deployment
@@ -23,6 +24,7 @@ import importlib
 _EXPORTS = {
     "TrainConfig": "presets", "PRESETS": "presets", "AGENTS": "presets", "get_preset": "presets",
     "TrustNavAgent": "trust_nav", "DetNavAgent": "det_nav", "Agent": "base",
+    "BBBAgent": "bbb", "MCDropoutAgent": "mc_dropout", "BASELINE_OF": "presets",
     "train": "training", "ensure_trained": "training", "read_metrics": "training", "TrainResult": "training",
     "METRIC_COLUMNS": "training", "default_runs_dir": "training", "run_dir": "training",
     "load_agent": "checkpoint", "make_agent": "checkpoint", "load_checkpoint": "checkpoint",

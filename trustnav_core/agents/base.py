@@ -2,7 +2,8 @@
 
 The public API (the robustness experiments rely on it; keep it stable):
 
-- ``name`` — ``"trust-nav"`` | ``"det-nav"``.
+- ``name`` — ``"trust-nav"`` | ``"det-nav"`` | ``"bbb"`` | ``"mc-dropout"`` (the sampling baselines,
+  chapter 10b: their ``policy`` is a k-sample estimate, random per call — ``sampled_policy``).
 - ``act(obs) -> int`` — the greedy action ``argmax μ_a`` for evaluation; ``obs`` numpy ``[363]`` float32.
 - ``action_distribution(obs) -> Gaussian`` — mean action probabilities ``[3]`` and their 3×3
   covariance Σ_a (zeros for Det-Nav).
@@ -42,6 +43,8 @@ class Agent:
     """Base class: an actor (``self.actor``), a deterministic critic (``self.critic``), a config."""
 
     name = "agent"
+    variational = False  # the policy has weight distributions and a KL term (Eq. 4) in its objective
+    sampled_policy = False  # the policy's forward is random (k sampled passes): attacks need EOT
 
     def __init__(self, config: TrainConfig, actor: torch.nn.Module, critic: torch.nn.Module | None = None):
         if not isinstance(config, TrainConfig):

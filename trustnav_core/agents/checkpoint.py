@@ -112,11 +112,14 @@ def load_checkpoint(path) -> dict:
 
 
 def make_agent(agent: str, config: TrainConfig):
-    """A fresh agent (``"trust-nav"`` | ``"det-nav"``) built from ``config`` (draws from torch's RNG)."""
+    """A fresh agent (``"trust-nav"`` | ``"det-nav"`` | ``"bbb"`` | ``"mc-dropout"``) built from
+    ``config`` (draws from torch's RNG)."""
+    from trustnav_core.agents.bbb import BBBAgent
     from trustnav_core.agents.det_nav import DetNavAgent
+    from trustnav_core.agents.mc_dropout import MCDropoutAgent
     from trustnav_core.agents.trust_nav import TrustNavAgent
 
-    classes = {"trust-nav": TrustNavAgent, "det-nav": DetNavAgent}
+    classes = {"trust-nav": TrustNavAgent, "det-nav": DetNavAgent, "bbb": BBBAgent, "mc-dropout": MCDropoutAgent}
     if agent not in classes:
         raise ValueError(f"unknown agent {agent!r}; choose one of {sorted(classes)}")
     if config.agent != agent:

@@ -1,6 +1,6 @@
 """``trustnav train``: train Trust-Nav or Det-Nav from the command line (book chapter 7).
 
-    trustnav train --agent trust-nav|det-nav --preset smoke|teaching|paper --seed N --out DIR
+    trustnav train --agent trust-nav|det-nav|bbb|mc-dropout --preset smoke|teaching|paper --seed N --out DIR
                    [--resume] [--tensorboard] [--set KEY=VALUE ...] [--quiet]
 
 Writes ``DIR/config.json``, ``DIR/metrics.csv`` (one row per episode) and ``DIR/checkpoint.pt``
@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-AGENTS = ("trust-nav", "det-nav")
+AGENTS = ("trust-nav", "det-nav", "bbb", "mc-dropout")  # bbb, mc-dropout: the sampling baselines (chapter 10b)
 PRESETS = ("smoke", "teaching", "paper")
 
 

@@ -28,7 +28,8 @@ class DetNavAgent(Agent):
 
     def __init__(self, config: TrainConfig, actor=None, critic=None):
         if actor is None:
-            actor = build_actor("det-nav", init=config.init, head_gain=config.policy_head_gain)
+            actor = build_actor("det-nav", init=config.init, head_gain=config.policy_head_gain,
+                                activation=config.activation)
         super().__init__(config, actor, critic)
 
     def probs(self, obs: torch.Tensor) -> torch.Tensor:

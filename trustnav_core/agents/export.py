@@ -106,6 +106,8 @@ def export_torchscript(agent, path, *, verify: bool = True) -> pathlib.Path:
         raise IsADirectoryError(f"{path} is a directory; give a file name such as policy.pt")
     path.parent.mkdir(parents=True, exist_ok=True)
     agent.parameters_frozen()
+    if _sampled(agent) and getattr(agent, "generator", None) is not None:
+        agent.reseed(None)  # the exported graph draws from torch's global generator, not a baked-in one
     inner = _PolicyForward(agent).eval()
     with warnings.catch_warnings():
         # TracerWarning: the shape checks inside the layers (true for every valid input);

@@ -95,17 +95,20 @@ def orthogonal_init(net: MomentSequential, head_gain: float, hidden_gain: float 
 
 
 def build_actor(agent: str, *, init: str = "orthogonal", head_gain: float = 0.01, prior_var: float = 1.0,
-                init_var: float | None = None, trunk_cov: str = "diag") -> MomentSequential:
+                init_var: float | None = None, trunk_cov: str = "diag", rule: str = "taylor",
+                activation: str = "elu") -> MomentSequential:
     """The policy network: ``net(ranges [B,1,360], extra=pose [B,3])``.
 
     ``agent="trust-nav"`` → moments (a :class:`~trustnav_core.moments.Gaussian` ``[B, 3]`` out);
     ``"det-nav"`` → the same module in mode ``"mean"`` (a probability tensor ``[B, 3]`` out).
+    ``rule``: the activations' moment rule (``"taylor"`` = Eq. 8, ``"unscented"``, ``"exact-relu"``
+    with ``activation="relu"``; book chapter 10); ``activation``: ``"elu"`` (§4.1) or ``"relu"``.
     """
     if agent not in ("trust-nav", "det-nav"):
         raise ValueError(f"agent must be 'trust-nav' or 'det-nav', got {agent!r}")
     mode = "moments" if agent == "trust-nav" else "mean"
     net = build_policy(trunk_cov=trunk_cov, head_cov="full", output="softmax", prior_var=prior_var,
-                       init_var=init_var or None, mode=mode)
+                       init_var=init_var or None, mode=mode, rule=rule, activation=activation)
     if init == "orthogonal":
         orthogonal_init(net, head_gain)
     elif init != "default":

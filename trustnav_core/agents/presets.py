@@ -26,9 +26,15 @@ import json
 import math
 from dataclasses import dataclass, field, fields
 
-__all__ = ["TrainConfig", "PRESETS", "AGENTS", "get_preset", "parse_overrides"]
+__all__ = ["TrainConfig", "PRESETS", "AGENTS", "BASELINE_OF", "MOMENT_RULES", "get_preset", "parse_overrides"]
 
-AGENTS = ("trust-nav", "det-nav")
+AGENTS = ("trust-nav", "det-nav", "bbb", "mc-dropout")
+# The sampling baselines (book chapter 10b) take their per-agent preset values from the agent they
+# are the sampled counterpart of: Bayes-by-backprop is Trust-Nav's model sampled instead of
+# propagated, MC dropout is Det-Nav's network with dropout.
+BASELINE_OF = {"bbb": "trust-nav", "mc-dropout": "det-nav"}
+MOMENT_RULES = ("taylor", "unscented", "exact-relu")  # Trust-Nav's activation moment rule (chapter 10)
+ACTIVATIONS = ("elu", "relu")
 PRESET_NAMES = ("smoke", "teaching", "paper")
 EPSILON_SCHEDULES = ("step", "episode")
 LIKELIHOOD_TARGETS = ("executed", "sampled")
@@ -102,6 +108,11 @@ class TrainConfig:
     eval_max_steps: int = 300  # their length [steps]
     # --- bookkeeping
     checkpoint_every: int = 1  # save the checkpoint every this many rounds of num_envs episodes (and at the end)
+    # --- beyond the paper (book chapter 10b): sampling baselines, moment rules
+    mc_samples: int = 10  # k: forward passes (weight draws / dropout masks) per action of "bbb" and "mc-dropout"
+    dropout: float = 0.1  # "mc-dropout": drop probability after every hidden activation, in training and test
+    moment_rule: str = "taylor"  # "trust-nav": moment rule of the activations ("taylor" = Eq. 8, "unscented", "exact-relu")
+    activation: str = "elu"  # hidden activation of the policy ("relu" is needed by moment_rule="exact-relu")
     notes: str = field(default="", compare=False)
 
     # ------------------------------------------------------------------ validation
@@ -142,6 +153,13 @@ class TrainConfig:
             _check(self.total_steps > 0, "lr_anneal and entropy_anneal need a step budget (total_steps > 0)")
         if self.likelihood_target == "sampled":
             _check(self.agent == "trust-nav", "likelihood_target='sampled' applies to trust-nav only")
+        _check(isinstance(self.mc_samples, int) and not isinstance(self.mc_samples, bool) and self.mc_samples >= 2,
+               f"mc_samples must be an int >= 2 (a covariance needs two samples), got {self.mc_samples!r}")
+        _check(_finite(self.dropout) and 0.0 < self.dropout < 1.0, f"dropout must lie in (0, 1), got {self.dropout!r}")
+        _check(self.moment_rule in MOMENT_RULES, f"moment_rule must be one of {MOMENT_RULES}, got {self.moment_rule!r}")
+        _check(self.activation in ACTIVATIONS, f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
+        _check(self.moment_rule != "exact-relu" or self.activation == "relu",
+               "moment_rule='exact-relu' has closed forms for ReLU only: set activation='relu'")
 
     # ------------------------------------------------------------------ conversions
     @property
@@ -231,7 +249,7 @@ def get_preset(name: str, agent: str) -> TrainConfig:
     if agent not in AGENTS:
         raise ValueError(f"unknown agent {agent!r}; choose one of {AGENTS}")
     spec = PRESETS[name]
-    values = {**spec["shared"], **spec.get(agent, {})}
+    values = {**spec["shared"], **spec.get(agent, spec.get(BASELINE_OF.get(agent, agent), {}))}
     return TrainConfig(agent=agent, preset=name, **values)
 
 

@@ -148,7 +148,7 @@ class Learner:
         self.config = config
         self.opt_critic = torch.optim.Adam(agent.critic.parameters(), lr=config.lr_critic, eps=config.adam_eps)
         self.opt_actor = torch.optim.Adam(agent.actor.parameters(), lr=config.lr_actor, eps=config.adam_eps)
-        self.is_trust = agent.name == "trust-nav"
+        self.is_trust = getattr(agent, "variational", agent.name == "trust-nav")  # has a KL term (Trust-Nav, BBB)
         self.actor_active = config.actor_starts == 0
         self.entropy_coef = config.entropy_coef  # current bonus weight (entropy_anneal decays it)
         self.adv_var = torch.zeros((), dtype=torch.float64)  # running variance of advantages ("running")
@@ -600,7 +600,7 @@ def _episode_row(episode, env_steps, ep, updates, agent, wall_s) -> dict:
         "epsilon": float(ep["epsilon"]), "updates": updates,
         "actor_loss": float(np.mean([s["actor_loss"] for s in stats])) if stats else float("nan"),
         "critic_loss": float(np.mean([s["critic_loss"] for s in stats])) if stats else float("nan"),
-        "kl": float(agent.kl().detach()) if agent.name == "trust-nav" else 0.0,
+        "kl": float(agent.kl().detach()) if getattr(agent, "variational", agent.name == "trust-nav") else 0.0,
         "val_reward": "", "best_val_reward": "",
         "wall_s": round(float(wall_s), 3),
     }

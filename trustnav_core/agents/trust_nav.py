@@ -25,12 +25,13 @@ class TrustNavAgent(Agent):
     """Variational policy (moments) + deterministic critic. ``TrustNavAgent(config)``."""
 
     name = "trust-nav"
+    variational = True
 
     def __init__(self, config: TrainConfig, actor=None, critic=None):
         if actor is None:
             actor = build_actor("trust-nav", init=config.init, head_gain=config.policy_head_gain,
                                 prior_var=config.prior_var, init_var=config.init_var or None,
-                                trunk_cov=config.trunk_cov)
+                                trunk_cov=config.trunk_cov, rule=config.moment_rule, activation=config.activation)
         super().__init__(config, actor, critic)
         self.noise_std = float(config.likelihood_noise)  # r [probability units]
 

@@ -1,7 +1,7 @@
 """``trustnav robustness``: the sweep of chapter 9 — both agents × every Table 2 level × N episodes.
 
     trustnav robustness --preset smoke|teaching|paper --out DIR [--runs RUNS] [--seeds S ...]
-                        [--episodes N] [--max-steps T] [--pgd-levels EPS ...]
+                        [--episodes N] [--max-steps T] [--agents A ...] [--pgd-levels EPS ...] [--eot-samples K]
                         [--engine local|serial|ray] [--address RAY_ADDRESS] [--workers W]
                         [--restart-mismatched] [--quiet]
 
@@ -27,6 +27,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=nonneg_int, nargs="+", default=None, help="training seeds (default: the preset's)")
     parser.add_argument("--episodes", type=positive_int, default=None, help="episodes per condition and seed")
     parser.add_argument("--max-steps", type=positive_int, default=None, help="episode length (default: the preset's)")
+    parser.add_argument("--agents", nargs="+", default=None,
+                        choices=["trust-nav", "det-nav", "bbb", "mc-dropout"],
+                        help="agents to sweep (default: trust-nav det-nav; bbb, mc-dropout: the sampling baselines)")
+    parser.add_argument("--eot-samples", type=positive_int, default=None,
+                        help="forwards averaged per PGD gradient for the sampled baselines (EOT; default 1)")
     parser.add_argument("--pgd-levels", type=level, nargs="+", default=None,
                         help="also run the 10-step PGD audit at these ε (chapter 10b)")
     parser.add_argument("--engine", default="local", choices=engine_names(), help="where the work units run")
@@ -48,7 +53,9 @@ def run(args: argparse.Namespace) -> int:
 
     changes = {k: v for k, v in (("seeds", tuple(args.seeds) if args.seeds else None), ("episodes", args.episodes),
                                  ("max_steps", args.max_steps),
-                                 ("pgd_levels", tuple(args.pgd_levels) if args.pgd_levels else None)) if v is not None}
+                                 ("pgd_levels", tuple(args.pgd_levels) if args.pgd_levels else None),
+                                 ("agents", tuple(args.agents) if args.agents else None),
+                                 ("eot_samples", args.eot_samples)) if v is not None}
     out = pathlib.Path(args.out)
     runs = pathlib.Path(args.runs) if args.runs else out / "runs"
     try:
@@ -64,7 +71,12 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, SweepMismatchError) as err:
         print(f"trustnav robustness: error: {err}", file=sys.stderr)
         return 2
+    from trustnav_core.experiments.tables import agents_table_markdown
+
     for pert in ("gaussian", "fgsm") + (("pgd",) if config.pgd_levels else ()):
-        print(reward_table_markdown(reward_table(df, pert), pert))
+        if set(config.agents) <= {"trust-nav", "det-nav"}:
+            print(reward_table_markdown(reward_table(df, pert), pert))
+        else:
+            print(agents_table_markdown(df, pert))
     print(f"{len(df)} episodes in {out / 'results.csv'}")
     return 0

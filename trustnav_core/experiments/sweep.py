@@ -32,14 +32,16 @@ import pathlib
 import time
 from dataclasses import asdict, dataclass, field
 
-__all__ = ["GAUSSIAN_LEVELS", "FGSM_LEVELS", "EVAL_SEED", "AGENTS", "RESULT_COLUMNS", "KEY_COLUMNS", "SweepConfig",
+__all__ = ["GAUSSIAN_LEVELS", "FGSM_LEVELS", "EVAL_SEED", "AGENTS", "BASELINES", "KNOWN_AGENTS", "RESULT_COLUMNS", "KEY_COLUMNS", "SweepConfig",
            "SWEEP_PRESETS", "get_sweep_preset", "SweepMismatchError", "run_sweep", "run_unit", "read_results",
            "checkpoint_paths", "plan_units", "file_sha256"]
 
 GAUSSIAN_LEVELS = (1e-4, 1e-3, 0.1, 0.2, 0.3, 0.4, 0.5)  # Table 2: random noise std [normalised units]
 FGSM_LEVELS = (1e-4, 1e-3, 0.01, 0.05, 0.1)  # Table 2: adversarial ε [normalised units]
 EVAL_SEED = 7919  # evaluation seed shared by every condition (episode k: same start everywhere)
-AGENTS = ("trust-nav", "det-nav")
+AGENTS = ("trust-nav", "det-nav")  # the paper's two agents: the default sweep
+BASELINES = ("bbb", "mc-dropout")  # the sampling baselines of chapter 10b (sweep them with agents=...)
+KNOWN_AGENTS = AGENTS + BASELINES
 FORMAT = "trustnav-sweep"
 VERSION = 1
 
@@ -80,6 +82,7 @@ class SweepConfig:
     gaussian_levels: tuple = GAUSSIAN_LEVELS
     fgsm_levels: tuple = FGSM_LEVELS
     pgd_levels: tuple = ()  # ε of the PGD audit (chapter 10b; 10 steps of 2.5 ε / 10); none by default
+    eot_samples: int = 1  # forwards averaged per PGD gradient (EOT) for the sampled baselines (others: 1)
     clean: bool = True  # also evaluate unperturbed (the baseline of Fig. 6)
     agents: tuple = AGENTS
     part: str = "all"  # perturbed entries: "all" (ranges + pose) or "ranges"
@@ -96,6 +99,7 @@ class SweepConfig:
 
         positive_int(self.episodes, "episodes")
         positive_int(self.chunk, "chunk")
+        positive_int(self.eot_samples, "eot_samples")
         if self.max_steps is not None:
             positive_int(self.max_steps, "max_steps")
         if not isinstance(self.eval_seed, int) or self.eval_seed < 0:
@@ -111,9 +115,9 @@ class SweepConfig:
         for name in ("fgsm_levels", "pgd_levels"):
             if any(x > 1 for x in getattr(self, name)):
                 raise ValueError(f"{name}: ε must lie in (0, 1], got {getattr(self, name)!r}")
-        unknown = [a for a in self.agents if a not in AGENTS]
-        if unknown or not self.agents:
-            raise ValueError(f"agents must be among {AGENTS}, got {self.agents!r}")
+        unknown = [a for a in self.agents if a not in KNOWN_AGENTS]
+        if unknown or not self.agents or len(set(self.agents)) != len(self.agents):
+            raise ValueError(f"agents must be distinct names among {KNOWN_AGENTS}, got {self.agents!r}")
         object.__setattr__(self, "agents", tuple(self.agents))
         if self.part not in PARTS:
             raise ValueError(f"part must be one of {PARTS}, got {self.part!r}")
@@ -247,11 +251,15 @@ def _append(path: pathlib.Path, rows: list[dict], sync: bool = True) -> None:
 
 
 def _manifest(config: SweepConfig, hashes: dict[str, str]) -> dict:
-    return {"format": FORMAT, "version": VERSION, "eval_seed": config.eval_seed, "max_steps": config.max_steps,
-            "part": config.part, "env_id": config.env_id, "preset": config.preset, "checkpoints": hashes}
+    m = {"format": FORMAT, "version": VERSION, "eval_seed": config.eval_seed, "max_steps": config.max_steps,
+         "part": config.part, "env_id": config.env_id, "preset": config.preset, "checkpoints": hashes}
+    if config.eot_samples != 1:  # written only when used, so manifests of earlier sweeps still match
+        m["eot_samples"] = config.eot_samples
+    return m
 
 
-FIXED_FIELDS = ("format", "version", "eval_seed", "max_steps", "part", "env_id", "preset")
+FIXED_FIELDS = ("format", "version", "eval_seed", "max_steps", "part", "env_id", "preset", "eot_samples")
+FIXED_DEFAULTS = {"eot_samples": 1}  # the value a manifest without the key was made with
 JOURNALS = "journal"  # sub-directory of the units' per-episode journals
 
 
@@ -268,8 +276,9 @@ def _reconcile(out: pathlib.Path, config: SweepConfig, hashes: dict[str, str], o
         raise SweepMismatchError(f"{results} has rows but no sweep.json beside it; choose another output directory")
     problems, stale_runs = [], set()
     if old is not None:
-        problems = [f"{k}: {old.get(k)!r} there, {v!r} now" for k, v in _manifest(config, {}).items()
-                    if k in FIXED_FIELDS and old.get(k) != v]
+        new = {**FIXED_DEFAULTS, **_manifest(config, {})}
+        problems = [f"{k}: {old.get(k, FIXED_DEFAULTS.get(k))!r} there, {v!r} now" for k, v in new.items()
+                    if k in FIXED_FIELDS and old.get(k, FIXED_DEFAULTS.get(k)) != v]
         for run, h in hashes.items():
             if run in old.get("checkpoints", {}) and old["checkpoints"][run] != h:
                 stale_runs.add(run)
@@ -315,15 +324,25 @@ def run_unit(task: dict) -> list[dict]:
 
     ``task`` keys: agent, train_seed, checkpoint, part, eval_seed, max_steps, env_id, ``runs`` (a
     list of ``(perturbation, level, episode)``, all run in one lockstep, so the batch of forwards
-    stays large while episodes end) and optionally ``journal`` (a file to which each finished
+    stays large while episodes end), optionally ``eot_samples`` (EOT forwards per PGD gradient for a
+    sampled policy) and ``journal`` (a file to which each finished
     episode's row is appended at once — a killed unit keeps its finished episodes; the sweep folds
     the journal into ``results.csv``).
+
+    A sampled policy (the baselines of chapter 10b) is reseeded from the unit's content (evaluation
+    seed and runs), so a unit gives the same rows on every engine and every rerun; a unit that is
+    re-planned differently (a resumed sweep with other missing rows) draws other samples.
     """
     from trustnav_core.attacks import Perturbation
     from trustnav_core.experiments.rollout import evaluate_lockstep
 
     agent = _load(task["checkpoint"])
     runs = task["runs"]
+    sampled = getattr(agent, "sampled_policy", False)
+    if sampled:
+        import zlib
+
+        agent.reseed(zlib.crc32(json.dumps([task["eval_seed"], task["agent"], task["train_seed"], runs]).encode()))
     journal = pathlib.Path(task["journal"]) if task.get("journal") else None
     t0 = time.perf_counter()
     count = [0]
@@ -342,13 +361,15 @@ def run_unit(task: dict) -> list[dict]:
     if journal is not None:
         journal.parent.mkdir(parents=True, exist_ok=True)
         _write_all(journal, [])
-    perts = [Perturbation(kind, level, task["part"]) for kind, level, _ in runs]
+    eot = int(task.get("eot_samples", 1)) if sampled else 1
+    perts = [Perturbation(kind, level, task["part"], samples=eot if kind == "pgd" else 1) for kind, level, _ in runs]
     res = evaluate_lockstep(agent, [k for _, _, k in runs], task["eval_seed"], perts, env_id=task["env_id"],
                             max_steps=task["max_steps"], on_episode=on_episode)
     wall = (time.perf_counter() - t0) / len(res)
     return [{**row_of(r), "wall_s": wall} for r in res]
 
 
+AGENT_COST = {"trust-nav": 2.0, "det-nav": 1.0, "bbb": 8.0, "mc-dropout": 4.0}  # relative cost per forward (k = 10)
 COST = {"pgd": 12.0, "fgsm": 2.0, "gaussian": 1.2, "none": 1.0}  # relative cost per frame (bench robustness; longest units first)
 
 
@@ -367,8 +388,8 @@ def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=No
                 chunk = runs[i:i + config.chunk]
                 unit = {"agent": agent, "train_seed": seed, "checkpoint": str(checkpoints[(agent, seed)]),
                         "part": config.part, "runs": chunk, "eval_seed": config.eval_seed,
-                        "max_steps": config.max_steps, "env_id": config.env_id,
-                        "cost": sum(COST[r[0]] for r in chunk) * (2.0 if agent == "trust-nav" else 1.0)}
+                        "max_steps": config.max_steps, "env_id": config.env_id, "eot_samples": config.eot_samples,
+                        "cost": sum(COST[r[0]] for r in chunk) * AGENT_COST.get(agent, 1.0)}
                 if journal_dir is not None:
                     unit["journal"] = str(pathlib.Path(journal_dir) / f"{agent}-seed{seed}-{len(units):04d}.csv")
                 units.append(unit)

@@ -33,10 +33,11 @@ import numpy as np
 
 __all__ = ["ALPHA", "agent_comparison", "condition_summary", "reward_table", "reward_table_markdown", "comparison_markdown",
            "relative_drops", "wilcoxon_variance", "first_significant", "write_tables", "to_markdown",
-           "load_results", "drops_markdown", "wilcoxon_markdown", "AGENT_LABEL", "TABLE_NAMES"]
+           "load_results", "drops_markdown", "wilcoxon_markdown", "AGENT_LABEL", "TABLE_NAMES", "AUDIT_TABLES",
+           "agents_table_markdown"]
 
 ALPHA = 0.01  # significance level of the Wilcoxon test (§5.2: p < 0.01)
-AGENT_LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav"}
+AGENT_LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav", "bbb": "BBB (k samples)", "mc-dropout": "MC dropout"}
 TABLE_NAMES = {"gaussian": "table3", "fgsm": "table4"}
 AUDIT_TABLES = {"pgd": "table4_pgd"}  # the PGD audit of chapter 10b (no paper counterpart); written when present
 LEVEL_LABEL = {"gaussian": "std", "fgsm": "ε", "pgd": "ε"}
@@ -141,6 +142,33 @@ def reward_table_markdown(table, perturbation: str) -> str:
             else:
                 cells += ["—", "—"]
         rows.append(cells + ["/".join(n)])
+    return to_markdown(header, rows)
+
+
+def agents_table_markdown(df, perturbation: str, agents=None, value: str = "avg_reward") -> str:
+    """Any set of agents side by side (the baselines of chapter 10b): one row per level of
+    ``perturbation`` (clean first), per agent ``value`` mean ± std over episodes and the collision
+    rate. ``value``: ``"avg_reward"`` (the episode return) or ``"max_reward"``."""
+    if value not in ("avg_reward", "max_reward"):
+        raise ValueError(f"value must be 'avg_reward' or 'max_reward', got {value!r}")
+    s = condition_summary(df)
+    present = list(dict.fromkeys(s["agent"]))
+    agents = [a for a in (agents or AGENT_LABEL) if a in present]
+    s = s[(s["perturbation"] == perturbation) | (s["perturbation"] == "none")]
+    header = [f"{perturbation} level ({LEVEL_LABEL.get(perturbation, 'level')})"]
+    for a in agents:
+        header += [f"{AGENT_LABEL.get(a, a)} {value.split('_')[0]} reward", "collisions"]
+    rows = []
+    for level, g in s.groupby("level", sort=True):
+        cells = [_level_text(level, perturbation)]
+        for a in agents:
+            r = g[g["agent"] == a]
+            if len(r):
+                r = r.iloc[0]
+                cells += [_pm(r[f"{value}_mean"], r[f"{value}_std"]), f"{r['collision_rate']:.2f}"]
+            else:
+                cells += ["—", "—"]
+        rows.append(cells)
     return to_markdown(header, rows)
 
 

@@ -91,6 +91,8 @@ class VariationalLayer(nn.Module):
 
     def sample_weights(self, n_samples: int, generator: torch.Generator | None = None):
         """Draw ``n_samples`` weight sets from q: ``W [S, out, *in_shape]``, ``b [S, out]`` or None."""
+        if torch.jit.is_tracing() and isinstance(n_samples, torch.Tensor):
+            n_samples = int(n_samples)  # a traced shape: the export fixes the number of samples k
         if not isinstance(n_samples, int) or n_samples < 1:
             raise ValueError(f"n_samples must be a positive int, got {n_samples!r}")
         std = self.weight_var.sqrt()
