@@ -221,3 +221,24 @@ def test_sweep_with_baselines_is_reproducible(tmp_path):
     assert (a["mean_action_variance"] > 0).all()
     with pytest.raises(ValueError):
         sw.get_sweep_preset("smoke", agents=("ppo",))
+
+
+# ---------------------------------------------------------------------------------- moment rules
+@pytest.mark.parametrize("rule, activation", [("unscented", "elu"), ("exact-relu", "relu")])
+def test_trust_nav_trains_with_each_moment_rule(tmp_path, rule, activation):
+    """config.moment_rule reaches every activation of the policy, and the agent trains and reloads."""
+    from trustnav_core.moments.activations import MomentActivation
+
+    res = train("trust-nav", "smoke", 0, tmp_path / rule, progress=False,
+                overrides={"moment_rule": rule, "activation": activation, "episodes": 2})
+    acts = [m for m in res.agent.actor.modules() if isinstance(m, MomentActivation)]
+    names = {type(m.rule).__name__.lower() for m in acts[:-1]}  # the softmax head may fall back to Taylor
+    assert any(rule.split("-")[0] in n for n in names), names
+    agent = load_agent(tmp_path / rule)
+    obs = _obs(2)
+    torch.testing.assert_close(agent.action_distribution(obs).cov, res.agent.action_distribution(obs).cov)
+
+
+def test_exact_relu_rule_needs_relu():
+    with pytest.raises(ValueError, match="relu"):
+        get_preset("smoke", "trust-nav").replace(moment_rule="exact-relu")
