@@ -22,6 +22,7 @@ parts:
   - caption: Beyond the paper
     chapters:
       - file: book/10_beyond_the_paper
+      - file: book/10b_baselines_attacks_deployment
   - caption: Appendix
     chapters:
       - file: book/appendix_errata

@@ -242,3 +242,31 @@ def test_trust_nav_trains_with_each_moment_rule(tmp_path, rule, activation):
 def test_exact_relu_rule_needs_relu():
     with pytest.raises(ValueError, match="relu"):
         get_preset("smoke", "trust-nav").replace(moment_rule="exact-relu")
+
+
+@pytest.mark.filterwarnings("ignore:`torch.jit:DeprecationWarning")
+def test_bench_baselines_runs(capsys):
+    """The benchmark prints every contender with its ratio (it measures; it asserts nothing on speed)."""
+    from trustnav_core.bench.baselines import main
+
+    assert main(["--batch", "2", "--rounds", "1", "--samples", "2"]) == 0
+    out = capsys.readouterr().out
+    for name in ("det-nav", "trust-nav", "mc-dropout", "bbb", "TorchScript"):
+        assert name in out
+
+
+def test_saved_run_predating_new_config_fields_still_matches(tmp_path):
+    """A checkpoint whose config lacks fields added later (here mc_samples …) is the same run:
+    ensure_trained loads it instead of retraining."""
+    from trustnav_core.agents import ensure_trained
+    from trustnav_core.agents.checkpoint import atomic_save, load_checkpoint
+
+    out = tmp_path / "old"
+    ensure_trained("det-nav", "smoke", 0, out, overrides={"episodes": 1, "max_steps": 5})
+    ckpt = load_checkpoint(out / "checkpoint.pt")
+    for key in ("mc_samples", "dropout", "moment_rule", "activation"):
+        ckpt["config"].pop(key)
+    atomic_save(ckpt, out / "checkpoint.pt")
+    before = (out / "metrics.csv").read_text()
+    ensure_trained("det-nav", "smoke", 0, out, overrides={"episodes": 1, "max_steps": 5})
+    assert (out / "metrics.csv").read_text() == before  # loaded, not retrained

@@ -167,3 +167,22 @@ def test_sweep_config_pgd_levels():
     assert ("pgd", 0.05) not in SweepConfig(preset="smoke").conditions()  # off by default: old sweeps unchanged
     with pytest.raises(ValueError):
         SweepConfig(pgd_levels=(1.5,))
+
+
+def test_attack_audit_rows(agents, frames):
+    from trustnav_core.experiments.audit import attack_audit
+
+    df = attack_audit(agents["trust-nav"], frames, (0.01, 0.05))
+    assert list(df["attack"]) == ["fgsm", "pgd"] * 2 and (df["flip_floor"] == 0).all()
+    for eps, g in df.groupby("eps"):
+        fg, pg = g.set_index("attack").loc["fgsm"], g.set_index("attack").loc["pgd"]
+        assert fg["drop"] > 0 and pg["drop"] >= fg["drop"] - 1e-9 and pg["gradients"] == 10
+    torch.manual_seed(0)
+    from trustnav_core.agents import get_preset, make_agent
+
+    bbb = make_agent("bbb", get_preset("smoke", "bbb").replace(policy_head_gain=1.0, init_var=1e-3)).parameters_frozen()
+    a = attack_audit(bbb, frames, (0.05,), steps=2, eot_samples=2, eval_samples=4)
+    b = attack_audit(bbb, frames, (0.05,), steps=2, eot_samples=2, eval_samples=4)
+    assert list(a["attack"]) == ["fgsm", "pgd", "eot-fgsm", "eot-pgd"] and 0 <= a["flip_floor"].iloc[0] <= 1
+    pd_testing = __import__("pandas").testing
+    pd_testing.assert_frame_equal(a, b)  # reseeded: reproducible

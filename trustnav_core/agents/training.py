@@ -341,6 +341,9 @@ def _tensorboard_writer(out_dir: pathlib.Path):
 
 
 def _config_diff(a: dict, b: dict) -> list[str]:
+    # a field a checkpoint predates is at its default value (TrainConfig.from_dict fills it in):
+    # a config field added later does not make every saved run look different
+    a, b = TrainConfig.from_dict(a).to_dict(), TrainConfig.from_dict(b).to_dict()
     keys = sorted((set(a) | set(b)) - {"notes"})
     return [f"{k}: {a.get(k)!r} vs {b.get(k)!r}" for k in keys if a.get(k) != b.get(k)]
 
