@@ -11,6 +11,7 @@ Book chapter 7. Modules (one concept each):
 - :mod:`.bbb`, :mod:`.mc_dropout`, :mod:`.sampling`   the sampling baselines (chapter 10b)
 - :mod:`.training`     the loop (Algorithm 1), :func:`train`, :func:`ensure_trained`
 - :mod:`.checkpoint`   atomic, ``weights_only``-loadable checkpoints, :func:`load_agent`
+- :mod:`.sb3`          PPO and DQN from stable-baselines3 behind the evaluation API (context, chapter 10b)
 - :mod:`.export`       :func:`export_torchscript` — TorchScript policy (mean, cov) for deployment
 - :mod:`.cli`          ``trustnav train …``; :mod:`.cli_export` ``trustnav export …``
 
@@ -30,6 +31,7 @@ _EXPORTS = {
     "load_agent": "checkpoint", "make_agent": "checkpoint", "load_checkpoint": "checkpoint",
     "CheckpointError": "checkpoint",
     "RandomAgent": "random_agent",
+    "SB3Agent": "sb3", "train_sb3": "sb3", "load_sb3": "sb3", "SB3_ALGOS": "sb3",
     "export_torchscript": "export", "load_exported": "export", "exported_metadata": "export", "ExportError": "export",
 }
 

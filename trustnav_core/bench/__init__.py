@@ -18,6 +18,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "robustness": ("trustnav_core.bench.robustness", "evaluation frames/s: one episode at a time vs lockstep batches (clean, Gaussian, FGSM)"),
     "rules": ("trustnav_core.bench.rules", "activation moment rules (Taylor, unscented, exact ReLU) vs MC: error vs σ/|μ| and depth, cost"),
     "baselines": ("trustnav_core.bench.baselines", "one action decision of Det-Nav, Trust-Nav (moments, TorchScript), MC dropout and BBB (k samples): ms and ratios"),
+    "sb3": ("trustnav_core.bench.sb3", "PPO and DQN (stable-baselines3) trained briefly on our env and evaluated clean / noise / FGSM / PGD, for context"),
     "structures": ("trustnav_core.bench.structures", "conv-trunk covariance structures (diag, channel, low rank, full): time, memory, error vs layer size"),
 }
 
