@@ -186,3 +186,14 @@ def test_attack_audit_rows(agents, frames):
     assert list(a["attack"]) == ["fgsm", "pgd", "eot-fgsm", "eot-pgd"] and 0 <= a["flip_floor"].iloc[0] <= 1
     pd_testing = __import__("pandas").testing
     pd_testing.assert_frame_equal(a, b)  # reseeded: reproducible
+    from trustnav_core.experiments.audit import audit_summary
+
+    s = audit_summary(pd_concat([df, a]))
+    assert len(s) == 3 and set(s["best_attack"]) <= {"pgd", "eot-fgsm", "eot-pgd"}
+    assert (s["best_over_fgsm"] > 0).all() and (s.loc[s["agent"] == "trust-nav", "best_attack"] == "pgd").all()
+
+
+def pd_concat(frames):
+    import pandas as pd
+
+    return pd.concat(frames, ignore_index=True)

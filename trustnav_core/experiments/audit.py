@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ATTACK_NAMES", "attack_audit"]
+__all__ = ["ATTACK_NAMES", "attack_audit", "audit_summary"]
 
 ATTACK_NAMES = ("fgsm", "pgd", "eot-fgsm", "eot-pgd")  # eot-*: only for sampled policies
 
@@ -77,4 +77,22 @@ def attack_audit(agent, frames: np.ndarray, eps_values=(0.01, 0.05, 0.1), *, ste
                          "gradients": grads})
     if sampled:
         agent.reseed(None)
+    return pd.DataFrame(rows)
+
+
+def audit_summary(audit):
+    """One row per (agent, ε) from :func:`attack_audit` rows: FGSM's drop and flip rate, the
+    strongest other attack's (``best_attack``: the largest drop among PGD / EOT-FGSM / EOT-PGD),
+    their ratio ``best_over_fgsm`` (> 1: FGSM understated the attack) and the flip floor."""
+    import pandas as pd
+
+    rows = []
+    for (agent, eps), g in audit.groupby(["agent", "eps"], sort=False):
+        g = g.set_index("attack")
+        others = g.drop(index="fgsm")
+        best = others["drop"].idxmax()
+        rows.append({"agent": agent, "eps": eps, "drop_fgsm": g.loc["fgsm", "drop"], "best_attack": best,
+                     "drop_best": others.loc[best, "drop"], "best_over_fgsm": others.loc[best, "drop"] / g.loc["fgsm", "drop"],
+                     "flips_fgsm": g.loc["fgsm", "flip_rate"], "flips_best": others.loc[best, "flip_rate"],
+                     "flip_floor": g.loc["fgsm", "flip_floor"]})
     return pd.DataFrame(rows)

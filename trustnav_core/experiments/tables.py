@@ -37,7 +37,8 @@ __all__ = ["ALPHA", "agent_comparison", "condition_summary", "reward_table", "re
            "agents_table_markdown"]
 
 ALPHA = 0.01  # significance level of the Wilcoxon test (§5.2: p < 0.01)
-AGENT_LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav", "bbb": "BBB (k samples)", "mc-dropout": "MC dropout"}
+AGENT_LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav", "bbb": "BBB (k samples)", "mc-dropout": "MC dropout",
+               "ppo": "PPO (SB3)", "dqn": "DQN (SB3)"}
 TABLE_NAMES = {"gaussian": "table3", "fgsm": "table4"}
 AUDIT_TABLES = {"pgd": "table4_pgd"}  # the PGD audit of chapter 10b (no paper counterpart); written when present
 LEVEL_LABEL = {"gaussian": "std", "fgsm": "ε", "pgd": "ε"}

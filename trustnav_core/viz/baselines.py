@@ -27,7 +27,7 @@ def audit_panels(audit):
     for agent, g in audit.groupby("agent", sort=False):
         if (g["flip_floor"] > 0).any():
             axes[1].axhline(g["flip_floor"].iloc[0], color=AGENT_COLOUR.get(agent, "k"), ls=":", lw=0.8)
-    axes[0].set(xscale="log", yscale="symlog", xlabel="ε", ylabel="drop of ℓ_t(s; a_clean) [nats]",
+    axes[0].set(xscale="log", yscale="log", xlabel="ε", ylabel="drop of ℓ_t(s; a_clean) [nats]",
                 title="how far the attack lowers the clean action's objective")
     axes[1].set(xscale="log", xlabel="ε", ylabel="share of frames whose action flips", ylim=(-0.02, 1.02),
                 title="how often the greedy action changes")
