@@ -270,3 +270,24 @@ def test_saved_run_predating_new_config_fields_still_matches(tmp_path):
     before = (out / "metrics.csv").read_text()
     ensure_trained("det-nav", "smoke", 0, out, overrides={"episodes": 1, "max_steps": 5})
     assert (out / "metrics.csv").read_text() == before  # loaded, not retrained
+
+
+def test_cli_robustness_agents_pgd_and_evaluate_pgd(tmp_path, capsys):
+    """The commands the README lists for chapter 10b: a sweep over a baseline with PGD and EOT,
+    and one PGD evaluation."""
+    import csv
+
+    from trustnav_core import cli
+    from trustnav_core.agents import ensure_trained
+
+    runs = tmp_path / "runs"
+    for a in ("det-nav", "mc-dropout"):
+        ensure_trained(a, "smoke", 0, runs / f"{a}-seed0", overrides={"episodes": 1, "max_steps": 6})
+    rc = cli.main(["robustness", "--preset", "smoke", "--out", str(tmp_path / "sw"), "--runs", str(runs), "--agents",
+                   "det-nav", "mc-dropout", "--pgd-levels", "0.05", "--eot-samples", "2", "--episodes", "1",
+                   "--max-steps", "4", "--engine", "serial", "--quiet"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "MC dropout avg reward" in out and "pgd level" in out
+    rc = cli.main(["evaluate", "--checkpoint", str(runs / "det-nav-seed0"), "--perturbation", "pgd", "--level", "0.05",
+                   "--episodes", "1", "--max-steps", "4", "--out", str(tmp_path / "pgd.csv"), "--quiet"])
+    assert rc == 0 and list(csv.DictReader((tmp_path / "pgd.csv").open()))[0]["perturbation"] == "pgd"
