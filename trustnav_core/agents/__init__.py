@@ -8,9 +8,12 @@ Book chapter 7. Modules (one concept each):
 - :mod:`.replay`       the replay memory of Table 1
 - :mod:`.presets`      :class:`TrainConfig`, presets ``smoke`` / ``teaching`` / ``paper`` (Table 1)
 - :mod:`.trust_nav`, :mod:`.det_nav`   the two agents (API in :mod:`.base`)
+- :mod:`.bbb`, :mod:`.mc_dropout`, :mod:`.sampling`   the sampling baselines (chapter 10b)
 - :mod:`.training`     the loop (Algorithm 1), :func:`train`, :func:`ensure_trained`
 - :mod:`.checkpoint`   atomic, ``weights_only``-loadable checkpoints, :func:`load_agent`
-- :mod:`.cli`          ``trustnav train …``
+- :mod:`.sb3`          PPO and DQN from stable-baselines3 behind the evaluation API (context, chapter 10b)
+- :mod:`.export`       :func:`export_torchscript` — TorchScript policy (mean, cov) for deployment
+- :mod:`.cli`          ``trustnav train …``; :mod:`.cli_export` ``trustnav export …``
 
 Names are imported lazily, so ``trustnav --help`` does not import torch.
 """
@@ -22,11 +25,14 @@ import importlib
 _EXPORTS = {
     "TrainConfig": "presets", "PRESETS": "presets", "AGENTS": "presets", "get_preset": "presets",
     "TrustNavAgent": "trust_nav", "DetNavAgent": "det_nav", "Agent": "base",
+    "BBBAgent": "bbb", "MCDropoutAgent": "mc_dropout", "BASELINE_OF": "presets",
     "train": "training", "ensure_trained": "training", "read_metrics": "training", "TrainResult": "training",
     "METRIC_COLUMNS": "training", "default_runs_dir": "training", "run_dir": "training",
     "load_agent": "checkpoint", "make_agent": "checkpoint", "load_checkpoint": "checkpoint",
     "CheckpointError": "checkpoint",
     "RandomAgent": "random_agent",
+    "SB3Agent": "sb3", "train_sb3": "sb3", "load_sb3": "sb3", "SB3_ALGOS": "sb3",
+    "export_torchscript": "export", "load_exported": "export", "exported_metadata": "export", "ExportError": "export",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -2,7 +2,8 @@
 
 The public API (the robustness experiments rely on it; keep it stable):
 
-- ``name`` — ``"trust-nav"`` | ``"det-nav"``.
+- ``name`` — ``"trust-nav"`` | ``"det-nav"`` | ``"bbb"`` | ``"mc-dropout"`` (the sampling baselines,
+  chapter 10b: their ``policy`` is a k-sample estimate, random per call — ``sampled_policy``).
 - ``act(obs) -> int`` — the greedy action ``argmax μ_a`` for evaluation; ``obs`` numpy ``[363]`` float32.
 - ``action_distribution(obs) -> Gaussian`` — mean action probabilities ``[3]`` and their 3×3
   covariance Σ_a (zeros for Det-Nav).
@@ -42,6 +43,8 @@ class Agent:
     """Base class: an actor (``self.actor``), a deterministic critic (``self.critic``), a config."""
 
     name = "agent"
+    variational = False  # the policy has weight distributions and a KL term (Eq. 4) in its objective
+    sampled_policy = False  # the policy's forward is random (k sampled passes): attacks need EOT
 
     def __init__(self, config: TrainConfig, actor: torch.nn.Module, critic: torch.nn.Module | None = None):
         if not isinstance(config, TrainConfig):
@@ -150,6 +153,13 @@ class Agent:
         """V(s; U) ``[B]`` for ``obs [B, 363]`` (Eq. 9's value network)."""
         ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
         return self.critic(ranges, extra=pose)[:, 0]
+
+    def export(self, path):
+        """The policy as TorchScript, ``forward(obs [B, 363]) -> (mean [B, 3], cov [B, 3, 3])``;
+        see :func:`~trustnav_core.agents.export_torchscript`. Returns the path."""
+        from trustnav_core.agents.export import export_torchscript
+
+        return export_torchscript(self, path)
 
     def parameters_frozen(self) -> "Agent":
         """Set ``requires_grad=False`` on every parameter (evaluation, attacks) and eval mode."""

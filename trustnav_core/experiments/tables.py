@@ -33,12 +33,15 @@ import numpy as np
 
 __all__ = ["ALPHA", "agent_comparison", "condition_summary", "reward_table", "reward_table_markdown", "comparison_markdown",
            "relative_drops", "wilcoxon_variance", "first_significant", "write_tables", "to_markdown",
-           "load_results", "drops_markdown", "wilcoxon_markdown", "AGENT_LABEL", "TABLE_NAMES"]
+           "load_results", "drops_markdown", "wilcoxon_markdown", "AGENT_LABEL", "TABLE_NAMES", "AUDIT_TABLES",
+           "agents_table_markdown"]
 
 ALPHA = 0.01  # significance level of the Wilcoxon test (§5.2: p < 0.01)
-AGENT_LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav"}
+AGENT_LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav", "bbb": "BBB (k samples)", "mc-dropout": "MC dropout",
+               "ppo": "PPO (SB3)", "dqn": "DQN (SB3)"}
 TABLE_NAMES = {"gaussian": "table3", "fgsm": "table4"}
-LEVEL_LABEL = {"gaussian": "std", "fgsm": "ε"}
+AUDIT_TABLES = {"pgd": "table4_pgd"}  # the PGD audit of chapter 10b (no paper counterpart); written when present
+LEVEL_LABEL = {"gaussian": "std", "fgsm": "ε", "pgd": "ε"}
 
 
 def load_results(path):
@@ -93,8 +96,8 @@ def condition_summary(df):
 def reward_table(df, perturbation: str, include_clean: bool = True):
     """Table 3 (``"gaussian"``) or Table 4 (``"fgsm"``) from our results, tidy: one row per level
     and agent (``include_clean`` adds the unperturbed condition as level 0)."""
-    if perturbation not in TABLE_NAMES:
-        raise ValueError(f"perturbation must be 'gaussian' or 'fgsm', got {perturbation!r}")
+    if perturbation not in TABLE_NAMES and perturbation not in AUDIT_TABLES:
+        raise ValueError(f"perturbation must be one of {sorted(TABLE_NAMES) + sorted(AUDIT_TABLES)}, got {perturbation!r}")
     s = condition_summary(df)
     keep = (s["perturbation"] == perturbation) | ((s["perturbation"] == "none") & include_clean)
     cols = ["perturbation", "level", "agent", "episodes", "seeds", "max_reward_mean", "max_reward_std",
@@ -140,6 +143,33 @@ def reward_table_markdown(table, perturbation: str) -> str:
             else:
                 cells += ["—", "—"]
         rows.append(cells + ["/".join(n)])
+    return to_markdown(header, rows)
+
+
+def agents_table_markdown(df, perturbation: str, agents=None, value: str = "avg_reward") -> str:
+    """Any set of agents side by side (the baselines of chapter 10b): one row per level of
+    ``perturbation`` (clean first), per agent ``value`` mean ± std over episodes and the collision
+    rate. ``value``: ``"avg_reward"`` (the episode return) or ``"max_reward"``."""
+    if value not in ("avg_reward", "max_reward"):
+        raise ValueError(f"value must be 'avg_reward' or 'max_reward', got {value!r}")
+    s = condition_summary(df)
+    present = list(dict.fromkeys(s["agent"]))
+    agents = [a for a in (agents or AGENT_LABEL) if a in present]
+    s = s[(s["perturbation"] == perturbation) | (s["perturbation"] == "none")]
+    header = [f"{perturbation} level ({LEVEL_LABEL.get(perturbation, 'level')})"]
+    for a in agents:
+        header += [f"{AGENT_LABEL.get(a, a)} {value.split('_')[0]} reward", "collisions"]
+    rows = []
+    for level, g in s.groupby("level", sort=True):
+        cells = [_level_text(level, perturbation)]
+        for a in agents:
+            r = g[g["agent"] == a]
+            if len(r):
+                r = r.iloc[0]
+                cells += [_pm(r[f"{value}_mean"], r[f"{value}_std"]), f"{r['collision_rate']:.2f}"]
+            else:
+                cells += ["—", "—"]
+        rows.append(cells)
     return to_markdown(header, rows)
 
 
@@ -319,6 +349,12 @@ def write_tables(df, out_dir) -> dict[str, pathlib.Path]:
         paths[name] = out / f"{name}.csv"
         paths[f"{name}_md"] = out / f"{name}.md"
         paths[f"{name}_vs_paper"] = out / f"{name}_vs_paper.md"
+    for pert, name in AUDIT_TABLES.items():
+        if (df["perturbation"] == pert).any():
+            t = reward_table(df, pert)
+            t.to_csv(out / f"{name}.csv", index=False)
+            (out / f"{name}.md").write_text(reward_table_markdown(t, pert))
+            paths[name], paths[f"{name}_md"] = out / f"{name}.csv", out / f"{name}.md"
     drops, pdrops = relative_drops(df), paper_drops()
     drops.to_csv(out / "drops.csv", index=False)
     pdrops.to_csv(out / "drops_paper.csv", index=False)
