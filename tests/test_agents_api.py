@@ -196,3 +196,18 @@ def test_trust_nav_greedy_shortcut_equals_the_moment_mean():
         if isinstance(m, ELU):
             m.rule = resolve_rule("mc")
     assert not agent._mean_is_point_forward()  # a rule whose mean depends on the variance: moment path
+
+
+def test_sampled_baselines_do_not_take_the_point_forward_shortcut():
+    """BBB inherits from Trust-Nav; its greedy action must be argmax of its own k-sample mean."""
+    import torch
+
+    from trustnav_core.agents import get_preset, make_agent
+
+    torch.manual_seed(0)
+    agent = make_agent("bbb", get_preset("smoke", "bbb"))
+    x = torch.rand(16, 363)
+    agent.reseed(5)
+    a = agent.greedy_actions(x)
+    agent.reseed(5)
+    assert torch.equal(a, agent.policy(x).mean.argmax(-1))

@@ -49,6 +49,12 @@ class SampledPolicyMixin:
         """Sampled passes per policy evaluation (``config.mc_samples``)."""
         return int(self.config.mc_samples)
 
+    @torch.no_grad()
+    def greedy_actions(self, obs: torch.Tensor) -> torch.Tensor:
+        """``argmax`` of the k-sample mean ``[B]``: a sampled policy's μ_a is not the mean-weight
+        forward, so Trust-Nav's point-forward shortcut does not apply."""
+        return self.policy(obs).mean.argmax(-1)
+
     def reseed(self, seed: int | None) -> None:
         """Draw the policy's randomness from a generator seeded with ``seed`` (None: torch's global one)."""
         if seed is None:
