@@ -11,38 +11,9 @@ from trustnav_core.attacks import fgsm, fgsm_details, gaussian_noise
 from trustnav_core.attacks.fgsm import objective_gradient
 from trustnav_core.checks import attacks as checks
 
+from attack_fixtures import agents, frames, small_attack_agent  # noqa: F401 (pytest fixtures)
 
-def _agent(name: str):
-    from trustnav_core.agents import get_preset, make_agent
-
-    # a decisive random policy (head gain 1) with non-negligible weight variance: a non-trivial ℓ_t
-    torch.manual_seed(0)
-    cfg = get_preset("smoke", name).replace(policy_head_gain=1.0, init_var=1e-3)
-    return make_agent(name, cfg).parameters_frozen()
-
-
-@pytest.fixture(scope="module")
-def agents():
-    return {name: _agent(name) for name in ("trust-nav", "det-nav")}
-
-
-@pytest.fixture(scope="module")
-def frames():
-    """Real observations: 6 frames of a short episode on the default map."""
-    import gymnasium
-
-    import trustnav_core  # noqa: F401
-
-    env = gymnasium.make("trustnav/TurtleBot-v0")
-    obs, _ = env.reset(seed=1)
-    out = [obs]
-    for t in range(25):
-        obs, _, term, _, _ = env.step(0 if t % 3 else 1)
-        out.append(obs)
-        if term:
-            break
-    env.close()
-    return np.stack(out[::4])
+_agent = small_attack_agent
 
 
 @pytest.mark.parametrize("name", ["trust-nav", "det-nav"])

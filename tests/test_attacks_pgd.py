@@ -10,36 +10,9 @@ import torch
 from trustnav_core.attacks import Perturbation, eot_fgsm, eot_pgd, fgsm, fgsm_details, pgd, pgd_details
 from trustnav_core.attacks.pgd import attack_objective_values, expected_gradient
 
+from attack_fixtures import agents, frames, small_attack_agent  # noqa: F401 (pytest fixtures)
 
-def _agent(name: str):
-    from trustnav_core.agents import get_preset, make_agent
-
-    torch.manual_seed(0)  # a decisive random policy with non-negligible weight variance (as test_attacks_eq19)
-    cfg = get_preset("smoke", name).replace(policy_head_gain=1.0, init_var=1e-3)
-    return make_agent(name, cfg).parameters_frozen()
-
-
-@pytest.fixture(scope="module")
-def agents():
-    return {name: _agent(name) for name in ("trust-nav", "det-nav")}
-
-
-@pytest.fixture(scope="module")
-def frames():
-    import gymnasium
-
-    import trustnav_core  # noqa: F401
-
-    env = gymnasium.make("trustnav/TurtleBot-v0")
-    obs, _ = env.reset(seed=1)
-    out = [obs]
-    for t in range(25):
-        obs, _, term, _, _ = env.step(0 if t % 3 else 1)
-        out.append(obs)
-        if term:
-            break
-    env.close()
-    return np.stack(out[::4])
+_agent = small_attack_agent
 
 
 def linf_violation(clean: np.ndarray, adv: np.ndarray, eps: float) -> float:

@@ -50,14 +50,15 @@ def _fsync_replace(tmp: str, path: pathlib.Path) -> None:
         pass
 
 
-def atomic_save(obj: dict, path) -> None:
-    """``torch.save(obj)`` to ``path`` atomically (temp file + fsync + ``os.replace``)."""
+def _atomic_write(path, write) -> None:
+    """``write(f)`` into a temp file beside ``path``, fsync, then ``os.replace`` onto ``path``: a
+    reader sees the old file or the new one, never a partial one; the temp file never survives."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         _fsync_replace(tmp, path)
@@ -65,23 +66,16 @@ def atomic_save(obj: dict, path) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def atomic_save(obj: dict, path) -> None:
+    """``torch.save(obj)`` to ``path`` atomically (temp file + fsync + ``os.replace``)."""
+    _atomic_write(path, lambda f: torch.save(obj, f))
 
 
 def atomic_savez(arrays: dict[str, np.ndarray], path) -> None:
     """``np.savez`` (uncompressed) to ``path`` atomically."""
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        _fsync_replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    _atomic_write(path, lambda f: np.savez(f, **arrays))
 
 
 def load_checkpoint(path) -> dict:
