@@ -299,3 +299,14 @@ def test_cli_robustness_and_reproduce_smoke(runs, tmp_path, capsys):
                  "figures/fig3_training.png", "figures/fig6_snr.png", "REPORT.md", "timings.json"):
         assert (tmp_path / name).is_file(), name
     assert "Table 3" in (tmp_path / "REPORT.md").read_text()
+
+
+def test_checkpoint_paths_pick_the_validated_snapshot_like_load_agent(tmp_path):
+    """The sweep must evaluate the agent load_agent(run_dir) returns: best.pt where the run kept one."""
+    for name in ("trust-nav-seed0", "det-nav-seed0"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "checkpoint.pt").write_bytes(b"x")
+    (tmp_path / "trust-nav-seed0" / "best.pt").write_bytes(b"y")
+    cps = sw.checkpoint_paths(tmp_path, ("trust-nav", "det-nav"), (0,))
+    assert cps[("trust-nav", 0)].name == "best.pt"
+    assert cps[("det-nav", 0)].name == "checkpoint.pt"

@@ -169,10 +169,17 @@ def file_sha256(path) -> str:
 
 
 def checkpoint_paths(runs_dir, agents=AGENTS, seeds=(0,)) -> dict[tuple[str, int], pathlib.Path]:
-    """``{(agent, seed): runs_dir/<agent>-seed<seed>/checkpoint.pt}`` (the layout ``ensure_trained``
-    and chapter 7 use)."""
+    """``{(agent, seed): the checkpoint the sweep evaluates}`` in the layout ``ensure_trained`` and
+    chapter 7 use: ``runs_dir/<agent>-seed<seed>/best.pt`` (the best validated snapshot) where the
+    run kept one, else its ``checkpoint.pt`` — the same choice as ``load_agent(run_dir)``, so the
+    sweep evaluates the agent every chapter and ``trustnav evaluate`` see."""
     runs = pathlib.Path(runs_dir)
-    return {(a, int(s)): runs / f"{a}-seed{s}" / "checkpoint.pt" for a in agents for s in seeds}
+    out = {}
+    for a in agents:
+        for s in seeds:
+            run = runs / f"{a}-seed{s}"
+            out[(a, int(s))] = run / "best.pt" if (run / "best.pt").is_file() else run / "checkpoint.pt"
+    return out
 
 
 def _key(row: dict) -> tuple:
