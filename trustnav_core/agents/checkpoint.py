@@ -26,7 +26,7 @@ import torch
 
 from trustnav_core.agents.presets import AGENTS, TrainConfig
 
-__all__ = ["FORMAT", "VERSION", "CheckpointError", "atomic_save", "atomic_savez", "load_checkpoint",
+__all__ = ["FORMAT", "VERSION", "CheckpointError", "atomic_save", "atomic_savez", "checkpoint_file", "load_checkpoint",
            "make_agent", "load_agent", "agent_from_checkpoint"]
 
 FORMAT = "trustnav-checkpoint"
@@ -134,6 +134,19 @@ def agent_from_checkpoint(ckpt: dict, source: str = "checkpoint"):
     return agent
 
 
+def checkpoint_file(path, which: str = "best") -> pathlib.Path:
+    """The file :func:`load_agent` reads for ``path``: a file as given; for a run directory its
+    ``best.pt`` (the best validated snapshot) if ``which="best"`` and the run kept one, else its
+    ``checkpoint.pt`` (the last state)."""
+    if which not in ("best", "last"):
+        raise ValueError(f"which must be 'best' or 'last', got {which!r}")
+    path = pathlib.Path(path)
+    if path.is_dir():
+        best = path / "best.pt"
+        return best if (which == "best" and best.is_file()) else path / "checkpoint.pt"
+    return path
+
+
 def load_agent(path, which: str = "best"):
     """The agent saved in ``path``, parameters frozen.
 
@@ -144,11 +157,6 @@ def load_agent(path, which: str = "best"):
     :class:`~trustnav_core.agents.DetNavAgent` with ``act``, ``action_distribution``,
     ``action_variance``, ``attack_objective``, ``name``.
     """
-    if which not in ("best", "last"):
-        raise ValueError(f"which must be 'best' or 'last', got {which!r}")
-    path = pathlib.Path(path)
-    if path.is_dir():
-        best = path / "best.pt"
-        path = best if (which == "best" and best.is_file()) else path / "checkpoint.pt"
+    path = checkpoint_file(path, which)
     agent = agent_from_checkpoint(load_checkpoint(path), str(path))
     return agent.parameters_frozen()

@@ -14,25 +14,17 @@ from __future__ import annotations
 import argparse
 import sys
 
+from trustnav_core.experiments.cli_common import nonneg_int  # argparse types shared by every command
+
 AGENTS = ("trust-nav", "det-nav", "bbb", "mc-dropout")  # bbb, mc-dropout: the sampling baselines (chapter 10b)
 PRESETS = ("smoke", "teaching", "paper")
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed must be a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--seed must be a non-negative integer, got {value}")
-    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agent", required=True, choices=AGENTS, help="which agent to train")
     parser.add_argument("--preset", default="teaching", choices=PRESETS,
                         help="hyperparameters: smoke (seconds), teaching (minutes), paper (Table 1; hours)")
-    parser.add_argument("--seed", type=_seed, default=0, help="random seed (network init, env, actions)")
+    parser.add_argument("--seed", type=nonneg_int, default=0, help="random seed (network init, env, actions)")
     parser.add_argument("--out", required=True, help="run directory (config.json, metrics.csv, checkpoint.pt)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--tensorboard", action="store_true",

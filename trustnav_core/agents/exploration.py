@@ -57,21 +57,29 @@ class EpsilonSchedule:
         return max(self.minimum, self.start * math.pow(self.decay, n))
 
 
-def sample_gaussian_argmax(mean: np.ndarray, cov: np.ndarray, noise_std: float,
-                           rng: np.random.Generator) -> tuple[int, np.ndarray]:
-    """Algorithm 1 step 7 for Trust-Nav: ``a ~ N(mean, cov + r² I)`` ``[3]``; returns ``(argmax a, a)``.
+def _gaussian_draw(mean, cov, rng: np.random.Generator, noise_std: float = 0.0) -> np.ndarray:
+    """One draw ``a ~ N(mean, cov + r² I)`` ``[K]`` in float64 (one ``standard_normal(K)`` from ``rng``).
 
-    ``mean [K]``, ``cov [K, K]`` (PSD, possibly singular — the softmax covariance is), float64
-    arithmetic. A symmetric square root from the eigen-decomposition (negative round-off eigenvalues
-    clipped) makes r = 0 work too.
+    ``cov`` is PSD and possibly singular (the softmax covariance is): a symmetric square root from
+    the eigen-decomposition, negative round-off eigenvalues clipped, works for r = 0 too.
     """
     mean = np.asarray(mean, dtype=np.float64)
     cov = np.asarray(cov, dtype=np.float64)
     k = mean.shape[0]
-    s = 0.5 * (cov + cov.T) + noise_std**2 * np.eye(k)
+    s = 0.5 * (cov + cov.T)
+    if noise_std:
+        s = s + noise_std**2 * np.eye(k)
     evals, evecs = np.linalg.eigh(s)
-    root = evecs * np.sqrt(np.clip(evals, 0.0, None))
-    a = mean + root @ rng.standard_normal(k)
+    return mean + (evecs * np.sqrt(np.clip(evals, 0.0, None))) @ rng.standard_normal(k)
+
+
+def sample_gaussian_argmax(mean: np.ndarray, cov: np.ndarray, noise_std: float,
+                           rng: np.random.Generator) -> tuple[int, np.ndarray]:
+    """Algorithm 1 step 7 for Trust-Nav: ``a ~ N(mean, cov + r² I)`` ``[3]``; returns ``(argmax a, a)``.
+
+    ``mean [K]``, ``cov [K, K]`` (PSD, possibly singular), float64; r = 0 is the printed step 7.
+    """
+    a = _gaussian_draw(mean, cov, rng, noise_std)
     return int(np.argmax(a)), a
 
 
@@ -82,14 +90,11 @@ def sample_gaussian_categorical(mean: np.ndarray, cov: np.ndarray,
     Returns ``(k, a)`` with ``a`` the raw Gaussian sample. ``P(k) = μ_k`` whenever the sample stays
     inside the simplex's positive orthant, since E[a] = μ and the draw is linear in a.
     """
-    mean = np.asarray(mean, dtype=np.float64)
-    cov = np.asarray(cov, dtype=np.float64)
-    k = mean.shape[0]
-    evals, evecs = np.linalg.eigh(0.5 * (cov + cov.T))
-    a = mean + (evecs * np.sqrt(np.clip(evals, 0.0, None))) @ rng.standard_normal(k)
+    a = _gaussian_draw(mean, cov, rng)
     p = np.clip(a, 0.0, None)
     if p.sum() <= 0.0:  # every sampled probability ≤ 0 (only for a huge Σ): fall back to the mean, then uniform
-        p = np.clip(mean, 0.0, None) if np.clip(mean, 0.0, None).sum() > 0 else np.ones(k)
+        m = np.clip(np.asarray(mean, dtype=np.float64), 0.0, None)
+        p = m if m.sum() > 0 else np.ones(len(a))
     return sample_categorical(p, rng), a
 
 

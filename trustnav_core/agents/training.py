@@ -180,10 +180,7 @@ class Learner:
         # Step 9: value forward and δ (Eq. 9). For a rollout, V(s_{t+1}) = V(s_{t+1} as the next obs)
         # is already among the V(s_t) except at episode ends and after the last step: one extra small forward.
         if b.consecutive:
-            v = agent.value(b.obs)
-            ends = torch.nonzero(b.episode_end[:-1] > 0).flatten().tolist() + [n - 1]
-            v_ends = agent.value(b.next_obs[ends])
-            v_next = torch.cat([v[1:], v.new_zeros(1)]).index_put((torch.tensor(ends),), v_ends)
+            v, v_next = self._rollout_values(b)
         else:
             v_all = agent.value(torch.cat([b.obs, b.next_obs]))
             v, v_next = v_all[:n], v_all[n:]
@@ -198,19 +195,36 @@ class Learner:
             critic = losses.critic_loss(delta)
         # Step 11: actor objective δ·ℓ − β KL (Eq. 14), plus the entropy bonus. δ still carries the critic's
         # graph here: actor_objective detaches it — the one place, checked by check_delta_detached.
-        weight = self.normalise(adv)
-        g = agent.policy(b.obs)
-        ell = agent.loglik_from(g, b.action, b.target)
+        # Step 11: actor objective δ·ℓ − β KL (Eq. 14), plus the entropy bonus. δ still carries the critic's
+        # graph here: actor_objective detaches it — the one place, checked by check_delta_detached.
+        actor, ell, kl, entropy = self._actor_loss(self.normalise(adv), b, None, actor_objective)
+        return {"critic": critic, "actor": actor, "delta": delta.detach(), "advantage": adv.detach(), "loglik": ell, "kl": kl,
+                "entropy": entropy}
+
+    def _rollout_values(self, b: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """V(s_t), V(s_{t+1}) ``[n]`` of a consecutive batch: V(s_{t+1}) is the next step's V(s_t) except
+        at episode ends and after the last step, where one extra small forward evaluates ``next_obs``."""
+        n = b.obs.shape[0]
+        v = self.agent.value(b.obs)
+        ends = torch.nonzero(b.episode_end[:-1] > 0).flatten().tolist() + [n - 1]
+        v_ends = self.agent.value(b.next_obs[ends])
+        return v, torch.cat([v[1:], v.new_zeros(1)]).index_put((torch.tensor(ends),), v_ends)
+
+    def _actor_loss(self, weight: torch.Tensor, b: Batch, idx, actor_objective=None):
+        """Step 11 on the transitions ``idx`` of ``b`` (None: all): −(δ·ℓ − β KL + entropy bonus)
+        (Eq. 14) with advantage weights ``weight``. Returns ``(actor loss, ℓ_t, KL, entropy)``."""
+        cfg, agent = self.config, self.agent
+        pick = (lambda x: x) if idx is None else (lambda x: x[idx])
+        g = agent.policy(pick(b.obs))
+        ell = agent.loglik_from(g, pick(b.action), pick(b.target))
         kl = agent.kl() if self.is_trust and cfg.beta > 0 else torch.zeros(())
         # ε-greedy actions were drawn from the uniform distribution, not from π: an on-policy actor
         # gradient must skip them; with the sampled target they have no matching vector at all.
         on_policy_only = cfg.actor_on_policy or (self.is_trust and cfg.likelihood_target == "sampled")
-        mask = b.from_policy if on_policy_only else None
-        objective = actor_objective(weight, ell, kl, cfg.beta, mask)
+        mask = pick(b.from_policy) if on_policy_only else None
+        objective = (actor_objective or losses.actor_objective)(weight, ell, kl, cfg.beta, mask)
         entropy = losses.mean_entropy(g.mean) if self.entropy_coef > 0 else torch.zeros(())
-        actor = -(objective + self.entropy_coef * entropy)
-        return {"critic": critic, "actor": actor, "delta": delta.detach(), "advantage": adv.detach(), "loglik": ell, "kl": kl,
-                "entropy": entropy}
+        return -(objective + self.entropy_coef * entropy), ell, kl, entropy
 
     def set_progress(self, env_steps: int) -> None:
         """Before an update after ``env_steps`` steps: whether the actor learns yet (``actor_starts``),
@@ -243,9 +257,7 @@ class Learner:
         cfg, agent = self.config, self.agent
         n = b.obs.shape[0]
         with torch.no_grad():
-            v = agent.value(b.obs)
-            ends = torch.nonzero(b.episode_end[:-1] > 0).flatten().tolist() + [n - 1]
-            v_next = torch.cat([v[1:], v.new_zeros(1)]).index_put((torch.tensor(ends),), agent.value(b.next_obs[ends]))
+            v, v_next = self._rollout_values(b)
             delta = losses.td_error(b.reward * cfg.reward_scale, v, v_next, b.terminated, cfg.gamma)
             adv = losses.lambda_advantages(delta, b.episode_end, cfg.gamma, cfg.gae_lambda)
             target = adv + v  # the λ-return (λ = 0: r + γV(s'), the bootstrapped target of Eq. 15)
@@ -253,14 +265,8 @@ class Learner:
         stats = []
         for idx in order.split(cfg.minibatch_size):
             critic = 0.5 * (target[idx] - agent.value(b.obs[idx])).pow(2).mean()
-            g = agent.policy(b.obs[idx])
-            ell = agent.loglik_from(g, b.action[idx], b.target[idx])
-            kl = agent.kl() if self.is_trust and cfg.beta > 0 else torch.zeros(())
-            on_policy_only = cfg.actor_on_policy or (self.is_trust and cfg.likelihood_target == "sampled")
-            mask = b.from_policy[idx] if on_policy_only else None
-            objective = losses.actor_objective(self.normalise(adv[idx]), ell, kl, cfg.beta, mask)
-            entropy = losses.mean_entropy(g.mean) if self.entropy_coef > 0 else torch.zeros(())
-            stats.append(self._step({"critic": critic, "actor": -(objective + self.entropy_coef * entropy), "kl": kl}))
+            actor, _, kl, _ = self._actor_loss(self.normalise(adv[idx]), b, idx)
+            stats.append(self._step({"critic": critic, "actor": actor, "kl": kl}))
         return {k: float(np.mean([s[k] for s in stats])) for k in stats[0]}
 
     def _step(self, parts: dict) -> dict[str, float]:

@@ -173,13 +173,10 @@ def checkpoint_paths(runs_dir, agents=AGENTS, seeds=(0,)) -> dict[tuple[str, int
     chapter 7 use: ``runs_dir/<agent>-seed<seed>/best.pt`` (the best validated snapshot) where the
     run kept one, else its ``checkpoint.pt`` — the same choice as ``load_agent(run_dir)``, so the
     sweep evaluates the agent every chapter and ``trustnav evaluate`` see."""
+    from trustnav_core.agents.checkpoint import checkpoint_file
+
     runs = pathlib.Path(runs_dir)
-    out = {}
-    for a in agents:
-        for s in seeds:
-            run = runs / f"{a}-seed{s}"
-            out[(a, int(s))] = run / "best.pt" if (run / "best.pt").is_file() else run / "checkpoint.pt"
-    return out
+    return {(a, int(s)): checkpoint_file(runs / f"{a}-seed{s}") for a in agents for s in seeds}
 
 
 def _key(row: dict) -> tuple:
