@@ -48,3 +48,16 @@ def test_approximation_report_measures_error():
     assert rep.abs_error == pytest.approx(0.5)
     assert rep.rel_error == pytest.approx(0.2)
     assert rep.error_to_noise == pytest.approx(50.0)
+
+
+def test_require_raises_on_the_wrong_verdict():
+    """``require`` is what makes a chapter's check cell fail its build: both directions must raise."""
+    from trustnav_core.checks import CheckFailed, CheckResult
+
+    good = CheckResult("good", analytic=[1.0, 2.0], estimate=[1.01, 1.98], stderr=[0.01, 0.01])
+    bad = CheckResult("bad", analytic=[1.0, 2.0], estimate=[1.5, 2.0], stderr=[0.01, 0.01])
+    assert good.require() is good and bad.require(fails=True) is bad
+    with pytest.raises(CheckFailed, match="expected PASS"):
+        bad.require()
+    with pytest.raises(CheckFailed, match="expected FAIL"):
+        good.require(fails=True)

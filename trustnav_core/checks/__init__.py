@@ -10,6 +10,6 @@ Submodules hold the checks of one subsystem (``checks.moments``, ``checks.slam``
 
 from __future__ import annotations
 
-from trustnav_core.checks.result import CheckResult, ApproximationReport, sample_moments
+from trustnav_core.checks.result import ApproximationReport, CheckFailed, CheckResult, sample_moments
 
-__all__ = ["CheckResult", "ApproximationReport", "sample_moments"]
+__all__ = ["CheckResult", "CheckFailed", "ApproximationReport", "sample_moments"]

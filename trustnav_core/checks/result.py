@@ -7,6 +7,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+class CheckFailed(AssertionError):
+    """A numerical check gave the wrong verdict: a chapter cell that calls ``require`` stops here."""
+
+
 @dataclass(frozen=True)
 class CheckResult:
     """An exact identity checked against a noisy estimate.
@@ -48,6 +52,18 @@ class CheckResult:
     @property
     def passed(self) -> bool:
         return self.max_abs_z <= self.k
+
+    def require(self, *, fails: bool = False) -> "CheckResult":
+        """Raise :class:`CheckFailed` unless the verdict is the expected one; return ``self``.
+
+        ``check.require()`` demands a pass (a derived formula); ``check.require(fails=True)``
+        demands a failure (a wrong or printed formula the check must reject). Chapter check cells
+        end with it, so a chapter whose check gives the wrong verdict does not build.
+        """
+        if self.passed == fails:
+            expected = "FAIL (a wrong formula must be rejected)" if fails else "PASS"
+            raise CheckFailed(f"expected {expected}, got: {self.summary()}")
+        return self
 
     def summary(self) -> str:
         n = f", n={self.n_samples:,}" if self.n_samples else ""
