@@ -10,7 +10,7 @@ import torch
 from trustnav_core.agents import losses
 from trustnav_core.agents.exploration import (EpsilonSchedule, epsilon_greedy, sample_categorical, sample_gaussian_argmax,
                                               sample_gaussian_categorical)
-from trustnav_core.agents.replay import ReplayMemory
+from trustnav_core.agents.buffers import ReplayMemory
 from trustnav_core.checks import agents as checks
 from trustnav_core.checks.result import CheckResult, sample_moments
 

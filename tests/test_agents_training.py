@@ -1,4 +1,5 @@
-"""Training from the CLI and the API: files, checkpoints, resume, determinism, bad input (smoke preset)."""
+"""Training from the CLI and the API on the lockstep runtime: files, checkpoints, resume, determinism,
+bad input (smoke preset)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import torch
 
 from trustnav_core import cli
 from trustnav_core.agents import CheckpointError, load_agent, train
-from trustnav_core.agents.training import METRIC_COLUMNS
+from trustnav_core.agents.runfiles import METRIC_COLUMNS, VALIDATION_COLUMNS
 
 # every column but the wall clock must agree between runs that are meant to be identical
 REPRODUCIBLE = [c for c in METRIC_COLUMNS if c != "wall_s"]
@@ -21,8 +22,8 @@ REPRODUCIBLE = [c for c in METRIC_COLUMNS if c != "wall_s"]
 REPLAY = {"replay_capacity": 64, "batch_size": 8, "learning_starts": 8, "gae_lambda": 0.0, "episodes": 3}
 
 
-def rows(path) -> list[dict]:
-    with open(pathlib.Path(path) / "metrics.csv") as f:
+def rows(path, name: str = "metrics.csv") -> list[dict]:
+    with open(pathlib.Path(path) / name) as f:
         return list(csv.DictReader(f))
 
 
@@ -53,19 +54,23 @@ def test_cli_module_is_cheap_to_import():
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).returncode == 0
 
 
-VECTOR = {"num_envs": 3, "episodes": 7, "rollout_steps": 8}  # rounds of 3 episodes started together
+VECTOR = {"num_envs": 3, "episodes": 7, "rollout_steps": 8}  # 3 env slots: a checkpoint lands mid-episode
 
 
-@pytest.mark.parametrize("agent,overrides", [("trust-nav", None), ("det-nav", REPLAY), ("det-nav", VECTOR)],
-                         ids=["on-policy", "replay", "3-envs"])
+@pytest.mark.parametrize("agent,overrides", [("trust-nav", None), ("det-nav", REPLAY), ("det-nav", VECTOR),
+                                              ("trust-nav", {**VECTOR, "minibatch_size": 8}),
+                                              ("bbb", VECTOR), ("mc-dropout", VECTOR)],
+                         ids=["on-policy", "replay", "3-envs", "3-envs-minibatch", "bbb", "mc-dropout"])
 def test_resume_after_a_kill_equals_the_uninterrupted_run(tmp_path, agent, overrides):
+    """Killed right after its first checkpoint, with episodes still running in their env slots, a
+    resumed run replays them and goes on number for number (metrics, networks, torch's generator:
+    the sampled baselines draw weights or masks from it)."""
     full = train(agent, "smoke", 5, tmp_path / "full", progress=False, overrides=overrides)
     killed = train(agent, "smoke", 5, tmp_path / "killed", progress=False, overrides=overrides, stop_after=1)
-    n_first = (overrides or {}).get("num_envs", 1)  # a kill lands between rounds
-    assert not killed.finished and len(rows(tmp_path / "killed")) == n_first
-    pending = torch.load(tmp_path / "killed" / "checkpoint.pt", weights_only=True)["rollout"]
-    if overrides is None:  # the on-policy rollout not yet used for an update travels in the checkpoint
-        assert pending is not None and 0 < len(pending["reward"]) < 16
+    assert not killed.finished
+    ckpt = torch.load(tmp_path / "killed" / "checkpoint.pt", weights_only=True)
+    assert ckpt["runner"]["episodes"], "the kill must leave an episode running, or resume is not tested"
+    assert len(rows(tmp_path / "killed")) < len(full.metrics)
     resumed = train(agent, "smoke", 5, tmp_path / "killed", progress=False, overrides=overrides, resume=True)
     assert resumed.finished
     assert strip(rows(tmp_path / "killed")) == strip(rows(tmp_path / "full"))
@@ -74,19 +79,21 @@ def test_resume_after_a_kill_equals_the_uninterrupted_run(tmp_path, agent, overr
         assert torch.equal(p, q), name
     if overrides and overrides.get("replay_capacity"):
         assert (tmp_path / "killed" / "replay.npz").is_file()
-    assert [int(r["episode"]) for r in rows(tmp_path / "full")] == list(range(len(full.metrics)))
+    assert sorted(int(r["episode"]) for r in rows(tmp_path / "full")) == list(range(len(full.metrics)))
 
 
-def test_resume_with_sparse_checkpoints_redoes_unsaved_episodes(tmp_path):
-    """checkpoint_every=2: a kill after episode 3 leaves a checkpoint at 2 and 3 rows in metrics.csv;
-    resume truncates the CSV to the checkpoint and re-runs episode 3 identically."""
-    ov = {"checkpoint_every": 2, "episodes": 4}
-    full = train("det-nav", "smoke", 2, tmp_path / "full", progress=False, overrides=ov)
-    train("det-nav", "smoke", 2, tmp_path / "k", progress=False, overrides=ov, stop_after=3)
-    assert len(rows(tmp_path / "k")) == 3
-    assert torch.load(tmp_path / "k" / "checkpoint.pt", weights_only=True)["episodes_done"] == 2
+def test_resume_discards_rows_written_after_the_last_checkpoint(tmp_path):
+    """A kill between checkpoints leaves metrics.csv ahead of checkpoint.pt; resume rebuilds it from the
+    checkpoint and re-runs those episodes identically."""
+    ov = {**VECTOR, "checkpoint_every": 2}
+    train("det-nav", "smoke", 2, tmp_path / "full", progress=False, overrides=ov)
+    train("det-nav", "smoke", 2, tmp_path / "k", progress=False, overrides=ov, stop_after=1)
+    saved = torch.load(tmp_path / "k" / "checkpoint.pt", weights_only=True)
+    assert saved["updates"] == 2
+    with open(tmp_path / "k" / "metrics.csv", "a") as f:  # an episode that ended after the checkpoint
+        f.write(",".join("99" for _ in METRIC_COLUMNS) + "\n")
     train("det-nav", "smoke", 2, tmp_path / "k", progress=False, overrides=ov, resume=True)
-    assert strip(rows(tmp_path / "k")) == strip(rows(tmp_path / "full")) and len(full.metrics) == 4
+    assert strip(rows(tmp_path / "k")) == strip(rows(tmp_path / "full"))
 
 
 def test_same_seed_same_metrics_other_seed_other_metrics(tmp_path):
@@ -188,32 +195,33 @@ def test_missing_replay_memory_is_a_clear_error(tmp_path):
 
 
 def test_ensure_trained_trains_once_then_loads(tmp_path, monkeypatch):
-    from trustnav_core.agents import ensure_trained, training
+    from trustnav_core.experiments import runs
 
-    a = ensure_trained("det-nav", "smoke", 1, tmp_path / "r")
+    a = runs.ensure_trained("det-nav", "smoke", 1, tmp_path / "r")
     calls = []
-    monkeypatch.setattr(training, "train", lambda *args, **kw: calls.append(args))
-    b = ensure_trained("det-nav", "smoke", 1, tmp_path / "r")
+    monkeypatch.setattr(runs, "train", lambda *args, **kw: calls.append(args))
+    b = runs.ensure_trained("det-nav", "smoke", 1, tmp_path / "r")
     assert calls == [] and b.name == "det-nav"
     for p, q in zip(a.actor.parameters(), b.actor.parameters()):
         assert torch.equal(p, q)
     with pytest.raises(CheckpointError, match="another run"):
-        ensure_trained("det-nav", "smoke", 2, tmp_path / "r")
+        runs.ensure_trained("det-nav", "smoke", 2, tmp_path / "r")
 
 
 def test_validation_lockstep_equals_one_episode_at_a_time_with_act(tmp_path):
     """validate() runs its episodes in lockstep with one batched forward; the score must equal the
-    same episodes driven one at a time by Agent.act (greedy argmax μ_a)."""
+    same episodes (stream "validation": its seeds and its start split) driven one at a time by Agent.act."""
     from trustnav_core.agents import get_preset, make_agent
-    from trustnav_core.agents.training import VALIDATION_SEED_OFFSET, episode_streams, make_env, validate
+    from trustnav_core.agents.training import training_env, validate
+    from trustnav_core.runtime import episode_seed
 
     cfg = get_preset("smoke", "trust-nav").replace(eval_every=10, eval_episodes=3, eval_max_steps=60)
     torch.manual_seed(0)
     agent = make_agent("trust-nav", cfg)
     total = 0.0
-    env = make_env(cfg.replace(max_steps=cfg.eval_max_steps))
+    env = training_env(cfg, cfg.eval_max_steps)
     for j in range(cfg.eval_episodes):
-        obs, _ = env.reset(seed=episode_streams(4 + VALIDATION_SEED_OFFSET, j)[0])
+        obs, _ = env.reset(seed=episode_seed(4, "validation", j)[0], options={"start_split": "validation"})
         for _ in range(cfg.eval_max_steps):
             obs, r, term, trunc, _ = env.step(agent.act(obs))
             total += r
@@ -223,14 +231,15 @@ def test_validation_lockstep_equals_one_episode_at_a_time_with_act(tmp_path):
 
 
 def test_validation_snapshots_survive_resume(tmp_path):
-    ov = {"eval_every": 30, "eval_episodes": 2, "eval_max_steps": 20, "episodes": 4}
+    ov = {**VECTOR, "eval_every": 30, "eval_episodes": 2, "eval_max_steps": 20}
     train("det-nav", "smoke", 3, tmp_path / "full", progress=False, overrides=ov)
     train("det-nav", "smoke", 3, tmp_path / "k", progress=False, overrides=ov, stop_after=2)
     train("det-nav", "smoke", 3, tmp_path / "k", progress=False, overrides=ov, resume=True)
-    full, resumed = rows(tmp_path / "full"), rows(tmp_path / "k")
-    assert strip(resumed) == strip(full)
-    assert any(r["val_reward"] != "" for r in full)  # a validation ran and was recorded
-    assert (tmp_path / "full" / "best.pt").is_file() and (tmp_path / "k" / "best.pt").is_file()
-    best = torch.load(tmp_path / "full" / "best.pt", weights_only=True)
-    assert float(full[-1]["best_val_reward"]) == max(float(r["val_reward"]) for r in full if r["val_reward"] != "")
-    assert best is not None
+    assert strip(rows(tmp_path / "k")) == strip(rows(tmp_path / "full"))
+    full_val, resumed_val = rows(tmp_path / "full", "validation.csv"), rows(tmp_path / "k", "validation.csv")
+    assert len(full_val) >= 2 and resumed_val == full_val and list(full_val[0]) == list(VALIDATION_COLUMNS)
+    scores = [float(r["val_reward"]) for r in full_val]
+    assert float(full_val[-1]["best_val_reward"]) == max(scores)
+    best = torch.load(tmp_path / "full" / "best.pt", weights_only=True)["validation"]
+    last_best = len(scores) - 1 - scores[::-1].index(max(scores))  # a tie replaces the snapshot (score >= best)
+    assert best["reward"] == max(scores) and best["env_steps"] == int(full_val[last_best]["env_steps"])

@@ -20,7 +20,7 @@ def _rows(df):
 
 @pytest.mark.slow
 def test_ray_engine_gives_the_local_engines_rows(tmp_path, monkeypatch):
-    from trustnav_core.agents import ensure_trained
+    from trustnav_core.experiments.runs import ensure_trained
 
     monkeypatch.chdir(tmp_path)  # relative paths, as a user would type them: Ray workers must resolve them too
     for agent in sw.AGENTS:

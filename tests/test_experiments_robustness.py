@@ -20,7 +20,7 @@ from trustnav_core.experiments.engine import Engine, SerialEngine
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """Both agents trained at the smoke preset (seconds), seed 0, in the layout ensure_trained uses."""
-    from trustnav_core.agents import ensure_trained
+    from trustnav_core.experiments.runs import ensure_trained
 
     d = tmp_path_factory.mktemp("runs")
     for agent in sw.AGENTS:
@@ -53,13 +53,15 @@ class CountingEngine(Engine):
 # ---------------------------------------------------------------------------------- lockstep
 @pytest.mark.parametrize("kind, level", [("none", 0.0), ("gaussian", 0.2), ("fgsm", 0.02)])
 def test_lockstep_equals_sequential_evaluation(runs, kind, level):
+    """The sweep's batched decider on 3 env slots gives the episodes evaluate_agent gives one at a
+    time (one slot) with the matching obs_transform: an episode does not depend on its neighbours."""
     from trustnav_core.agents import load_agent
     from trustnav_core.experiments.evaluate import evaluate_agent
     from trustnav_core.experiments.rollout import evaluate_lockstep
 
     agent = load_agent(runs / "trust-nav-seed0")
     transform = make_transform(kind, level)
-    seq = evaluate_agent(agent, episodes=3, seed=5, obs_transform=transform, max_steps=25)
+    seq = evaluate_agent(agent, episodes=3, seed=5, obs_transform=transform, max_steps=25, slots=1)
     lock = evaluate_lockstep(agent, 3, 5, Perturbation(kind, level), max_steps=25)
     for a, b in zip(seq, lock):
         assert (a["episode"], a["seed"], a["steps"], a["collisions"]) == (b["episode"], b["seed"], b["steps"], b["collisions"])

@@ -5,11 +5,13 @@ Book chapter 7. Modules (one concept each):
 - :mod:`.networks`     policy / value networks on ``build_policy`` (§4.1), initialisation
 - :mod:`.losses`       Eq. 9 (δ), 14 (actor objective), 15 (critic loss), 16 (ℓ_t), λ-advantages
 - :mod:`.exploration`  Algorithm 1 step 7 (Gaussian sample → argmax), ε-greedy with decay 0.999
-- :mod:`.replay`       the replay memory of Table 1
+- :mod:`.buffers`      the on-policy RolloutBuffer and the replay memory of Table 1
+- :mod:`.learner`      the update, Algorithm 1 steps 9–13
 - :mod:`.presets`      :class:`TrainConfig`, presets ``smoke`` / ``teaching`` / ``paper`` (Table 1)
 - :mod:`.trust_nav`, :mod:`.det_nav`   the two agents (API in :mod:`.base`)
 - :mod:`.bbb`, :mod:`.mc_dropout`, :mod:`.sampling`   the sampling baselines (chapter 10b)
-- :mod:`.training`     the loop (Algorithm 1), :func:`train`, :func:`ensure_trained`
+- :mod:`.training`     the loop (Algorithm 1) on the lockstep runtime, :func:`train`, :func:`validate`
+- :mod:`.runfiles`     what a run directory holds (metrics, validation, checkpoint, best snapshot)
 - :mod:`.checkpoint`   atomic, ``weights_only``-loadable checkpoints, :func:`load_agent`
 - :mod:`.sb3`          PPO and DQN from stable-baselines3 behind the evaluation API (context, chapter 10b)
 - :mod:`.export`       :func:`export_torchscript` — TorchScript policy (mean, cov) for deployment
@@ -26,8 +28,9 @@ _EXPORTS = {
     "TrainConfig": "presets", "PRESETS": "presets", "AGENTS": "presets", "get_preset": "presets",
     "TrustNavAgent": "trust_nav", "DetNavAgent": "det_nav", "Agent": "base",
     "BBBAgent": "bbb", "MCDropoutAgent": "mc_dropout", "BASELINE_OF": "presets",
-    "train": "training", "ensure_trained": "training", "read_metrics": "training", "TrainResult": "training",
-    "METRIC_COLUMNS": "training", "default_runs_dir": "training", "run_dir": "training",
+    "train": "training", "TrainResult": "training", "validate": "training",
+    "read_metrics": "runfiles", "read_validation": "runfiles", "METRIC_COLUMNS": "runfiles",
+    "Learner": "learner", "Batch": "learner", "RolloutBuffer": "buffers", "ReplayMemory": "buffers",
     "load_agent": "checkpoint", "make_agent": "checkpoint", "load_checkpoint": "checkpoint",
     "CheckpointError": "checkpoint",
     "RandomAgent": "random_agent",

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from trustnav_core.agents.presets import AGENTS, TrainConfig
+from trustnav_core.registry import agent_class
 
 __all__ = ["FORMAT", "VERSION", "CheckpointError", "atomic_save", "atomic_savez", "checkpoint_file", "load_checkpoint",
            "make_agent", "load_agent", "agent_from_checkpoint"]
@@ -108,17 +109,10 @@ def load_checkpoint(path) -> dict:
 def make_agent(agent: str, config: TrainConfig):
     """A fresh agent (``"trust-nav"`` | ``"det-nav"`` | ``"bbb"`` | ``"mc-dropout"``) built from
     ``config`` (draws from torch's RNG)."""
-    from trustnav_core.agents.bbb import BBBAgent
-    from trustnav_core.agents.det_nav import DetNavAgent
-    from trustnav_core.agents.mc_dropout import MCDropoutAgent
-    from trustnav_core.agents.trust_nav import TrustNavAgent
-
-    classes = {"trust-nav": TrustNavAgent, "det-nav": DetNavAgent, "bbb": BBBAgent, "mc-dropout": MCDropoutAgent}
-    if agent not in classes:
-        raise ValueError(f"unknown agent {agent!r}; choose one of {sorted(classes)}")
+    cls = agent_class(agent)  # ValueError for an unknown name
     if config.agent != agent:
         config = config.replace(agent=agent)
-    return classes[agent](config)
+    return cls(config)
 
 
 def agent_from_checkpoint(ckpt: dict, source: str = "checkpoint"):

@@ -3,8 +3,8 @@
     trustnav train --agent trust-nav|det-nav|bbb|mc-dropout --preset smoke|teaching|paper --seed N --out DIR
                    [--resume] [--tensorboard] [--set KEY=VALUE ...] [--quiet]
 
-Writes ``DIR/config.json``, ``DIR/metrics.csv`` (one row per episode) and ``DIR/checkpoint.pt``
-(atomically, every episode; ``torch.load(path, weights_only=True)`` reads it). ``--resume``
+Writes ``DIR/config.json``, ``DIR/metrics.csv`` (one row per episode), ``DIR/validation.csv`` and
+``DIR/checkpoint.pt`` (atomically, after updates; ``torch.load(path, weights_only=True)`` reads it). ``--resume``
 continues a killed run from its checkpoint with the same options; ``--set`` changes single
 hyperparameters of the preset (``--set gamma=0.99 --set lr_actor=1e-4``; see ``presets.py``).
 """
@@ -14,10 +14,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from trustnav_core.experiments.cli_common import nonneg_int  # argparse types shared by every command
-
-AGENTS = ("trust-nav", "det-nav", "bbb", "mc-dropout")  # bbb, mc-dropout: the sampling baselines (chapter 10b)
-PRESETS = ("smoke", "teaching", "paper")
+from trustnav_core.agents.presets import PRESET_NAMES as PRESETS
+from trustnav_core.cli_types import nonneg_int  # argparse types shared by every command
+from trustnav_core.registry import AGENT_NAMES as AGENTS  # the sampling baselines too (chapter 10b)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

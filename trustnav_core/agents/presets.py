@@ -28,11 +28,10 @@ from dataclasses import dataclass, field, fields
 
 __all__ = ["TrainConfig", "PRESETS", "AGENTS", "BASELINE_OF", "MOMENT_RULES", "get_preset", "parse_overrides"]
 
-AGENTS = ("trust-nav", "det-nav", "bbb", "mc-dropout")
+from trustnav_core.registry import AGENT_NAMES as AGENTS, BASELINE_OF  # noqa: E402  (the one list of agents)
 # The sampling baselines (book chapter 10b) take their per-agent preset values from the agent they
 # are the sampled counterpart of: Bayes-by-backprop is Trust-Nav's model sampled instead of
 # propagated, MC dropout is Det-Nav's network with dropout.
-BASELINE_OF = {"bbb": "trust-nav", "mc-dropout": "det-nav"}
 MOMENT_RULES = ("taylor", "unscented", "exact-relu")  # Trust-Nav's activation moment rule (chapter 10)
 ACTIVATIONS = ("elu", "relu")
 PRESET_NAMES = ("smoke", "teaching", "paper")
@@ -78,7 +77,7 @@ class TrainConfig:
     # --- how transitions reach the update (Table 1: batch, replay memory)
     batch_size: int = 16  # transitions per update (replay mode)
     replay_capacity: int = 0  # transitions kept; 0 = on-policy rollouts, no replay
-    num_envs: int = 1  # environments stepped together (on-policy mode); episodes start in rounds of num_envs
+    num_envs: int = 1  # env slots stepped in lockstep, one batched forward per step (a slot restarts as soon as its episode ends)
     rollout_steps: int = 128  # on-policy mode: update every this many time steps, on each env's steps since then
     minibatch_size: int = 0  # on-policy mode: split each rollout into shuffled minibatches, one update each (0 = off)
     learning_starts: int = 16  # replay mode: first update once the memory holds this many transitions
@@ -108,7 +107,7 @@ class TrainConfig:
     eval_episodes: int = 3  # greedy validation episodes per validation
     eval_max_steps: int = 300  # their length [steps]
     # --- bookkeeping
-    checkpoint_every: int = 1  # save the checkpoint every this many rounds of num_envs episodes (and at the end)
+    checkpoint_every: int = 1  # save the checkpoint every this many updates (on-policy) / finished episodes (replay), and at the end
     # --- beyond the paper (book chapter 10b): sampling baselines, moment rules
     mc_samples: int = 10  # k: forward passes (weight draws / dropout masks) per action of "bbb" and "mc-dropout"
     dropout: float = 0.1  # "mc-dropout": drop probability after every hidden activation, in training and test
@@ -223,13 +222,17 @@ PRESETS: dict[str, dict] = {
     },
     "teaching": {
         "shared": dict(
-            episodes=10_000, max_steps=500, total_steps=40_000,
-            gamma=0.95, gae_lambda=0.95, rollout_steps=128, replay_capacity=0,
+            episodes=100_000, max_steps=500, total_steps=40_960,
+            # 16 env slots in lockstep, an update every 32 lockstep steps on the 512 transitions,
+            # in 4 shuffled minibatches of 128 (as many gradient steps per env step as one env
+            # with 128-step rollouts had, on decorrelated samples)
+            num_envs=16, rollout_steps=32, minibatch_size=128,
+            gamma=0.95, gae_lambda=0.95, replay_capacity=0,
             epsilon_start=1.0, epsilon_decay=0.999, epsilon_min=0.05, epsilon_schedule="step",
             reward_scale=0.1, advantage_norm="running", grad_clip=0.5, entropy_coef=0.03, zeta=1e-6,
             lr_critic=1e-3, beta=1.0 / 40_000, init="orthogonal", action_rule="categorical",
             # early stopping on held-out start poses: the policy kept is the best validated snapshot
-            eval_every=2_000, eval_episodes=3, eval_max_steps=1_500,
+            eval_every=4_096, eval_episodes=6, eval_max_steps=500,
         ),
         # Trust-Nav's δ·ℓ gradient is ~8× Det-Nav's δ·log π at the same advantages (the 1/r² of the
         # Gaussian ℓ), so after clipping the same bonus pulls ~8× less: a larger bonus (chapter 7)

@@ -11,16 +11,21 @@ __all__ = ["RandomAgent"]
 
 
 class RandomAgent:
-    """``act(obs)`` draws 0, 1, 2 uniformly. :meth:`begin_episode` reseeds it (``evaluate_agent``
-    calls it with each episode's seed, so every episode can be replayed)."""
+    """``act(obs)`` draws 0, 1, 2 uniformly from its own generator; in the lockstep runtime
+    (:meth:`lockstep_decide`) each episode draws from the episode's own generator instead, so an
+    evaluated episode does not depend on the episodes beside it and can be replayed alone."""
 
     name = "random"
 
     def __init__(self, seed: int = 0):
         self.rng = np.random.default_rng(seed)
 
-    def begin_episode(self, seed: int) -> None:
-        self.rng = np.random.default_rng(seed)
+    def lockstep_decide(self, obs, specs):
+        """The decider of :func:`~trustnav_core.runtime.run_episodes`: one uniform draw per live episode."""
+        from trustnav_core.runtime import Decision
+
+        return Decision(np.array([s.rng.integers(N_ACTIONS) for s in specs]),
+                        {"mean_action_variance": np.zeros(len(specs))})
 
     def act(self, obs) -> int:
         return int(self.rng.integers(N_ACTIONS))

@@ -5,13 +5,12 @@
 Contenders, side by side in interleaved rounds (machines here are noisy), for Trust-Nav and
 Det-Nav and three conditions (clean, Gaussian σ = 0.1, FGSM ε = 0.01):
 
-- ``sequential``: :func:`~trustnav_core.experiments.evaluate.evaluate_agent` with the perturbation's
-  ``obs_transform`` — one forward (FGSM: forward, backward, forward) per frame;
-- ``lockstep B``: :func:`~trustnav_core.experiments.rollout.evaluate_lockstep` on the same E
-  episodes in batches of B (B = 1, 8, E): the forwards batched over B episodes;
+- ``sequential``: :func:`~trustnav_core.experiments.rollout.evaluate_lockstep` with one env slot —
+  one forward (FGSM: forward, backward, forward) per frame, one episode after the other;
+- ``lockstep B``: the same E episodes on B env slots (B = 8, E): the forwards batched over B episodes;
 - ``env only``: the same episodes driven by a fixed action sequence (the floor: env steps alone).
 
-Both evaluators produce the same episodes (tested), so frames/s compare like for like. Printed:
+Every contender runs the same episodes (an episode does not depend on its slot: tested), so frames/s compare like for like. Printed:
 frames/s, ms per frame, and the speed-up over ``sequential``. Agents: the teaching checkpoints in
 ``RUNS`` if given (``<agent>-seed0``), else freshly initialised teaching-preset networks.
 """
@@ -31,7 +30,9 @@ def _agents(runs):
     from trustnav_core.agents import get_preset, load_agent, make_agent
 
     out = {}
-    for name in ("trust-nav", "det-nav"):
+    from trustnav_core.registry import PAPER_AGENTS
+
+    for name in PAPER_AGENTS:
         path = pathlib.Path(runs) / f"{name}-seed0" / "checkpoint.pt" if runs else None
         if path is not None and path.is_file():
             out[name] = load_agent(path)
@@ -45,12 +46,12 @@ def _env_only(episodes: int, steps: int, seed: int) -> int:
     import gymnasium
 
     import trustnav_core  # noqa: F401
-    from trustnav_core.experiments.evaluate import episode_seed
+    from trustnav_core.runtime import episode_specs
 
     frames = 0
     env = gymnasium.make("trustnav/TurtleBot-v0", max_episode_steps=steps)
-    for k in range(episodes):
-        env.reset(seed=episode_seed(seed, k)[0])
+    for spec in episode_specs(seed, "test", episodes):
+        env.reset(seed=spec.env_seed, options=spec.reset_options)
         for t in range(steps):
             frames += 1
             _, _, term, trunc, _ = env.step(0 if t % 4 else 1)
@@ -63,8 +64,7 @@ def _env_only(episodes: int, steps: int, seed: int) -> int:
 def main(argv: list[str] | None = None) -> int:
     import torch
 
-    from trustnav_core.attacks import Perturbation, make_transform
-    from trustnav_core.experiments.evaluate import evaluate_agent
+    from trustnav_core.attacks import Perturbation
     from trustnav_core.experiments.rollout import evaluate_lockstep
 
     p = argparse.ArgumentParser(prog="python -m trustnav_core.bench robustness", description=__doc__.splitlines()[0])
@@ -91,17 +91,11 @@ def main(argv: list[str] | None = None) -> int:
         record(("env only", "", ""), n, time.perf_counter() - t0)
         for name, agent in agents.items():
             for kind, level in conditions:
-                t0 = time.perf_counter()
-                res = evaluate_agent(agent, episodes=e, seed=seed, obs_transform=make_transform(kind, level), max_steps=t)
-                record((name, f"{kind} {level:g}", "sequential"), sum(r["steps"] for r in res), time.perf_counter() - t0)
-                for b in batches:
+                for b in batches:  # b env slots side by side (1: one episode at a time, the sequential path)
                     t0 = time.perf_counter()
-                    n = 0
-                    for start in range(0, e, b):
-                        res = evaluate_lockstep(agent, min(b, e - start), seed, Perturbation(kind, level),
-                                                max_steps=t, first_episode=start)
-                        n += sum(r["steps"] for r in res)
-                    record((name, f"{kind} {level:g}", f"lockstep {b}"), n, time.perf_counter() - t0)
+                    res = evaluate_lockstep(agent, e, seed, Perturbation(kind, level), max_steps=t, slots=b)
+                    record((name, f"{kind} {level:g}", "sequential" if b == 1 else f"lockstep {b}"),
+                           sum(r["steps"] for r in res), time.perf_counter() - t0)
     print(f"evaluation throughput, {e} episodes of up to {t} steps, best of {args.rounds} interleaved rounds, 1 thread")
     print(f"agents: {'checkpoints in ' + args.checkpoint_dir if args.checkpoint_dir else 'fresh teaching-preset networks'}")
     print(f"{'agent':<10} {'condition':<15} {'contender':<12} {'frames/s':>9} {'ms/frame':>9} {'vs sequential':>14}")

@@ -45,7 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.runs:
         from trustnav_core.agents import load_agent
 
-        for name in ("trust-nav", "det-nav", "bbb", "mc-dropout"):
+        from trustnav_core.registry import AGENT_NAMES
+
+        for name in AGENT_NAMES:
             path = pathlib.Path(args.runs) / f"{name}-seed0"
             if (path / "checkpoint.pt").is_file():
                 agents[name] = load_agent(path)

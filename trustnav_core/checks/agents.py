@@ -143,13 +143,15 @@ def check_eq09_td_error(reference_fn: Callable | None = None, n_steps: int = 40,
     """
     from trustnav_core.agents.checkpoint import make_agent
     from trustnav_core.agents.presets import get_preset
-    from trustnav_core.agents.training import Learner, make_env, rollout_batch
+    from trustnav_core.agents.buffers import RolloutBuffer
+    from trustnav_core.agents.learner import Batch, Learner
+    from trustnav_core.agents.training import training_env
 
     cfg = get_preset("smoke", "det-nav").replace(gamma=gamma, max_steps=20, reward_scale=1.0, gae_lambda=0.0)
     torch.manual_seed(seed)
     agent = make_agent("det-nav", cfg)
     learner = Learner(agent, cfg)
-    env = make_env(cfg)
+    env = training_env(cfg)
     rng = np.random.default_rng(seed)
     facing_wall = {"pose": [3.0, 0.0, np.pi / 2]}  # corridor centre, 0.5 m from the wall ahead
     rollout, truncs = [], []
@@ -169,7 +171,10 @@ def check_eq09_td_error(reference_fn: Callable | None = None, n_steps: int = 40,
             obs, _ = env.reset(seed=seed + episode, options=facing_wall)
             t_ep = 0
     env.close()
-    b = rollout_batch(rollout)
+    buf = RolloutBuffer(1)
+    for obs_t, a, tgt, r, nxt, term, pol, end in rollout:
+        buf.add([0], [obs_t], [a], [tgt], [r], [nxt], [term], [pol], [end])
+    b = Batch.from_arrays(buf.arrays(), consecutive=True)
     with torch.no_grad():
         delta = learner.losses(b)["delta"].double().numpy()
         v = agent.value(b.obs).double().numpy()
@@ -296,7 +301,7 @@ def check_delta_detached(agent: str = "trust-nav", objective_fn: Callable | None
     "standard error" is a round-off scale (1e-12 × the actor gradient's norm on the actor), so any
     real leak gives |z| ≫ 5.
     """
-    from trustnav_core.agents.training import Batch, Learner
+    from trustnav_core.agents.learner import Batch, Learner
 
     a = small_agent(agent, seed=seed)
     learner = Learner(a, a.config)
@@ -353,10 +358,10 @@ def actor_gradient_scales(n_states: int = 64, seed: int = 0, preset: str = "teac
     Trust-Nav's Gaussian ℓ_t carries a 1/r² that Det-Nav's log π does not.
     """
     from trustnav_core.agents import get_preset, make_agent
-    from trustnav_core.agents.training import make_env
+    from trustnav_core.agents.training import training_env
 
     rng = np.random.default_rng(seed)
-    env = make_env(get_preset(preset, "det-nav"))
+    env = training_env(get_preset(preset, "det-nav"))
     obs, _ = env.reset(seed=seed)
     states = []
     for t in range(n_states):

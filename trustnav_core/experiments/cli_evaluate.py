@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from trustnav_core.experiments.cli_common import level, nonneg_int, positive_int
+from trustnav_core.cli_types import level, nonneg_int, positive_int
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from trustnav_core.experiments.cli_common import engine_names, nonneg_int, positive_int
+from trustnav_core.cli_types import engine_names, nonneg_int, positive_int
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

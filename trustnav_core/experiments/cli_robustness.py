@@ -16,7 +16,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from trustnav_core.experiments.cli_common import engine_names, level, nonneg_int, positive_int
+from trustnav_core.cli_types import engine_names, level, nonneg_int, positive_int
+from trustnav_core.registry import AGENT_NAMES, PAPER_AGENTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=positive_int, default=None, help="episodes per condition and seed")
     parser.add_argument("--max-steps", type=positive_int, default=None, help="episode length (default: the preset's)")
     parser.add_argument("--agents", nargs="+", default=None,
-                        choices=["trust-nav", "det-nav", "bbb", "mc-dropout"],
+                        choices=list(AGENT_NAMES),
                         help="agents to sweep (default: trust-nav det-nav; bbb, mc-dropout: the sampling baselines)")
     parser.add_argument("--eot-samples", type=positive_int, default=None,
                         help="forwards averaged per PGD gradient for the sampled baselines (EOT; default 1)")
@@ -74,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     from trustnav_core.experiments.tables import agents_table_markdown
 
     for pert in ("gaussian", "fgsm") + (("pgd",) if config.pgd_levels else ()):
-        if set(config.agents) <= {"trust-nav", "det-nav"}:
+        if set(config.agents) <= set(PAPER_AGENTS):
             print(reward_table_markdown(reward_table(df, pert), pert))
         else:
             print(agents_table_markdown(df, pert))

@@ -1,123 +1,96 @@
-"""Greedy evaluation of an agent, episode by episode, with a hook for perturbed observations.
+"""Greedy evaluation of an agent on the lockstep runtime, with a hook for perturbed observations.
 
-``evaluate_agent(agent, episodes=N, seed=S)`` runs N episodes with the agent's greedy action
-(``act``) and returns one dict per episode. Episode k resets the env with a seed derived from
-(S, k) and hands ``obs_transform`` a numpy generator derived from (S, k), so any episode can be
-replayed alone: ``evaluate_agent(agent, episodes=1, seed=S, first_episode=k)``.
+``evaluate_agent(agent, episodes=N, seed=S)`` runs N greedy episodes (``argmax μ_a``) side by side,
+one batched forward per step, and returns one dict per episode (:data:`EPISODE_KEYS`). Episode k
+is episode k of stream ``"test"`` of seed S (:mod:`trustnav_core.runtime.seeding`): its env seed,
+its start pose (from the test start positions, never trained on or validated on) and the
+generator handed to ``obs_transform`` depend on (S, k) only, so any episode can be replayed alone:
+``evaluate_agent(agent, episodes=1, seed=S, first_episode=k)`` (book chapters 7 and 9).
 
-``obs_transform(obs, agent, rng) -> obs`` is applied to every observation before the agent sees
-it (the robustness study's Gaussian noise and FGSM plug in here); the env itself is untouched.
+``obs_transform(obs, agent, rng) -> obs`` is applied to every observation before the agent sees it
+(noise, attacks); the env itself is untouched. The robustness sweep has its own decider
+(:mod:`~trustnav_core.experiments.rollout`) on the same loop.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-__all__ = ["evaluate_agent", "episode_seed", "summarise", "EPISODE_KEYS"]
+from trustnav_core.runtime import EPISODE_KEYS as _RUNTIME_KEYS, Decision, LockstepEnvs, episode_specs, greedy_decider, run_episodes
+from trustnav_core.runtime.vector import make_env
 
-EPISODE_KEYS = ("episode", "seed", "reward", "max_step_reward", "steps", "collisions", "truncated",
-                "forward_fraction", "distance", "mean_action_variance", "mean_f_d")
+__all__ = ["evaluate_agent", "summarise", "EPISODE_KEYS", "default_env_kwargs", "MAX_SLOTS"]
+
+EPISODE_KEYS = _RUNTIME_KEYS + ("mean_action_variance",)
+MAX_SLOTS = 32  # env slots of an evaluation (episodes beyond wait for a free slot)
 
 
-def episode_seed(seed: int, episode: int) -> tuple[int, np.random.Generator]:
-    """``(env reset seed, generator for obs_transform)`` of evaluation episode ``episode``."""
-    env_seed = int(np.random.SeedSequence([seed, episode, 100]).generate_state(1)[0])
-    return env_seed, np.random.default_rng(np.random.SeedSequence([seed, episode, 101]))
+def default_env_kwargs(agent) -> dict:
+    """The agent's training settings (ζ, f_D covariance), so rewards are in the units it was trained on."""
+    cfg = getattr(agent, "config", None)
+    return {} if cfg is None else {"zeta": cfg.zeta, "fd_cov": cfg.fd_cov}
 
 
 def evaluate_agent(agent, env_id: str = "trustnav/TurtleBot-v0", episodes: int = 10, seed: int = 0,
                    obs_transform=None, env_kwargs: dict | None = None, max_steps: int | None = None,
-                   first_episode: int = 0, progress: bool = False, keep_path: bool = False) -> list[dict]:
-    """Run ``episodes`` greedy episodes; one dict per episode (keys :data:`EPISODE_KEYS`).
+                   first_episode: int = 0, progress: bool = False, keep_path: bool = False,
+                   stream: str = "test", slots: int | None = None) -> list[dict]:
+    """Run ``episodes`` greedy episodes; one dict per episode (keys :data:`EPISODE_KEYS`), in episode order.
 
     Parameters
     ----------
-    agent : anything with ``act(obs) -> int`` (and optionally ``act_and_variance``,
-        ``action_variance``, ``begin_episode(seed)``, ``config``).
-    env_kwargs : keyword arguments of ``gymnasium.make``; default: the agent's training settings
-        (``zeta``, ``fd_cov``) when it has a ``config``, so rewards are in the units it was trained on.
+    agent : anything with a batched ``action_distribution(obs [B, n])`` (or a ``lockstep_decide``).
+    env_kwargs : keyword arguments of ``gymnasium.make``; default :func:`default_env_kwargs`.
     max_steps : episode length (default: the env's 1500).
-    obs_transform : ``f(obs, agent, rng) -> obs`` applied before the agent sees each observation.
+    obs_transform : ``f(obs [n], agent, rng) -> obs`` applied before the agent sees each observation.
     keep_path : also return the true positions ``path [steps + 1, 2]`` [m] of each episode.
+    stream : ``"test"`` (default), ``"validation"`` or ``"train"`` start poses and seeds.
+    slots : env slots run side by side (default: ``min(episodes, MAX_SLOTS)``).
 
-    Per episode: ``reward`` (Σ r_t, Eq. 10), ``max_step_reward``, ``steps``, ``collisions`` (0/1),
-    ``truncated`` (0/1), ``forward_fraction``, ``distance`` travelled [m] (true pose),
-    ``mean_action_variance`` (tr Σ_a of the observations the agent saw, averaged), ``mean_f_d``.
+    Per episode: ``reward`` (Σ r_t, Eq. 10), ``max_step_reward``, ``max_reward`` (peak running
+    return), ``steps``, ``collisions`` (0/1), ``truncated`` (0/1), ``forward_fraction``, ``distance``
+    travelled [m] (true pose), ``mean_f_d``, ``mean_action_variance`` (tr Σ_a of what the agent saw).
     """
-    import gymnasium
-
-    import trustnav_core  # noqa: F401  (registers the ids)
-
-    if not isinstance(episodes, int) or episodes < 1:
+    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
         raise ValueError(f"episodes must be a positive int, got {episodes!r}")
-    if not isinstance(seed, int) or seed < 0:
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"seed must be a non-negative int, got {seed!r}")
     if obs_transform is not None and not callable(obs_transform):
         raise TypeError("obs_transform must be callable as f(obs, agent, rng) -> obs")
-    kwargs = dict(env_kwargs) if env_kwargs is not None else _default_env_kwargs(agent)
+    kwargs = dict(env_kwargs) if env_kwargs is not None else default_env_kwargs(agent)
     if max_steps is not None:
         kwargs["max_episode_steps"] = int(max_steps)
-    env = gymnasium.make(env_id, **kwargs)
-    act_var = getattr(agent, "act_and_variance", None)
-    results = []
-    iterator = range(first_episode, first_episode + episodes)
+    greedy = greedy_decider(agent)
+    decide = greedy if obs_transform is None else (
+        lambda obs, specs: greedy(np.stack([obs_transform(o, agent, s.rng) for o, s in zip(obs, specs)]), specs))
+    paths: dict[int, list] = {}
+    on_start = on_step = None
+    if keep_path:
+        def on_start(spec, info):
+            paths[spec.k] = [np.asarray(info["pose"][:2])]
+
+        def on_step(step):
+            for spec, info in zip(step.specs, step.infos):
+                paths[spec.k].append(np.asarray(info["pose"][:2]))
+
+    specs = episode_specs(seed, stream, range(first_episode, first_episode + episodes))
+    bar = None
     if progress:
-        from tqdm.auto import tqdm
+        from tqdm import tqdm
 
-        iterator = tqdm(iterator, desc=f"evaluate {getattr(agent, 'name', 'agent')}", leave=False)
+        bar = tqdm(total=episodes, desc=f"evaluate {getattr(agent, 'name', 'agent')}", leave=False)
+    envs = LockstepEnvs(lambda: make_env(env_id, **kwargs), slots or min(episodes, MAX_SLOTS))
     try:
-        for k in iterator:
-            env_seed, rng = episode_seed(seed, k)
-            if hasattr(agent, "begin_episode"):
-                agent.begin_episode(env_seed)
-            obs, info = env.reset(seed=env_seed)
-            pose = np.asarray(info["pose"][:2])
-            path = [pose]
-            total = distance = var_sum = fd_sum = 0.0
-            max_r = -math.inf
-            steps = forward = 0
-            collision = truncated = False
-            while True:
-                seen = obs_transform(obs, agent, rng) if obs_transform is not None else obs
-                if act_var is not None:
-                    action, var = act_var(seen)
-                else:
-                    action = agent.act(seen)
-                    var = float(agent.action_variance(seen)) if hasattr(agent, "action_variance") else 0.0
-                obs, reward, terminated, trunc, info = env.step(action)
-                steps += 1
-                forward += action == 0
-                total += reward
-                max_r = max(max_r, reward)
-                var_sum += var
-                fd_sum += info["f_d"]
-                new_pose = np.asarray(info["pose"][:2])
-                distance += float(np.hypot(*(new_pose - pose)))
-                pose = new_pose
-                if keep_path:
-                    path.append(pose)
-                if terminated or trunc:
-                    collision = bool(info.get("collision", terminated))
-                    truncated = bool(trunc and not terminated)
-                    break
-            results.append({"episode": k, "seed": env_seed, "reward": total, "max_step_reward": max_r,
-                            "steps": steps, "collisions": int(collision), "truncated": int(truncated),
-                            "forward_fraction": forward / steps, "distance": distance,
-                            "mean_action_variance": var_sum / steps, "mean_f_d": fd_sum / steps})
-            if keep_path:
-                results[-1]["path"] = np.array(path)
+        rows = run_episodes(envs, decide, specs, columns=("mean_action_variance",), on_start=on_start, on_step=on_step,
+                            on_episode=(lambda row, spec: bar.update()) if bar is not None else None)
     finally:
-        env.close()
-    return results
-
-
-def _default_env_kwargs(agent) -> dict:
-    cfg = getattr(agent, "config", None)
-    if cfg is None:
-        return {}
-    return {"zeta": cfg.zeta, "fd_cov": cfg.fd_cov}
+        envs.close()
+        if bar is not None:
+            bar.close()
+    if keep_path:
+        for row in rows:
+            row["path"] = np.array(paths[row["episode"]])
+    return rows
 
 
 def summarise(results: list[dict], keys=("reward", "steps", "collisions", "forward_fraction", "distance",

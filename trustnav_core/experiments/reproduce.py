@@ -26,7 +26,7 @@ __all__ = ["reproduce", "train_task"]
 
 def train_task(task: dict) -> str:
     """Engine task: ``ensure_trained(agent, preset, seed, out_dir)``; returns the checkpoint path."""
-    from trustnav_core.agents import ensure_trained
+    from trustnav_core.experiments.runs import ensure_trained
 
     ensure_trained(task["agent"], task["preset"], task["seed"], task["out_dir"], progress=False,
                    on_mismatch=task.get("on_mismatch", "error"))

@@ -1,86 +1,70 @@
-"""Lockstep evaluation: many greedy episodes at once, one batched network forward per step.
+"""The robustness sweep's decider: greedy episodes under a perturbation, on the lockstep runtime.
 
-Book chapter 9. :func:`evaluate_lockstep` runs the episodes of one condition side by side — an env
-per episode, each reset with the seed :func:`~trustnav_core.experiments.evaluate.episode_seed`
-gives it and with its own noise generator — and batches the agent's forwards (the clean-action
-forward, FGSM's gradient and the forward on the perturbed state) across them. Every episode's
-numbers are those of :func:`~trustnav_core.experiments.evaluate.evaluate_agent` with the matching
-``obs_transform`` (the tests check it); only the float32 round-off of a batched forward can differ.
-Batching matters because a single-frame forward of the moment network costs several times the env
-step (``python -m trustnav_core.bench robustness`` measures it).
+Book chapter 9. :func:`evaluate_lockstep` runs the episodes of one condition (or of many: one
+perturbation per episode) side by side on :func:`~trustnav_core.runtime.run_episodes`: at every
+step one batched call perturbs the live observations (each episode with its own generator: its
+noise draws do not depend on the episodes beside it), one batched forward picks the greedy actions
+on what the agent saw. Episode k is episode k of stream ``"test"`` of ``seed`` (test start poses),
+the same episode :func:`~trustnav_core.experiments.evaluate.evaluate_agent` runs.
 
-Per episode it returns :data:`EPISODE_KEYS` of ``evaluate_agent``, the episode's ``perturbation``
-and ``level``, and :data:`EXTRA_KEYS`:
-``max_reward`` (the peak of the running return Σ_{τ≤t} r_τ, i.e. the return reached before a final
-collision penalty), ``mean_snr_db`` (Eq. 20 per frame with the perturbation actually applied, averaged
-over the episode's frames; NaN unperturbed), ``mean_snr_db_nominal`` (the same with the unclipped
-σn or ε·sign ∇ℓ) and ``action_flip_fraction`` (FGSM: share of frames where the attacked action
-differs from the clean greedy one; NaN otherwise).
+Per episode it returns :data:`LOCKSTEP_KEYS`: the runtime's episode keys, ``perturbation``,
+``level``, ``mean_action_variance`` (tr Σ_a of what the agent saw), ``mean_snr_db`` (Eq. 20 per
+frame with the perturbation actually applied, averaged over the episode's frames; NaN unperturbed),
+``mean_snr_db_nominal`` (the same with the unclipped σn or ε·sign ∇ℓ) and ``action_flip_fraction``
+(attacks: share of frames where the attacked action differs from the clean greedy one; NaN
+otherwise). :func:`collect_states` gathers clean states the greedy policy visits (chapter 8's checks).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from trustnav_core.attacks.transforms import Perturbation, apply_perturbations
-from trustnav_core.experiments.evaluate import EPISODE_KEYS, _default_env_kwargs, episode_seed
+from trustnav_core.experiments.evaluate import EPISODE_KEYS, default_env_kwargs, MAX_SLOTS
+from trustnav_core.runtime import Decision, LockstepEnvs, episode_specs, greedy_decider, run_episodes
+from trustnav_core.runtime.vector import make_env
 
-__all__ = ["evaluate_lockstep", "collect_states", "EXTRA_KEYS", "LOCKSTEP_KEYS"]
+__all__ = ["evaluate_lockstep", "collect_states", "FRAME_COLUMNS", "LOCKSTEP_KEYS"]
 
-EXTRA_KEYS = ("max_reward", "mean_snr_db", "mean_snr_db_nominal", "action_flip_fraction")
-LOCKSTEP_KEYS = EPISODE_KEYS + EXTRA_KEYS
-
-
-def _batched_policy(agent, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Greedy actions ``[B]`` and tr Σ_a ``[B]`` of a batch ``obs [B, n]`` (one forward)."""
-    g = agent.action_distribution(obs)
-    actions = g.mean.argmax(-1).cpu().numpy().astype(np.int64)
-    var = np.diagonal(g.cov.cpu().numpy(), axis1=-2, axis2=-1).sum(-1)
-    return actions, var
+FRAME_COLUMNS = ("mean_action_variance", "mean_snr_db", "mean_snr_db_nominal", "action_flip_fraction")
+LOCKSTEP_KEYS = EPISODE_KEYS + ("perturbation", "level") + FRAME_COLUMNS[1:]
 
 
-class _Episode:
-    __slots__ = ("k", "pert", "env_seed", "rng", "obs", "pose", "total", "peak", "max_r", "steps", "forward", "distance",
-                 "var_sum", "fd_sum", "snr_sum", "snr_n", "nom_sum", "nom_n", "flips", "flip_n", "result")
-
-    def __init__(self, k, pert, env_seed, rng, obs, pose):
-        self.k, self.pert = k, pert
-        self.env_seed, self.rng, self.obs, self.pose = env_seed, rng, obs, pose
-        self.total = self.distance = self.var_sum = self.fd_sum = self.snr_sum = self.nom_sum = 0.0
-        self.peak = self.max_r = -math.inf
-        self.steps = self.forward = self.snr_n = self.nom_n = self.flips = self.flip_n = 0
-        self.result = None
+def perturbing_decider(agent):
+    """Decider: perturb each live observation with its episode's :class:`Perturbation` (the spec's
+    ``tag``) and generator, then act greedily on the batch of perturbed observations."""
+    def decide(obs: np.ndarray, specs) -> Decision:
+        pf = apply_perturbations(agent, obs, [s.rng for s in specs], [s.tag for s in specs])
+        g = agent.action_distribution(pf.seen)
+        actions = g.mean.argmax(-1).cpu().numpy().astype(np.int64)
+        flips = np.full(len(specs), np.nan)
+        if pf.clean_action is not None:
+            attacked = pf.clean_action >= 0
+            flips[attacked] = (pf.clean_action[attacked] != actions[attacked]).astype(float)
+        return Decision(actions, {"mean_action_variance": np.diagonal(g.cov.cpu().numpy(), axis1=-2, axis2=-1).sum(-1),
+                                  "mean_snr_db": pf.snr_db, "mean_snr_db_nominal": pf.snr_db_nominal,
+                                  "action_flip_fraction": flips})
+    return decide
 
 
 def evaluate_lockstep(agent, episodes=10, seed: int = 0, perturbation: Perturbation | None = None, *,
                       env_id: str = "trustnav/TurtleBot-v0", env_kwargs: dict | None = None,
-                      max_steps: int | None = None, first_episode: int = 0, on_episode=None) -> list[dict]:
+                      max_steps: int | None = None, first_episode: int = 0, on_episode=None,
+                      slots: int | None = None) -> list[dict]:
     """Greedy episodes in lockstep under ``perturbation``; one dict per episode, in the order given.
 
     Parameters
     ----------
-    agent : a Trust-Nav or Det-Nav agent (anything with a batched ``action_distribution`` and, for
-        FGSM, ``attack_objective``); agents with per-episode state (``begin_episode``) need
-        :func:`~trustnav_core.experiments.evaluate.evaluate_agent` instead.
+    agent : anything with a batched ``action_distribution`` and, for attacks, ``attack_objective``.
     episodes : a count (episodes ``first_episode … first_episode + count − 1``) or a list of indices
         (an index may repeat with different perturbations: the same start, another condition).
-    seed : evaluation seed; episode k uses :func:`episode_seed` ``(seed, k)`` for the env reset and
-        for its noise generator, exactly as ``evaluate_agent`` does.
+    seed : evaluation seed (stream ``"test"``).
     perturbation : a :class:`~trustnav_core.attacks.Perturbation` (default: none), or a list of
         them, one per episode (the sweep runs all levels of an agent in one lockstep, so the batch
         stays large while episodes end).
-    env_kwargs, max_steps : as in ``evaluate_agent`` (default env kwargs: the agent's ζ and f_D covariance).
-    on_episode : called with each finished episode's dict (progress bars).
+    env_kwargs, max_steps : as in ``evaluate_agent``. on_episode : called with each finished
+        episode's dict (progress bars). slots : env slots side by side (default all, at most 32).
     """
-    import gymnasium
-
-    import trustnav_core  # noqa: F401  (registers the ids)
-
-    if hasattr(agent, "begin_episode"):
-        raise TypeError(f"{type(agent).__name__} keeps per-episode state (begin_episode); evaluate it with "
-                        "evaluate_agent, one episode at a time")
     if isinstance(episodes, (int, np.integer)) and not isinstance(episodes, bool):
         if episodes < 1:
             raise ValueError(f"episodes must be a positive int or a list of episode indices, got {episodes!r}")
@@ -98,96 +82,54 @@ def evaluate_lockstep(agent, episodes=10, seed: int = 0, perturbation: Perturbat
     runs = [(k, p.kind, p.level, p.part) for k, p in zip(ids, perts)]
     if len(set(runs)) != len(runs):
         raise ValueError("an episode index appears twice with the same perturbation")
-    kwargs = dict(env_kwargs) if env_kwargs is not None else _default_env_kwargs(agent)
+    kwargs = dict(env_kwargs) if env_kwargs is not None else default_env_kwargs(agent)
     if max_steps is not None:
         kwargs["max_episode_steps"] = int(max_steps)
-    envs, eps = [], []
+    specs = episode_specs(int(seed), "test", ids, tags=perts)
+    envs = LockstepEnvs(lambda: make_env(env_id, **kwargs), slots or min(len(specs), MAX_SLOTS))
     try:
-        for k, pert in zip(ids, perts):
-            env = gymnasium.make(env_id, **kwargs)
-            envs.append(env)
-            env_seed, rng = episode_seed(int(seed), k)
-            obs, info = env.reset(seed=env_seed)
-            eps.append(_Episode(k, pert, env_seed, rng, obs, np.asarray(info["pose"][:2])))
-        active = list(range(len(ids)))
-        while active:
-            clean = np.stack([eps[i].obs for i in active])
-            pf = apply_perturbations(agent, clean, [eps[i].rng for i in active], [eps[i].pert for i in active])
-            actions, variances = _batched_policy(agent, pf.seen)
-            still = []
-            for j, i in enumerate(active):
-                e, a = eps[i], int(actions[j])
-                obs, reward, terminated, trunc, info = envs[i].step(a)
-                e.steps += 1
-                e.forward += a == 0
-                e.total += reward
-                e.peak = max(e.peak, e.total)
-                e.max_r = max(e.max_r, reward)
-                e.var_sum += float(variances[j])
-                e.fd_sum += info["f_d"]
-                if math.isfinite(pf.snr_db[j]):
-                    e.snr_sum += float(pf.snr_db[j])
-                    e.snr_n += 1
-                if math.isfinite(pf.snr_db_nominal[j]):
-                    e.nom_sum += float(pf.snr_db_nominal[j])
-                    e.nom_n += 1
-                if pf.clean_action is not None and pf.clean_action[j] >= 0:
-                    e.flips += int(pf.clean_action[j] != a)
-                    e.flip_n += 1
-                pose = np.asarray(info["pose"][:2])
-                e.distance += float(np.hypot(*(pose - e.pose)))
-                e.pose = pose
-                e.obs = obs
-                if terminated or trunc:
-                    e.result = _finish(e, bool(info.get("collision", terminated)), bool(trunc and not terminated))
-                    if on_episode is not None:
-                        on_episode(e.result)
-                else:
-                    still.append(i)
-            active = still
+        rows = run_episodes(envs, perturbing_decider(agent), specs, columns=FRAME_COLUMNS,
+                            on_episode=(lambda row, spec: on_episode(_labelled(row))) if on_episode else None)
     finally:
-        for env in envs:
-            env.close()
-    return [e.result for e in eps]
+        envs.close()
+    return [_labelled(r) for r in rows]
 
 
-def _finish(e: _Episode, collision: bool, truncated: bool) -> dict:
-    nan = float("nan")
-    return {"episode": e.k, "perturbation": e.pert.kind, "level": e.pert.level, "seed": e.env_seed, "reward": e.total, "max_step_reward": e.max_r, "steps": e.steps,
-            "collisions": int(collision), "truncated": int(truncated), "forward_fraction": e.forward / e.steps,
-            "distance": e.distance, "mean_action_variance": e.var_sum / e.steps, "mean_f_d": e.fd_sum / e.steps,
-            "max_reward": e.peak, "mean_snr_db": e.snr_sum / e.snr_n if e.snr_n else nan,
-            "mean_snr_db_nominal": e.nom_sum / e.nom_n if e.nom_n else nan,
-            "action_flip_fraction": e.flips / e.flip_n if e.flip_n else nan}
+def _labelled(row: dict) -> dict:
+    pert = row.get("tag")
+    if isinstance(pert, Perturbation):
+        row.pop("tag")
+        row["perturbation"], row["level"] = pert.kind, pert.level
+    return row
 
 
 def collect_states(agent, n_frames: int = 32, seed: int = 0, every: int = 10, *, env_id: str = "trustnav/TurtleBot-v0",
                    env_kwargs: dict | None = None, max_tries: int = 50) -> np.ndarray:
-    """Clean states ``[n_frames, n]`` visited by the agent's greedy policy, every ``every``-th frame
-    (a new episode, seed ``episode_seed(seed, k)``, after a collision or a time-out). For the checks
-    of chapter 8: real observations, not uniform noise."""
-    import gymnasium
-
-    import trustnav_core  # noqa: F401
-
+    """Clean states ``[n_frames, n]`` visited by the agent's greedy policy, every ``every``-th frame of
+    test episodes 0, 1, … of ``seed`` (one at a time, so the frames come in a fixed order). For the
+    checks of chapter 8: real observations, not uniform noise."""
     if n_frames < 1 or every < 1:
         raise ValueError("n_frames and every must be positive")
-    kwargs = dict(env_kwargs) if env_kwargs is not None else _default_env_kwargs(agent)
-    env = gymnasium.make(env_id, **kwargs)
+    kwargs = dict(env_kwargs) if env_kwargs is not None else default_env_kwargs(agent)
     frames: list[np.ndarray] = []
+    t = {"step": 0}
+
+    def on_start(spec, info):
+        t["step"] = 0
+
+    def decide(obs, specs):
+        if t["step"] % every == 0 and len(frames) < n_frames:
+            frames.append(obs[0].copy())
+        t["step"] += 1
+        return greedy(obs, specs)
+
+    greedy = greedy_decider(agent, with_variance=False)
+    envs = LockstepEnvs(lambda: make_env(env_id, **kwargs), 1)
     try:
-        for k in range(max_tries):
-            obs, _ = env.reset(seed=episode_seed(seed, k)[0])
-            t = 0
-            while len(frames) < n_frames:
-                if t % every == 0:
-                    frames.append(obs.copy())
-                obs, _, terminated, truncated, _ = env.step(agent.act(obs))
-                t += 1
-                if terminated or truncated:
-                    break
-            if len(frames) >= n_frames:
-                break
+        run_episodes(envs, decide, episode_specs(seed, "test", max_tries), on_start=on_start,
+                     should_stop=lambda: len(frames) >= n_frames)
     finally:
-        env.close()
+        envs.close()
+    if len(frames) < n_frames:
+        raise RuntimeError(f"collected {len(frames)} of {n_frames} frames in {max_tries} episodes")
     return np.stack(frames)

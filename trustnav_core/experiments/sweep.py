@@ -39,16 +39,16 @@ __all__ = ["GAUSSIAN_LEVELS", "FGSM_LEVELS", "EVAL_SEED", "AGENTS", "BASELINES",
 GAUSSIAN_LEVELS = (1e-4, 1e-3, 0.1, 0.2, 0.3, 0.4, 0.5)  # Table 2: random noise std [normalised units]
 FGSM_LEVELS = (1e-4, 1e-3, 0.01, 0.05, 0.1)  # Table 2: adversarial ε [normalised units]
 EVAL_SEED = 7919  # evaluation seed shared by every condition (episode k: same start everywhere)
-AGENTS = ("trust-nav", "det-nav")  # the paper's two agents: the default sweep
-BASELINES = ("bbb", "mc-dropout")  # the sampling baselines of chapter 10b (sweep them with agents=...)
-KNOWN_AGENTS = AGENTS + BASELINES
+from trustnav_core.registry import AGENT_NAMES as KNOWN_AGENTS, PAPER_AGENTS as AGENTS, REGISTRY  # noqa: E402
+
+BASELINES = tuple(n for n in KNOWN_AGENTS if REGISTRY[n].samples)  # the sampling baselines of chapter 10b
 FORMAT = "trustnav-sweep"
 VERSION = 1
 
 KEY_COLUMNS = ("agent", "train_seed", "perturbation", "level", "episode")
 RESULT_COLUMNS = KEY_COLUMNS + (
     "eval_seed",  # the sweep's evaluation seed
-    "env_seed",  # reset seed of this episode (episode_seed(eval_seed, episode))
+    "env_seed",  # reset seed of this episode (runtime.episode_seed(eval_seed, "test", episode))
     "reward",  # episode return Σ_t r_t (Eq. 10)
     "max_reward",  # peak of the running return max_t Σ_{τ≤t} r_τ
     "max_step_reward",  # largest single-step reward
@@ -373,7 +373,8 @@ def run_unit(task: dict) -> list[dict]:
     return [{**row_of(r), "wall_s": wall} for r in res]
 
 
-AGENT_COST = {"trust-nav": 2.0, "det-nav": 1.0, "bbb": 8.0, "mc-dropout": 4.0}  # relative cost per forward (k = 10)
+COST_OF_CLASS = {"moments": 2.0, "point": 1.0, "sampled": 6.0}  # relative cost per forward (registry cost class; k = 10)
+AGENT_COST = {name: COST_OF_CLASS[spec.cost] for name, spec in REGISTRY.items()}
 COST = {"pgd": 12.0, "fgsm": 2.0, "gaussian": 1.2, "none": 1.0}  # relative cost per frame (bench robustness; longest units first)
 
 

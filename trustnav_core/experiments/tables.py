@@ -31,14 +31,15 @@ import pathlib
 
 import numpy as np
 
+from trustnav_core.registry import PAPER_AGENTS, REGISTRY
+
 __all__ = ["ALPHA", "agent_comparison", "condition_summary", "reward_table", "reward_table_markdown", "comparison_markdown",
            "relative_drops", "wilcoxon_variance", "first_significant", "write_tables", "to_markdown",
            "load_results", "drops_markdown", "wilcoxon_markdown", "AGENT_LABEL", "TABLE_NAMES", "AUDIT_TABLES",
            "agents_table_markdown"]
 
 ALPHA = 0.01  # significance level of the Wilcoxon test (§5.2: p < 0.01)
-AGENT_LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav", "bbb": "BBB (k samples)", "mc-dropout": "MC dropout",
-               "ppo": "PPO (SB3)", "dqn": "DQN (SB3)"}
+AGENT_LABEL = {**{name: spec.label for name, spec in REGISTRY.items()}, "ppo": "PPO (SB3)", "dqn": "DQN (SB3)"}
 TABLE_NAMES = {"gaussian": "table3", "fgsm": "table4"}
 AUDIT_TABLES = {"pgd": "table4_pgd"}  # the PGD audit of chapter 10b (no paper counterpart); written when present
 LEVEL_LABEL = {"gaussian": "std", "fgsm": "ε", "pgd": "ε"}
@@ -134,7 +135,7 @@ def reward_table_markdown(table, perturbation: str) -> str:
     for level, g in table.groupby("level", sort=True):
         cells = [_level_text(level, perturbation)]
         n = []
-        for agent in ("trust-nav", "det-nav"):
+        for agent in PAPER_AGENTS:
             r = g[g["agent"] == agent]
             if len(r):
                 r = r.iloc[0]
@@ -183,7 +184,7 @@ def comparison_markdown(table, perturbation: str) -> str:
     rows = []
     for level, g in table.groupby("level", sort=True):
         cells = [_level_text(level, perturbation)]
-        for agent in ("trust-nav", "det-nav"):
+        for agent in PAPER_AGENTS:
             p = paper.get(float(level), {}).get(agent)
             cells.append(_pm(*p["avg"]) if p else "—")
             r = g[g["agent"] == agent]
@@ -217,7 +218,7 @@ def relative_drops(df, n_boot: int = 2000, seed: int = 0):
     rng = np.random.default_rng(seed)
     rows = []
     for pert in ("gaussian", "fgsm"):
-        for agent in ("trust-nav", "det-nav"):
+        for agent in PAPER_AGENTS:
             levels = sorted(df.loc[(df["perturbation"] == pert) & (df["agent"] == agent), "level"].unique())
             if len(levels) < 2:
                 continue
@@ -247,7 +248,7 @@ def wilcoxon_variance(df, alpha: float = ALPHA):
     from scipy.stats import wilcoxon
 
     rows = []
-    for agent in ("trust-nav", "det-nav"):
+    for agent in PAPER_AGENTS:
         clean = df[(df["agent"] == agent) & (df["perturbation"] == "none")][["train_seed", "episode", "mean_action_variance"]]
         for pert in ("gaussian", "fgsm"):
             sub = df[(df["agent"] == agent) & (df["perturbation"] == pert)]

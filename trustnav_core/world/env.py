@@ -27,10 +27,28 @@ from trustnav_core.world.sensors import (
     true_increment,
 )
 
-__all__ = ["TurtleBotEnv", "COLLISION_MARGIN", "INITIAL_POSE_SIGMA"]
+__all__ = ["TurtleBotEnv", "COLLISION_MARGIN", "INITIAL_POSE_SIGMA", "START_SPLITS", "start_split_mask"]
 
 COLLISION_MARGIN = 0.02  # a collision is clearance < RADIUS + this [m]
 INITIAL_POSE_SIGMA = np.array([0.001, 0.001, 0.001])  # σ of the initial pose estimate (x [m], y [m], θ [rad])
+
+
+# Candidate start positions are dealt round-robin into disjoint splits: of every five consecutive
+# candidates (0.5 m apart on the circuit's centre line) three train, one validates, one tests.
+START_SPLIT_CYCLE = ("train", "train", "train", "validation", "test")
+START_SPLITS = ("all", "train", "validation", "test")
+
+
+def start_split_mask(n_starts: int, split: str) -> np.ndarray:
+    """Boolean mask ``[n_starts]`` of the candidate start positions in ``split`` (:data:`START_SPLITS`)."""
+    if split not in START_SPLITS:
+        raise ValueError(f"start_split must be one of {START_SPLITS}, got {split!r}")
+    if split == "all":
+        return np.ones(n_starts, dtype=bool)
+    mask = np.array([START_SPLIT_CYCLE[i % len(START_SPLIT_CYCLE)] == split for i in range(n_starts)])
+    if not mask.any():
+        raise ValueError(f"this map has {n_starts} start positions: too few for a {split!r} split")
+    return mask
 
 
 class TurtleBotEnv(gymnasium.Env):
@@ -69,6 +87,12 @@ class TurtleBotEnv(gymnasium.Env):
     landmark id so that their shapes stay fixed (vector envs stack them): ``visible`` (bool ``[L]``,
     seen this step), ``mapped`` (bool ``[L]``) and ``landmark_estimates`` (``[L, 2]``, zero where
     not mapped). ``reset`` adds ``map`` (the true segments, poles and landmarks).
+
+    **Start poses** ``reset(options=...)``: ``{"pose": (x, y, θ)}`` starts there; otherwise a start
+    position is drawn from the map's candidates and a heading uniformly. ``{"start_split": s}``
+    restricts the candidates to one of the disjoint sets of :data:`START_SPLITS` (``"train"``,
+    ``"validation"``, ``"test"``; default ``"all"``): training, model selection and the final
+    test then never share a start position (book chapter 7, "Competence").
 
     Parameters
     ----------
@@ -163,7 +187,8 @@ class TurtleBotEnv(gymnasium.Env):
             if self.scene.clearance(pose[:2]) <= RADIUS + self.collision_margin:
                 raise ValueError(f"start pose {pose.tolist()} is inside or touching an obstacle")
         else:
-            start = m.starts[rng.integers(len(m.starts))]
+            starts = m.starts[start_split_mask(len(m.starts), options.get("start_split", "all"))]
+            start = starts[rng.integers(len(starts))]
             pose = np.array([start[0], start[1], rng.uniform(-np.pi, np.pi)])
         self.physics = Physics(m.segments, m.poles, pose)
         self._clear_lb = self.scene.clearance(pose[:2])

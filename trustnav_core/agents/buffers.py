@@ -1,4 +1,12 @@
-"""Replay memory of Table 1 (100,000 transitions) and how it enters the actor-critic.
+"""Where transitions wait for an update: the on-policy :class:`RolloutBuffer` and the replay memory
+of Table 1 (:class:`ReplayMemory`, 100,000 transitions). Book chapter 7.
+
+**Rollouts** (the teaching preset): every env slot of the lockstep vector appends its steps; an
+update takes them all as one batch — each slot's steps in time order, the last one of every slot
+marked as a boundary (``episode_end``) where λ-returns stop and V(s_{t+1}) is evaluated — and the
+buffer is emptied: each transition is used once, by the policy that generated it.
+
+**Replay** (the paper preset), how it enters the actor-critic:
 
 Algorithm 1 updates once per step on the transition it just saw; Table 1 adds a replay memory and
 a batch size of 16. Our reading (the ``paper`` preset): every step stores ``(s, a, a_vec, r, s',
@@ -17,9 +25,76 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ReplayMemory"]
+__all__ = ["RolloutBuffer", "ReplayMemory", "TRANSITION_FIELDS"]
 
 _FIELDS = ("obs", "action", "target", "reward", "next_obs", "terminated", "from_policy")
+TRANSITION_FIELDS = _FIELDS + ("episode_end",)  # a rollout also marks where each episode (or segment) ends
+_DTYPES = {"obs": np.float32, "action": np.int64, "target": np.float32, "reward": np.float32, "next_obs": np.float32,
+           "terminated": np.float32, "from_policy": np.float32, "episode_end": np.float32}
+
+
+class RolloutBuffer:
+    """The on-policy steps of ``n_slots`` env slots since the last update.
+
+    :meth:`add` takes one lockstep step of some slots (arrays ``[B, ...]``); :meth:`arrays` gives
+    the batch of an update (slot 0's steps in time order, then slot 1's, …; the last step of each
+    slot's segment has ``episode_end = 1``); :meth:`clear` empties it. ``state``/``from_state``
+    put a pending rollout in a checkpoint and back, bit for bit.
+    """
+
+    def __init__(self, n_slots: int):
+        if not isinstance(n_slots, int) or n_slots < 1:
+            raise ValueError(f"n_slots must be a positive int, got {n_slots!r}")
+        self.n_slots = n_slots
+        self.clear()
+
+    def clear(self) -> None:
+        self.steps: list[list[dict]] = [[] for _ in range(self.n_slots)]
+
+    def __len__(self) -> int:
+        return sum(len(s) for s in self.steps)
+
+    def add(self, slots, obs, action, target, reward, next_obs, terminated, from_policy, episode_end) -> None:
+        """One lockstep step of ``slots`` (per-slot rows of the other arguments)."""
+        for j, i in enumerate(slots):
+            self.steps[i].append({"obs": obs[j], "action": action[j], "target": target[j], "reward": reward[j],
+                                  "next_obs": next_obs[j], "terminated": terminated[j],
+                                  "from_policy": from_policy[j], "episode_end": episode_end[j]})
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The pending steps as one batch of numpy arrays (:data:`TRANSITION_FIELDS`)."""
+        rows = []
+        for seg in self.steps:
+            if seg:
+                rows.extend(seg[:-1])
+                rows.append({**seg[-1], "episode_end": 1.0})
+        if not rows:
+            raise ValueError("the rollout buffer is empty")
+        return {f: np.asarray(np.stack([r[f] for r in rows]) if f in ("obs", "target", "next_obs")
+                              else [r[f] for r in rows], dtype=_DTYPES[f]) for f in TRANSITION_FIELDS}
+
+    def state(self) -> dict[str, np.ndarray] | None:
+        """Pending steps with their slot numbers (for a checkpoint), or None when empty."""
+        rows = [(i, r) for i, seg in enumerate(self.steps) for r in seg]
+        if not rows:
+            return None
+        out = {f: np.asarray(np.stack([r[f] for _, r in rows]) if f in ("obs", "target", "next_obs")
+                             else [r[f] for _, r in rows], dtype=_DTYPES[f]) for f in TRANSITION_FIELDS}
+        out["slot"] = np.array([i for i, _ in rows], dtype=np.int64)
+        out["n_slots"] = np.array(self.n_slots, dtype=np.int64)
+        return out
+
+    @classmethod
+    def from_state(cls, state, n_slots: int) -> "RolloutBuffer":
+        buf = cls(n_slots)
+        if state:
+            saved = int(np.asarray(state["n_slots"]).reshape(-1)[0])
+            if saved != n_slots:
+                raise ValueError(f"the saved rollout has {saved} slots, this run {n_slots}")
+            cols = {f: np.asarray(state[f]) for f in TRANSITION_FIELDS}
+            for j, i in enumerate(np.asarray(state["slot"]).tolist()):
+                buf.steps[i].append({f: cols[f][j] for f in TRANSITION_FIELDS})
+        return buf
 
 
 class ReplayMemory:

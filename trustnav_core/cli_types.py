@@ -1,4 +1,4 @@
-"""Argument types shared by the ``evaluate``, ``robustness`` and ``reproduce`` commands."""
+"""Argument types shared by every command line (train, evaluate, robustness, reproduce, competence)."""
 
 from __future__ import annotations
 

@@ -1,0 +1,164 @@
+"""Competence: does a training seed learn to drive? The gate of every robustness comparison (book chapter 7).
+
+**Criterion** (stated before any result): a trained agent is *competent* when its greedy policy
+drives at least :data:`CRITERION` = 80 % of :data:`EPISODES` = 20 clean episodes of the full
+1,500 steps without a collision, from start poses of the ``"test"`` split — start positions never
+used for training or for validation (model selection) — with the episodes of stream ``"test"`` of
+the training seed (:mod:`trustnav_core.runtime.seeding`). A seed that fails is reported, not
+dropped: the competence rate over seeds, with its Wilson 95 % interval, is a result of its own.
+
+``python -m trustnav_core.experiments.competence --agents trust-nav det-nav --seeds 0-19 --out DIR``
+trains (or loads, or resumes) every (agent, seed) into ``DIR/<agent>-seed<k>``, evaluates it, and
+appends one row per (agent, seed) to ``DIR/competence.csv`` as soon as it is known (a re-run skips
+the rows already there). Workers run in parallel processes, one torch thread each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import pathlib
+import time
+
+__all__ = ["CRITERION", "EPISODES", "MAX_STEPS", "evaluate_competence", "run_competence", "wilson_interval",
+           "competence_summary", "main"]
+
+CRITERION = 0.8  # collision-free fraction a competent agent reaches
+EPISODES = 20  # greedy test episodes per trained agent
+MAX_STEPS = 1500  # their length [steps] (the env's limit, §4.1)
+COLUMNS = ("agent", "seed", "preset", "competent", "collision_free", "reward_mean", "reward_std", "steps_mean",
+           "forward_fraction", "train_env_steps", "train_wall_s", "best_val_reward", "best_val_env_steps",
+           "last_collision_free", "eval_s")
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % for the default z)."""
+    if n <= 0:
+        return (float("nan"), float("nan"))
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def evaluate_competence(agent, seed: int, episodes: int = EPISODES, max_steps: int = MAX_STEPS) -> dict:
+    """The criterion's numbers for one trained agent (greedy, ``"test"`` starts of ``seed``)."""
+    from trustnav_core.experiments.evaluate import evaluate_agent, summarise
+
+    rows = evaluate_agent(agent, episodes=episodes, seed=seed, max_steps=max_steps, stream="test")
+    s = summarise(rows)
+    return {"collision_free": s["collision_free_fraction"], "reward_mean": s["reward_mean"],
+            "reward_std": s["reward_std"], "steps_mean": s["steps_mean"],
+            "forward_fraction": s["forward_fraction_mean"],
+            "competent": int(s["collision_free_fraction"] >= CRITERION)}
+
+
+def _unit(task: tuple) -> dict:
+    """Train (or load) one (agent, seed) and measure it: the best validated snapshot, and the last state."""
+    agent_name, seed, preset, out, overrides = task
+    from trustnav_core.agents.checkpoint import load_agent, load_checkpoint
+    from trustnav_core.experiments.runs import ensure_trained
+
+    run = pathlib.Path(out) / f"{agent_name}-seed{seed}"
+    t0 = time.perf_counter()
+    best = ensure_trained(agent_name, preset, seed, run, overrides=overrides, progress=False, on_mismatch="retrain")
+    ckpt = load_checkpoint(run / "checkpoint.pt")
+    row = {"agent": agent_name, "seed": seed, "preset": preset, **evaluate_competence(best, seed),
+           "train_env_steps": int(ckpt["env_steps"]), "train_wall_s": round(float(ckpt["wall_s"]), 1),
+           "best_val_reward": float(ckpt["validation"]["reward"]),
+           "best_val_env_steps": int(ckpt["validation"]["env_steps"])}
+    # what best-snapshot selection does: the last state on the same test episodes
+    row["last_collision_free"] = evaluate_competence(load_agent(run, which="last"), seed)["collision_free"]
+    row["eval_s"] = round(time.perf_counter() - t0 - 0.0, 1)
+    return row
+
+
+def run_competence(agents=("trust-nav", "det-nav"), seeds=range(20), out_dir="runs/competence",
+                   preset: str = "teaching", overrides: dict | None = None, workers: int = 2,
+                   engine: str = "local", progress: bool = True) -> list[dict]:
+    """Every (agent, seed) trained and measured; rows of ``DIR/competence.csv`` (existing ones kept)."""
+    from trustnav_core.experiments.engine import get_engine
+
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "competence.csv"
+    done = _read(path)
+    have = {(r["agent"], int(r["seed"])) for r in done}
+    tasks = [(a, int(s), preset, str(out), overrides) for a in agents for s in seeds if (a, int(s)) not in have]
+    if not path.is_file():
+        with open(path, "w", newline="") as f:
+            csv.DictWriter(f, fieldnames=COLUMNS).writeheader()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), desc="competence (agent, seed) units", dynamic_ncols=True)
+    for _, row in get_engine(engine, workers).map(_unit, tasks):
+        with open(path, "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore").writerow(row)
+        done.append(row)
+        if bar is not None:
+            bar.update()
+            bar.set_postfix(last=f"{row['agent']} s{row['seed']} cf={row['collision_free']:.2f}")
+    if bar is not None:
+        bar.close()
+    return done
+
+
+def _read(path: pathlib.Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def competence_summary(rows) -> "pandas.DataFrame":
+    """Per agent: competent seeds of all, the rate with its Wilson 95 % interval, the mean
+    collision-free fraction of the best snapshot and of the last state."""
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    out = []
+    for agent, g in df.groupby("agent", sort=False):
+        k, n = int(g["competent"].astype(int).sum()), len(g)
+        lo, hi = wilson_interval(k, n)
+        out.append({"agent": agent, "competent seeds": f"{k} / {n}", "rate": k / n, "Wilson 95% low": lo,
+                    "Wilson 95% high": hi, "collision-free (best)": g["collision_free"].astype(float).mean(),
+                    "collision-free (last)": g["last_collision_free"].astype(float).mean(),
+                    "train wall [s]": g["train_wall_s"].astype(float).median()})
+    return pd.DataFrame(out).set_index("agent")
+
+
+def _seeds(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        if "-" in part:
+            a, b = part.split("-")
+            out.extend(range(int(a), int(b) + 1))
+        elif part:
+            out.append(int(part))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    from trustnav_core.agents.presets import PRESET_NAMES, parse_overrides
+    from trustnav_core.registry import AGENT_NAMES
+
+    parser = argparse.ArgumentParser(prog="python -m trustnav_core.experiments.competence",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("--agents", nargs="+", default=["trust-nav", "det-nav"], choices=AGENT_NAMES)
+    parser.add_argument("--seeds", default="0-19", help="e.g. 0-19 or 0,3,5")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--preset", default="teaching", choices=PRESET_NAMES)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    args = parser.parse_args(argv)
+    rows = run_competence(tuple(args.agents), _seeds(args.seeds), args.out, args.preset,
+                          parse_overrides(args.overrides) or None, args.workers)
+    print(competence_summary(rows).to_markdown(floatfmt=".2f"))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,67 @@
+"""Trained agents the book and the experiments share: where they live, and train-if-missing.
+
+:func:`ensure_trained` loads a finished run, resumes an interrupted one, or trains it — so a
+chapter that needs the teaching agents trains them once per checkout and reads them afterwards
+(book chapters 7–10b).
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+
+from trustnav_core.agents.checkpoint import CheckpointError, load_agent, load_checkpoint
+from trustnav_core.agents.runfiles import config_diff, resolve_config
+from trustnav_core.agents.training import train
+
+__all__ = ["default_runs_dir", "run_dir", "ensure_trained"]
+
+RUN_FILES = ("checkpoint.pt", "metrics.csv", "validation.csv", "config.json", "replay.npz", "best.pt")
+
+
+def default_runs_dir(preset: str) -> pathlib.Path:
+    """Where the book keeps its trained agents: ``<checkout>/_build/trustnav_runs/<preset>``
+    (``$TRUSTNAV_RUNS/<preset>`` if that variable is set)."""
+    root = os.environ.get("TRUSTNAV_RUNS")
+    base = pathlib.Path(root) if root else pathlib.Path(__file__).resolve().parents[2] / "_build" / "trustnav_runs"
+    return base / preset
+
+
+def run_dir(agent: str, preset: str, seed: int) -> pathlib.Path:
+    """``default_runs_dir(preset) / f"{agent}-seed{seed}"`` — the run directory of one trained agent."""
+    return default_runs_dir(preset) / f"{agent}-seed{seed}"
+
+
+def ensure_trained(agent: str, preset, seed: int, out_dir, *, overrides: dict | None = None,
+                   progress: bool = False, on_mismatch: str = "error"):
+    """The agent trained with (agent, preset, seed) in ``out_dir``: loaded if finished, resumed if
+    interrupted, trained otherwise. Never downloads anything.
+
+    ``on_mismatch``: what to do when ``out_dir`` holds a run with another config (or one an older
+    training loop wrote) — ``"error"`` (default) or ``"retrain"`` (delete that run's files and train
+    afresh; the book's build cache). Returns the frozen agent (its best validated snapshot).
+    """
+    if on_mismatch not in ("error", "retrain"):
+        raise ValueError(f"on_mismatch must be 'error' or 'retrain', got {on_mismatch!r}")
+    out = pathlib.Path(out_dir)
+    cfg = resolve_config(agent, preset, overrides)
+    ckpt_path = out / "checkpoint.pt"
+    if ckpt_path.exists():
+        try:
+            ckpt = load_checkpoint(ckpt_path)
+            same = (ckpt["agent"] == agent and ckpt.get("seed") == seed and "runner" in ckpt
+                    and not config_diff(ckpt["config"], cfg.to_dict()))
+        except CheckpointError:
+            if on_mismatch == "error":
+                raise
+            same, ckpt = False, None
+        if not same:
+            if on_mismatch == "error":
+                raise CheckpointError(f"{out} holds another run than ({agent}, {cfg.preset}, seed {seed}); "
+                                      "delete it or pass on_mismatch='retrain'")
+            for name in RUN_FILES:
+                (out / name).unlink(missing_ok=True)
+        elif ckpt.get("finished"):
+            return load_agent(out)
+    train(agent, cfg, seed, out, resume=True, progress=progress)
+    return load_agent(out)
