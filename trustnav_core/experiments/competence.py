@@ -1,10 +1,14 @@
 """Competence: does a training seed learn to drive? The gate of every robustness comparison (book chapter 7).
 
-**Criterion** (stated before any result): a trained agent is *competent* when its greedy policy
-drives at least :data:`CRITERION` = 80 % of :data:`EPISODES` = 20 clean episodes of the full
-1,500 steps without a collision, from start poses of the ``"test"`` split — start positions never
-used for training or for validation (model selection) — with the episodes of stream ``"test"`` of
-the training seed (:mod:`trustnav_core.runtime.seeding`). A seed that fails is reported, not
+**Criterion** (stated before the many-seed results): a trained agent is *competent* when its greedy
+policy *drives* in at least :data:`CRITERION` = 80 % of :data:`EPISODES` = 20 clean episodes of
+the full 1,500 steps, from start poses of the ``"test"`` split — start positions never used for
+training or for validation (model selection) — with the episodes of stream ``"test"`` of the
+training seed (:mod:`trustnav_core.runtime.seeding`). An episode *drives* when it ends without a
+collision **and** the robot covered at least :data:`MIN_DISTANCE_M` = 30 m (half of the 60 m that
+1,500 forward steps cover, and about one lap of the circuit, 31 m). The distance clause is there
+because a policy that turns on the spot is collision-free too: a pilot seed did exactly that
+(book chapter 7b). A seed that fails is reported, not
 dropped: the competence rate over seeds, with its Wilson 95 % interval, is a result of its own.
 
 ``python -m trustnav_core.experiments.competence --agents trust-nav det-nav --seeds 0-19 --out DIR``
@@ -21,15 +25,18 @@ import math
 import pathlib
 import time
 
-__all__ = ["CRITERION", "EPISODES", "MAX_STEPS", "evaluate_competence", "run_competence", "wilson_interval",
+import numpy as np
+
+__all__ = ["CRITERION", "MIN_DISTANCE_M", "EPISODES", "MAX_STEPS", "evaluate_competence", "run_competence", "wilson_interval",
            "competence_summary", "main"]
 
-CRITERION = 0.8  # collision-free fraction a competent agent reaches
+CRITERION = 0.8  # fraction of driving episodes a competent agent reaches
+MIN_DISTANCE_M = 30.0  # distance a driving episode covers [m] (1,500 forward steps: 60 m)
 EPISODES = 20  # greedy test episodes per trained agent
 MAX_STEPS = 1500  # their length [steps] (the env's limit, §4.1)
-COLUMNS = ("agent", "seed", "preset", "competent", "collision_free", "reward_mean", "reward_std", "steps_mean",
+COLUMNS = ("agent", "seed", "preset", "competent", "driving", "collision_free", "distance_mean", "reward_mean", "reward_std", "steps_mean",
            "forward_fraction", "train_env_steps", "train_wall_s", "best_val_reward", "best_val_env_steps",
-           "last_collision_free", "eval_s")
+           "last_driving", "last_collision_free", "eval_s")
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -48,10 +55,10 @@ def evaluate_competence(agent, seed: int, episodes: int = EPISODES, max_steps: i
 
     rows = evaluate_agent(agent, episodes=episodes, seed=seed, max_steps=max_steps, stream="test")
     s = summarise(rows)
-    return {"collision_free": s["collision_free_fraction"], "reward_mean": s["reward_mean"],
-            "reward_std": s["reward_std"], "steps_mean": s["steps_mean"],
-            "forward_fraction": s["forward_fraction_mean"],
-            "competent": int(s["collision_free_fraction"] >= CRITERION)}
+    driving = float(np.mean([r["collisions"] == 0 and r["distance"] >= MIN_DISTANCE_M for r in rows]))
+    return {"driving": driving, "collision_free": s["collision_free_fraction"], "distance_mean": s["distance_mean"],
+            "reward_mean": s["reward_mean"], "reward_std": s["reward_std"], "steps_mean": s["steps_mean"],
+            "forward_fraction": s["forward_fraction_mean"], "competent": int(driving >= CRITERION)}
 
 
 def _unit(task: tuple) -> dict:
@@ -69,7 +76,8 @@ def _unit(task: tuple) -> dict:
            "best_val_reward": float(ckpt["validation"]["reward"]),
            "best_val_env_steps": int(ckpt["validation"]["env_steps"])}
     # what best-snapshot selection does: the last state on the same test episodes
-    row["last_collision_free"] = evaluate_competence(load_agent(run, which="last"), seed)["collision_free"]
+    last = evaluate_competence(load_agent(run, which="last"), seed)
+    row["last_driving"], row["last_collision_free"] = last["driving"], last["collision_free"]
     row["eval_s"] = round(time.perf_counter() - t0 - 0.0, 1)
     return row
 
@@ -100,7 +108,7 @@ def run_competence(agents=("trust-nav", "det-nav"), seeds=range(20), out_dir="ru
         done.append(row)
         if bar is not None:
             bar.update()
-            bar.set_postfix(last=f"{row['agent']} s{row['seed']} cf={row['collision_free']:.2f}")
+            bar.set_postfix(last=f"{row['agent']} s{row['seed']} driving={row['driving']:.2f}")
     if bar is not None:
         bar.close()
     return done
@@ -124,8 +132,9 @@ def competence_summary(rows) -> "pandas.DataFrame":
         k, n = int(g["competent"].astype(int).sum()), len(g)
         lo, hi = wilson_interval(k, n)
         out.append({"agent": agent, "competent seeds": f"{k} / {n}", "rate": k / n, "Wilson 95% low": lo,
-                    "Wilson 95% high": hi, "collision-free (best)": g["collision_free"].astype(float).mean(),
-                    "collision-free (last)": g["last_collision_free"].astype(float).mean(),
+                    "Wilson 95% high": hi, "driving (best)": g["driving"].astype(float).mean(),
+                    "driving (last)": g["last_driving"].astype(float).mean(),
+                    "collision-free (best)": g["collision_free"].astype(float).mean(),
                     "train wall [s]": g["train_wall_s"].astype(float).median()})
     return pd.DataFrame(out).set_index("agent")
 

@@ -1,0 +1,91 @@
+"""What a committed result was computed with: the manifest beside every results file.
+
+A result counts only with its provenance (book chapters 7 and 9): the commit of the code, the
+configs (and their hashes), the command, the wall time, and the **platform fingerprint** — CPU,
+torch and numpy builds, threads — because floating-point kernels differ between CPUs: the same
+training seed can train to another policy on another machine. :func:`same_platform` says whether a
+re-run here may be expected to reproduce stored rows bit for bit, or only within their spread.
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import json
+import os
+import pathlib
+import platform
+import subprocess
+import sys
+
+__all__ = ["platform_fingerprint", "git_commit", "config_hash", "write_manifest", "read_manifest", "same_platform"]
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+# the fields that decide whether float results can be bit-identical
+FINGERPRINT_KEYS = ("cpu", "machine", "torch", "numpy", "torch_threads", "mkldnn", "python")
+
+
+def _cpu_model() -> str:
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def platform_fingerprint() -> dict:
+    """CPU model and flags digest, OS, Python, torch (version, build, oneDNN), numpy, threads."""
+    import numpy as np
+    import torch
+
+    flags = ""
+    try:
+        flags = next((ln for ln in pathlib.Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags")), "")
+    except OSError:
+        pass
+    return {"cpu": _cpu_model(), "cpu_flags_sha256": hashlib.sha256(flags.encode()).hexdigest()[:16],
+            "cores": os.cpu_count(), "machine": platform.machine(), "os": platform.platform(),
+            "python": sys.version.split()[0], "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
+            "mkldnn": bool(torch.backends.mkldnn.is_available()), "numpy": np.__version__}
+
+
+def git_commit(root: pathlib.Path = ROOT) -> dict:
+    """``{"commit": sha or None, "dirty": bool}`` of the checkout the code runs from."""
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--", "trustnav_core"], cwd=root,
+                                    capture_output=True, text=True).stdout.strip())
+        return {"commit": sha, "dirty": dirty}
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+
+
+def config_hash(config: dict) -> str:
+    """SHA-256 (first 16 hex digits) of a config dict in canonical JSON."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def write_manifest(path, *, command: str, configs: dict, wall_s: float, extra: dict | None = None) -> dict:
+    """Write ``path`` (JSON): commit, configs with hashes, command, wall time, platform, date."""
+    manifest = {"created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                **git_commit(), "command": command, "wall_s": round(float(wall_s), 1),
+                "configs": configs, "config_hashes": {k: config_hash(v) for k, v in configs.items()},
+                "platform": platform_fingerprint(), **(extra or {})}
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
+    return manifest
+
+
+def read_manifest(path) -> dict:
+    return json.loads(pathlib.Path(path).read_text())
+
+
+def same_platform(manifest: dict, here: dict | None = None) -> bool:
+    """Whether this machine matches the manifest's platform in every field that decides float results."""
+    here = here or platform_fingerprint()
+    stored = manifest.get("platform", {})
+    return all(stored.get(k) == here.get(k) for k in FINGERPRINT_KEYS) and \
+        stored.get("cpu_flags_sha256") == here.get("cpu_flags_sha256")
