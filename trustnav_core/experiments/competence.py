@@ -23,6 +23,7 @@ import argparse
 import csv
 import math
 import pathlib
+import sys
 import time
 
 import numpy as np
@@ -162,11 +163,46 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--preset", default="teaching", choices=PRESET_NAMES)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--results", default=None, help="also export the result (CSV, run logs, manifest) to this "
+                        "folder, to be committed (e.g. results/competence-teaching)")
+    parser.add_argument("--keep-checkpoints", type=int, nargs="*", default=[1],
+                        help="seeds whose best.pt is exported with --results (spot checks re-run them)")
     args = parser.parse_args(argv)
-    rows = run_competence(tuple(args.agents), _seeds(args.seeds), args.out, args.preset,
-                          parse_overrides(args.overrides) or None, args.workers)
+    t0 = time.perf_counter()
+    overrides = parse_overrides(args.overrides) or None
+    rows = run_competence(tuple(args.agents), _seeds(args.seeds), args.out, args.preset, overrides, args.workers)
     print(competence_summary(rows).to_markdown(floatfmt=".2f"))
+    if args.results:
+        export_results(args.out, args.results, rows, argv if argv is not None else sys.argv[1:], time.perf_counter() - t0,
+                       args.preset, overrides, args.keep_checkpoints, args.workers)
     return 0
+
+
+def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str, overrides, keep_seeds, workers: int):
+    """Copy what a reader needs into ``results_dir``: ``competence.csv``, every run's ``config.json``,
+    ``metrics.csv``, ``validation.csv``, the ``best.pt`` of ``keep_seeds``, and ``manifest.json``."""
+    import shutil
+
+    from trustnav_core.agents.presets import get_preset
+    from trustnav_core.experiments.manifest import write_manifest
+
+    out, res = pathlib.Path(out_dir), pathlib.Path(results_dir)
+    res.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(out / "competence.csv", res / "competence.csv")
+    agents = sorted({r["agent"] for r in rows})
+    for r in rows:
+        name = f"{r['agent']}-seed{r['seed']}"
+        (res / "runs" / name).mkdir(parents=True, exist_ok=True)
+        files = ["config.json", "metrics.csv", "validation.csv"] + (["best.pt"] if int(r["seed"]) in keep_seeds else [])
+        for f in files:
+            if (out / name / f).is_file():
+                shutil.copy2(out / name / f, res / "runs" / name / f)
+    configs = {a: get_preset(preset, a).replace(**(overrides or {})).to_dict() for a in agents}
+    write_manifest(res / "manifest.json", command="python -m trustnav_core.experiments.competence " + " ".join(argv),
+                   configs=configs, wall_s=wall_s,
+                   extra={"criterion": {"driving_fraction": CRITERION, "min_distance_m": MIN_DISTANCE_M,
+                                        "episodes": EPISODES, "max_steps": MAX_STEPS, "stream": "test"},
+                          "workers": workers, "units": len(rows)})
 
 
 if __name__ == "__main__":
