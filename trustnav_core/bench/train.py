@@ -59,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=DEFAULT_ROUNDS, help="interleaved rounds")
     parser.add_argument("--agents", nargs="+", default=list(PAPER_AGENTS), choices=list(PAPER_AGENTS))
     parser.add_argument("--contenders", nargs="+", default=list(CONTENDERS), choices=list(CONTENDERS))
+    parser.add_argument("--json", default=None, help="also write the measured rates (and a manifest) to this file")
     args = parser.parse_args(argv)
     if args.steps < 512 or args.rounds < 1:
         parser.error("--steps must be >= 512 (one teaching update) and --rounds >= 1")
@@ -85,6 +86,16 @@ def main(argv: list[str] | None = None) -> int:
         full = f"{_fmt_time(budget / med)} ({budget // 1000}k)" + (f" + val ≤{val_steps // 1000}k steps" if val_steps else "")
         print(f"{agent:<10} {name:<15} {min(r):11.0f} {med:7.0f} {max(r):7.0f} {ratio:>9} {full:>16}")
     print("'vs 1 env': median steps/s of the lockstep teaching path over the single-env path, same agent, same run")
+    if args.json:
+        import json
+        import pathlib
+
+        from trustnav_core.experiments.manifest import git_commit, platform_fingerprint
+
+        out = {"steps": args.steps, "rounds": args.rounds, **git_commit(), "platform": platform_fingerprint(),
+               "rates": [{"agent": a, "contender": n, "steps_per_s": r} for (a, n), r in rates.items()]}
+        pathlib.Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        pathlib.Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
     return 0
 
 

@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-__all__ = ["CRITERION", "MIN_DISTANCE_M", "EPISODES", "MAX_STEPS", "evaluate_competence", "run_competence", "wilson_interval",
+__all__ = ["CRITERION", "MIN_DISTANCE_M", "EPISODES", "test_episodes", "MAX_STEPS", "evaluate_competence", "run_competence", "wilson_interval",
            "competence_summary", "main"]
 
 CRITERION = 0.8  # fraction of driving episodes a competent agent reaches
@@ -50,13 +50,31 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-def evaluate_competence(agent, seed: int, episodes: int = EPISODES, max_steps: int = MAX_STEPS) -> dict:
-    """The criterion's numbers for one trained agent (greedy, ``"test"`` starts of ``seed``)."""
-    from trustnav_core.experiments.evaluate import evaluate_agent, summarise
+EPISODE_COLUMNS = ("agent", "seed", "snapshot", "episode", "env_seed", "reward", "steps", "collisions", "distance",
+                   "forward_fraction", "drives")
 
-    rows = evaluate_agent(agent, episodes=episodes, seed=seed, max_steps=max_steps, stream="test")
+
+def test_episodes(agent, seed: int, episodes: int = EPISODES, first_episode: int = 0,
+                  max_steps: int = MAX_STEPS) -> list[dict]:
+    """The criterion's greedy episodes ``first_episode …`` of one trained agent (``"test"`` starts of
+    ``seed``), each with ``drives`` (no collision and at least :data:`MIN_DISTANCE_M`)."""
+    from trustnav_core.experiments.evaluate import evaluate_agent
+
+    rows = evaluate_agent(agent, episodes=episodes, seed=seed, max_steps=max_steps, stream="test", variance=False,
+                          first_episode=first_episode)
+    for r in rows:
+        r["drives"] = int(r["collisions"] == 0 and r["distance"] >= MIN_DISTANCE_M)
+    return rows
+
+
+def evaluate_competence(agent, seed: int, episodes: int = EPISODES, max_steps: int = MAX_STEPS,
+                        rows: list[dict] | None = None) -> dict:
+    """The criterion's numbers for one trained agent (greedy, ``"test"`` starts of ``seed``)."""
+    from trustnav_core.experiments.evaluate import summarise
+
+    rows = rows if rows is not None else test_episodes(agent, seed, episodes, max_steps)
     s = summarise(rows)
-    driving = float(np.mean([r["collisions"] == 0 and r["distance"] >= MIN_DISTANCE_M for r in rows]))
+    driving = float(np.mean([r["drives"] for r in rows]))
     return {"driving": driving, "collision_free": s["collision_free_fraction"], "distance_mean": s["distance_mean"],
             "reward_mean": s["reward_mean"], "reward_std": s["reward_std"], "steps_mean": s["steps_mean"],
             "forward_fraction": s["forward_fraction_mean"], "competent": int(driving >= CRITERION)}
@@ -72,14 +90,17 @@ def _unit(task: tuple) -> dict:
     t0 = time.perf_counter()
     best = ensure_trained(agent_name, preset, seed, run, overrides=overrides, progress=False, on_mismatch="retrain")
     ckpt = load_checkpoint(run / "checkpoint.pt")
-    row = {"agent": agent_name, "seed": seed, "preset": preset, **evaluate_competence(best, seed),
+    episodes = {"best": test_episodes(best, seed), "last": test_episodes(load_agent(run, which="last"), seed)}
+    row = {"agent": agent_name, "seed": seed, "preset": preset, **evaluate_competence(best, seed, rows=episodes["best"]),
            "train_env_steps": int(ckpt["env_steps"]), "train_wall_s": round(float(ckpt["wall_s"]), 1),
            "best_val_reward": float(ckpt["validation"]["reward"]),
            "best_val_env_steps": int(ckpt["validation"]["env_steps"])}
     # what best-snapshot selection does: the last state on the same test episodes
-    last = evaluate_competence(load_agent(run, which="last"), seed)
+    last = evaluate_competence(None, seed, rows=episodes["last"])
     row["last_driving"], row["last_collision_free"] = last["driving"], last["collision_free"]
-    row["eval_s"] = round(time.perf_counter() - t0 - 0.0, 1)
+    row["eval_s"] = round(time.perf_counter() - t0, 1)
+    row["_episodes"] = [{**r, "env_seed": r["seed"], "agent": agent_name, "seed": seed, "snapshot": snap}
+                        for snap, rs in episodes.items() for r in rs]
     return row
 
 
@@ -95,15 +116,19 @@ def run_competence(agents=("trust-nav", "det-nav"), seeds=range(20), out_dir="ru
     done = _read(path)
     have = {(r["agent"], int(r["seed"])) for r in done}
     tasks = [(a, int(s), preset, str(out), overrides) for a in agents for s in seeds if (a, int(s)) not in have]
-    if not path.is_file():
-        with open(path, "w", newline="") as f:
-            csv.DictWriter(f, fieldnames=COLUMNS).writeheader()
+    ep_path = out / "episodes.csv"
+    for p, cols in ((path, COLUMNS), (ep_path, EPISODE_COLUMNS)):
+        if not p.is_file():
+            with open(p, "w", newline="") as f:
+                csv.DictWriter(f, fieldnames=cols).writeheader()
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(tasks), desc="competence (agent, seed) units", dynamic_ncols=True)
     for _, row in get_engine(engine, workers).map(_unit, tasks):
+        with open(ep_path, "a", newline="") as f:  # episodes first: a row in competence.csv has its episodes
+            csv.DictWriter(f, fieldnames=EPISODE_COLUMNS, extrasaction="ignore").writerows(row.pop("_episodes"))
         with open(path, "a", newline="") as f:
             csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore").writerow(row)
         done.append(row)
@@ -189,6 +214,7 @@ def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str,
     out, res = pathlib.Path(out_dir), pathlib.Path(results_dir)
     res.mkdir(parents=True, exist_ok=True)
     shutil.copy2(out / "competence.csv", res / "competence.csv")
+    shutil.copy2(out / "episodes.csv", res / "episodes.csv")
     agents = sorted({r["agent"] for r in rows})
     for r in rows:
         name = f"{r['agent']}-seed{r['seed']}"

@@ -34,7 +34,7 @@ def default_env_kwargs(agent) -> dict:
 def evaluate_agent(agent, env_id: str = "trustnav/TurtleBot-v0", episodes: int = 10, seed: int = 0,
                    obs_transform=None, env_kwargs: dict | None = None, max_steps: int | None = None,
                    first_episode: int = 0, progress: bool = False, keep_path: bool = False,
-                   stream: str = "test", slots: int | None = None) -> list[dict]:
+                   stream: str = "test", slots: int | None = None, variance: bool = True) -> list[dict]:
     """Run ``episodes`` greedy episodes; one dict per episode (keys :data:`EPISODE_KEYS`), in episode order.
 
     Parameters
@@ -46,6 +46,8 @@ def evaluate_agent(agent, env_id: str = "trustnav/TurtleBot-v0", episodes: int =
     keep_path : also return the true positions ``path [steps + 1, 2]`` [m] of each episode.
     stream : ``"test"`` (default), ``"validation"`` or ``"train"`` start poses and seeds.
     slots : env slots run side by side (default: ``min(episodes, MAX_SLOTS)``).
+    variance : compute tr Σ_a (the moment forward); ``False`` acts through the point-weight forward,
+        which gives the same greedy actions under Eq. 8 and is cheaper (``mean_action_variance`` NaN).
 
     Per episode: ``reward`` (Σ r_t, Eq. 10), ``max_step_reward``, ``max_reward`` (peak running
     return), ``steps``, ``collisions`` (0/1), ``truncated`` (0/1), ``forward_fraction``, ``distance``
@@ -60,7 +62,7 @@ def evaluate_agent(agent, env_id: str = "trustnav/TurtleBot-v0", episodes: int =
     kwargs = dict(env_kwargs) if env_kwargs is not None else default_env_kwargs(agent)
     if max_steps is not None:
         kwargs["max_episode_steps"] = int(max_steps)
-    greedy = greedy_decider(agent)
+    greedy = greedy_decider(agent, with_variance=variance)
     decide = greedy if obs_transform is None else (
         lambda obs, specs: greedy(np.stack([obs_transform(o, agent, s.rng) for o, s in zip(obs, specs)]), specs))
     paths: dict[int, list] = {}
