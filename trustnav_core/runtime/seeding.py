@@ -7,7 +7,9 @@ Episode ``k`` of stream ``s`` under run seed ``S`` gets
   samples in training, Gaussian noise in the robustness study),
 
 both from ``numpy.random.SeedSequence([S, s, k, ·])``. Nothing depends on which env slot the
-episode ran in or on which other episodes ran beside it, so any episode can be replayed alone.
+episode ran in or on which other episodes ran beside it, so any episode can be replayed alone —
+up to the float32 round-off of a batched policy forward, which depends on the batch size (and can,
+rarely, flip a near-tie greedy action): the same episodes in the same batches reproduce bit for bit.
 The stream also picks the episode's **start-pose split** (``reset(options={"start_split": ...})``,
 disjoint sets of start positions): training episodes start from training positions, validation
 (model selection) and test (competence, robustness) episodes from positions never trained on.

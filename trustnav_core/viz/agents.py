@@ -72,3 +72,31 @@ def greedy_paths(game_map, paths: dict, ax=None):
             ax.plot(p[-1, 0], p[-1, 1], "o", color=style.get("color"), ms=4)
     ax.legend(fontsize=8, loc="upper right")
     return ax
+
+
+def competence_strip(table, criterion: float, ax=None):
+    """Per training seed, the fraction of driving test episodes of the best snapshot (filled) and of
+    the last state (open), one column per agent, with the competence criterion as a line.
+    ``table``: rows of ``competence.csv`` (a DataFrame)."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 3.4))
+    agents = list(dict.fromkeys(table["agent"]))
+    rng = np.random.default_rng(0)
+    for i, agent in enumerate(agents):
+        g = table[table["agent"] == agent]
+        style = AGENT_STYLE.get(agent, {"color": "tab:gray", "label": agent})
+        jitter = rng.uniform(-0.12, 0.12, len(g))
+        ax.scatter(i - 0.18 + jitter, g["driving"].astype(float), color=style["color"], s=22,
+                   label=f"{style['label']}: best snapshot")
+        ax.scatter(i + 0.18 + jitter, g["last_driving"].astype(float), facecolors="none", edgecolors=style["color"],
+                   s=22, label=f"{style['label']}: last state")
+    ax.axhline(criterion, color="k", lw=0.8, ls="--")
+    ax.text(len(agents) - 0.5, criterion + 0.02, "criterion", ha="right", fontsize=8)
+    ax.set_xticks(range(len(agents)), [AGENT_STYLE.get(a, {"label": a})["label"] for a in agents])
+    ax.set_ylabel("driving episodes (of 20)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    ax.set_title("one point per training seed")
+    return ax
