@@ -18,7 +18,7 @@ import platform
 import subprocess
 import sys
 
-__all__ = ["platform_fingerprint", "git_commit", "config_hash", "write_manifest", "read_manifest", "same_platform"]
+__all__ = ["platform_fingerprint", "git_commit", "source_hash", "config_hash", "write_manifest", "read_manifest", "same_platform"]
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 # the fields that decide whether float results can be bit-identical
@@ -62,6 +62,16 @@ def git_commit(root: pathlib.Path = ROOT) -> dict:
         return {"commit": None, "dirty": None}
 
 
+def source_hash(root: pathlib.Path = ROOT) -> str:
+    """SHA-256 (first 16 hex digits) of every ``trustnav_core/**/*.py`` file, path and content: whether
+    the code that produced a result is the code running now, without needing git."""
+    h = hashlib.sha256()
+    for path in sorted((root / "trustnav_core").rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def config_hash(config: dict) -> str:
     """SHA-256 (first 16 hex digits) of a config dict in canonical JSON."""
     return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -70,7 +80,7 @@ def config_hash(config: dict) -> str:
 def write_manifest(path, *, command: str, configs: dict, wall_s: float, extra: dict | None = None) -> dict:
     """Write ``path`` (JSON): commit, configs with hashes, command, wall time, platform, date."""
     manifest = {"created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                **git_commit(), "command": command, "wall_s": round(float(wall_s), 1),
+                **git_commit(), "source_sha256": source_hash(), "command": command, "wall_s": round(float(wall_s), 1),
                 "configs": configs, "config_hashes": {k: config_hash(v) for k, v in configs.items()},
                 "platform": platform_fingerprint(), **(extra or {})}
     path = pathlib.Path(path)
