@@ -15,6 +15,7 @@ parts:
   - caption: Learning to navigate
     chapters:
       - file: book/07_variational_actor_critic
+      - file: book/07b_making_it_learn
   - caption: Robustness
     chapters:
       - file: book/08_noise_fgsm_snr

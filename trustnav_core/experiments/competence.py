@@ -208,6 +208,7 @@ def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str,
     ``metrics.csv``, ``validation.csv``, the ``best.pt`` of ``keep_seeds``, and ``manifest.json``."""
     import shutil
 
+    from trustnav_core.agents.checkpoint import checkpoint_file
     from trustnav_core.agents.presets import get_preset
     from trustnav_core.experiments.manifest import write_manifest
 
@@ -219,7 +220,9 @@ def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str,
     for r in rows:
         name = f"{r['agent']}-seed{r['seed']}"
         (res / "runs" / name).mkdir(parents=True, exist_ok=True)
-        files = ["config.json", "metrics.csv", "validation.csv"] + (["best.pt"] if int(r["seed"]) in keep_seeds else [])
+        # the snapshot load_agent reads (best.pt when the run validated), for the spot checks
+        keep = [checkpoint_file(out / name).name] if int(r["seed"]) in keep_seeds else []
+        files = ["config.json", "metrics.csv", "validation.csv"] + keep
         for f in files:
             if (out / name / f).is_file():
                 shutil.copy2(out / name / f, res / "runs" / name / f)
