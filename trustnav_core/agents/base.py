@@ -149,9 +149,14 @@ class Agent:
         g = self.policy(self.obs_tensor(obs))
         return int(g.mean[0].argmax()), float(torch.diagonal(g.cov[0]).sum())
 
+    def inputs(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``obs [B, 363]`` → the networks' inputs ``(ranges [B, 1, 360], pose [B, 3])`` with this
+        agent's scan shift and transform (:func:`~trustnav_core.agents.networks.split_obs`)."""
+        return split_obs(obs, self.config.scan_shift, self.config.scan_transform)
+
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         """V(s; U) ``[B]`` for ``obs [B, 363]`` (Eq. 9's value network)."""
-        ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
+        ranges, pose = self.inputs(obs)
         return self.critic(ranges, extra=pose)[:, 0]
 
     def export(self, path):

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import torch
 
-from trustnav_core.agents.networks import split_obs
+
 from trustnav_core.agents.sampling import SampledPolicyMixin, sample_moments_torch
 from trustnav_core.agents.trust_nav import TrustNavAgent
 from trustnav_core.moments import Gaussian
@@ -32,6 +32,6 @@ class BBBAgent(SampledPolicyMixin, TrustNavAgent):
     def policy(self, obs: torch.Tensor) -> Gaussian:
         """k-sample estimate of the action moments, ``Gaussian([B, 3], [B, 3, 3])``, differentiable
         w.r.t. ``obs [B, 363]`` and the weight parameters (reparameterisation). Random per call."""
-        ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
+        ranges, pose = self.inputs(obs)
         probs = self.actor.sample_forward(ranges, self.k, extra=pose, generator=self.generator)  # [k, B, 3]
         return sample_moments_torch(probs)

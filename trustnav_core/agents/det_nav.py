@@ -14,7 +14,7 @@ import torch
 from trustnav_core.agents.base import Agent, ExploreStep
 from trustnav_core.agents.exploration import epsilon_greedy, sample_categorical
 from trustnav_core.agents.losses import det_log_likelihood
-from trustnav_core.agents.networks import N_ACTIONS, build_actor, split_obs
+from trustnav_core.agents.networks import N_ACTIONS, build_actor
 from trustnav_core.agents.presets import TrainConfig
 from trustnav_core.moments import Gaussian
 
@@ -34,7 +34,7 @@ class DetNavAgent(Agent):
 
     def probs(self, obs: torch.Tensor) -> torch.Tensor:
         """π(·|s) ``[B, 3]``."""
-        ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
+        ranges, pose = self.inputs(obs)
         return self.actor(ranges, extra=pose)
 
     def policy(self, obs: torch.Tensor) -> Gaussian:

@@ -23,7 +23,7 @@ import torch
 from trustnav_core.agents.base import ExploreStep
 from trustnav_core.agents.det_nav import DetNavAgent
 from trustnav_core.agents.losses import det_log_likelihood
-from trustnav_core.agents.networks import split_obs
+
 from trustnav_core.agents.sampling import SampledPolicyMixin, sample_moments_torch
 from trustnav_core.moments import Gaussian
 from trustnav_core.moments.activations import MomentActivation
@@ -68,7 +68,7 @@ class MCDropoutAgent(SampledPolicyMixin, DetNavAgent):
 
     def policy(self, obs: torch.Tensor) -> Gaussian:
         """k-mask estimate of the action moments, ``Gaussian([B, 3], [B, 3, 3])`` (differentiable)."""
-        ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
+        ranges, pose = self.inputs(obs)
         return sample_moments_torch(dropout_forward(self.actor, ranges, pose, self.k, self.config.dropout, self.generator))
 
     def log_likelihood(self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

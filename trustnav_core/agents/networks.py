@@ -26,15 +26,13 @@ import math
 import torch
 
 from trustnav_core.moments import MomentSequential, build_policy
+from trustnav_core.moments.architectures import N_ACTIONS, N_BEAMS, POSE_DIM  # the §4.1 shapes, defined once
 from trustnav_core.moments.base import VariationalLayer
 
 __all__ = ["N_BEAMS", "POSE_DIM", "OBS_DIM", "N_ACTIONS", "SCAN_SHIFT", "SCAN_TRANSFORMS", "scan_features", "split_obs", "build_actor", "build_critic",
            "orthogonal_init", "signal_spread"]
 
-N_BEAMS = 360  # LiDAR beams in the observation
-POSE_DIM = 3  # pose estimate (x̂, ŷ, θ̂), normalised
 OBS_DIM = N_BEAMS + POSE_DIM  # observation length
-N_ACTIONS = 3  # forward, left, right
 HIDDEN_GAIN = math.sqrt(2.0)  # orthogonal gain of conv layers (ELU ≈ ReLU for positive inputs)
 
 

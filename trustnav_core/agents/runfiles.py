@@ -19,7 +19,6 @@ import os
 import pathlib
 
 import numpy as np
-import torch
 
 from trustnav_core.agents.buffers import ReplayMemory
 from trustnav_core.agents.checkpoint import FORMAT, VERSION, CheckpointError, atomic_save, atomic_savez

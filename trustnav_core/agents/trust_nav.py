@@ -14,7 +14,7 @@ import torch
 from trustnav_core.agents.base import Agent, ExploreStep
 from trustnav_core.agents.exploration import epsilon_greedy, sample_gaussian_argmax, sample_gaussian_categorical
 from trustnav_core.agents.losses import trust_log_likelihood
-from trustnav_core.agents.networks import N_ACTIONS, build_actor, split_obs
+from trustnav_core.agents.networks import N_ACTIONS, build_actor
 from trustnav_core.agents.presets import TrainConfig
 from trustnav_core.moments import Gaussian
 
@@ -37,7 +37,7 @@ class TrustNavAgent(Agent):
 
     def policy(self, obs: torch.Tensor) -> Gaussian:
         """Eq. 5–8: moments of the action probabilities, ``Gaussian([B, 3], [B, 3, 3])``."""
-        ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
+        ranges, pose = self.inputs(obs)
         g = self.actor(ranges, extra=pose)
         return g if isinstance(g, Gaussian) else g.to_full()
 
@@ -46,10 +46,6 @@ class TrustNavAgent(Agent):
         unused (the target carries it)."""
         return trust_log_likelihood(g, target, self.noise_std)
 
-    def log_likelihood(self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """ℓ_t ``[B]`` at ``obs [B, 363]`` (one moment forward, then :meth:`loglik_from`)."""
-        return self.loglik_from(self.policy(obs), action, target)
-
     @torch.no_grad()
     def greedy_actions(self, obs: torch.Tensor) -> torch.Tensor:
         """``argmax μ_a`` ``[B]`` for ``obs [B, 363]``. Under the first-order rule of Eq. 8 the
@@ -57,7 +53,7 @@ class TrustNavAgent(Agent):
         softmax included), so the cheap point-weight forward gives the same μ_a; other rules
         (unscented, exact ReLU) move the mean with the variance and take the moment forward."""
         if self._mean_is_point_forward():
-            ranges, pose = split_obs(obs, self.config.scan_shift, self.config.scan_transform)
+            ranges, pose = self.inputs(obs)
             return self.actor.mean_forward(ranges, extra=pose).argmax(-1)
         return self.policy(obs).mean.argmax(-1)
 

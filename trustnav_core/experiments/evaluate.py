@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from trustnav_core.runtime import EPISODE_KEYS as _RUNTIME_KEYS, Decision, LockstepEnvs, episode_specs, greedy_decider, run_episodes
+from trustnav_core.runtime import EPISODE_KEYS as _RUNTIME_KEYS, LockstepEnvs, episode_specs, greedy_decider, run_episodes
 from trustnav_core.runtime.vector import make_env
 
 __all__ = ["evaluate_agent", "summarise", "EPISODE_KEYS", "default_env_kwargs", "MAX_SLOTS"]
