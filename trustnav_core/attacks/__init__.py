@@ -8,8 +8,8 @@ Book chapter 8. Modules (one concept each):
   multi-step projected gradient and expectation over transformation, same objective and sign as FGSM
 - :mod:`.snr`         :func:`snr_db` — Eq. 20 per frame, signal = the clean state, noise = the
   perturbation actually applied
-- :mod:`.transforms`  ``obs_transform`` factories for :func:`~trustnav_core.experiments.evaluate.evaluate_agent`,
-  a batched :class:`Perturbation` for the sweep, and a gymnasium observation wrapper
+- :mod:`.transforms`  a batched :class:`Perturbation` for the sweep's decider, and
+  :func:`make_transform`, the same as an ``obs_transform`` hook of :func:`~trustnav_core.experiments.evaluate.evaluate_agent`
 
 Which part of the observation is perturbed: by default the whole state s_t (the 360 normalised
 LiDAR ranges *and* the normalised EKF pose), because that is the paper's s_t (§4.1: "LiDAR scan
@@ -23,10 +23,8 @@ from trustnav_core.attacks.fgsm import FGSMResult, fgsm, fgsm_details
 from trustnav_core.attacks.noise import PARTS, gaussian_noise, part_mask
 from trustnav_core.attacks.pgd import PGDResult, eot_fgsm, eot_pgd, pgd, pgd_details
 from trustnav_core.attacks.snr import snr_db, snr_db_from_noise
-from trustnav_core.attacks.transforms import (ATTACKS, PERTURBATIONS, GaussianNoiseObservation, Perturbation,
-                                              fgsm_transform, gaussian_transform, make_transform, pgd_transform)
+from trustnav_core.attacks.transforms import ATTACKS, PERTURBATIONS, Perturbation, make_transform
 
 __all__ = ["gaussian_noise", "fgsm", "fgsm_details", "FGSMResult", "snr_db", "snr_db_from_noise", "part_mask",
-           "PARTS", "PERTURBATIONS", "Perturbation", "gaussian_transform", "fgsm_transform", "make_transform",
-           "GaussianNoiseObservation", "pgd", "pgd_details", "PGDResult", "eot_fgsm", "eot_pgd", "pgd_transform",
-           "ATTACKS"]
+           "PARTS", "PERTURBATIONS", "Perturbation", "make_transform", "pgd", "pgd_details", "PGDResult",
+           "eot_fgsm", "eot_pgd", "ATTACKS"]

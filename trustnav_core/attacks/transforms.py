@@ -1,15 +1,13 @@
-"""Perturbations as plug-ins: batched for the sweep, ``obs_transform`` hooks, a gymnasium wrapper.
+"""Perturbations as plug-ins: batched for the sweep's decider, and as ``obs_transform`` hooks.
 
 Book chapters 8 and 9.
 
 - :class:`Perturbation` ``(kind, level, part)`` — ``apply(agent, obs [B, n], rngs)`` perturbs a batch
   of frames (one per lockstep episode, each with its own generator) and returns what the agent
   sees plus per-frame SNR (Eq. 20) of the applied and of the nominal (unclipped) perturbation.
-- :func:`gaussian_transform`, :func:`fgsm_transform`, :func:`make_transform` — ``obs_transform(obs,
-  agent, rng)`` callables for :func:`~trustnav_core.experiments.evaluate.evaluate_agent`; each keeps
-  the per-frame SNR of the frames it perturbed in ``.snr_db`` / ``.snr_db_nominal``.
-- :class:`GaussianNoiseObservation` — a ``gymnasium.ObservationWrapper`` adding clipped Gaussian
-  noise to any env's observations (seeded by ``reset(seed=...)``), for use outside this library.
+- :func:`make_transform` — the same perturbation as an ``obs_transform(obs, agent, rng)`` callable
+  for :func:`~trustnav_core.experiments.evaluate.evaluate_agent`; it keeps the per-frame SNR of the
+  frames it perturbed in ``.snr_db`` / ``.snr_db_nominal`` (the tests compare it with the sweep).
 """
 
 from __future__ import annotations
@@ -21,8 +19,8 @@ from trustnav_core.attacks.noise import PARTS, check_level, gaussian_noise
 from trustnav_core.attacks.pgd import pgd_details
 from trustnav_core.attacks.snr import snr_db, snr_db_from_noise
 
-__all__ = ["PERTURBATIONS", "Perturbation", "PerturbedFrames", "apply_perturbations", "ObsTransform", "gaussian_transform",
-           "fgsm_transform", "pgd_transform", "make_transform", "GaussianNoiseObservation", "ATTACKS", "PGD_STEPS"]
+__all__ = ["PERTURBATIONS", "Perturbation", "PerturbedFrames", "apply_perturbations", "ObsTransform", "make_transform",
+           "ATTACKS", "PGD_STEPS"]
 
 PERTURBATIONS = ("none", "gaussian", "fgsm", "pgd")
 PGD_STEPS = 10  # default PGD iterations of the "pgd" perturbation (step size 2.5 ε / steps)
@@ -134,52 +132,7 @@ class ObsTransform:
         self.snr_db_nominal.clear()
 
 
-def gaussian_transform(std: float, part: str = "all") -> ObsTransform:
-    """``obs_transform`` adding clipped N(0, std²) noise (:func:`~trustnav_core.attacks.gaussian_noise`)."""
-    return ObsTransform(Perturbation("gaussian", std, part))
-
-
-def fgsm_transform(eps: float, part: str = "all") -> ObsTransform:
-    """``obs_transform`` applying FGSM (Eq. 19, corrected sign) against the evaluated agent."""
-    return ObsTransform(Perturbation("fgsm", eps, part))
-
-
-def pgd_transform(eps: float, part: str = "all", *, steps: int = PGD_STEPS, samples: int = 1) -> ObsTransform:
-    """``obs_transform`` applying PGD (``samples > 1``: EOT-PGD) against the evaluated agent."""
-    return ObsTransform(Perturbation("pgd", eps, part, steps=steps, samples=samples))
-
-
 def make_transform(kind: str, level: float, part: str = "all") -> ObsTransform | None:
     """The ``obs_transform`` of ``kind`` ∈ {"none", "gaussian", "fgsm", "pgd"} (None for "none")."""
     p = Perturbation(kind, level, part)
     return None if kind == "none" else ObsTransform(p)
-
-
-def _wrapper_base():
-    import gymnasium
-
-    return gymnasium.ObservationWrapper
-
-
-class GaussianNoiseObservation(_wrapper_base()):
-    """``gymnasium.ObservationWrapper``: observations ``clip(obs + std·n, 0, 1)``, n ~ N(0, I).
-
-    The noise generator is reseeded from ``reset(seed=...)`` (a seed of its own, derived from the
-    env seed), so a seeded episode is reproducible. ``part`` as in :func:`gaussian_noise`.
-    """
-
-    def __init__(self, env, std: float, part: str = "all"):
-        super().__init__(env)
-        self.std = check_level(std, "std")
-        if part not in PARTS:
-            raise ValueError(f"part must be one of {PARTS}, got {part!r}")
-        self.part = part
-        self._rng = np.random.default_rng()
-
-    def reset(self, *, seed=None, options=None):
-        if seed is not None:
-            self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), 19]))
-        return super().reset(seed=seed, options=options)
-
-    def observation(self, observation):
-        return gaussian_noise(observation, self.std, self._rng, part=self.part)
