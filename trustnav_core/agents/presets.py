@@ -233,9 +233,6 @@ PRESETS: dict[str, dict] = {
             # ζ = 1e-7: the bonus stays ≤ 0.01 where f_D ≥ 1e-5, so turning on the spot costs ~0.09 per
             # step (with 1e-6 it was nearly free, and a pilot seed settled on it); chapter 7b
             zeta=1e-7,
-            # both learning rates decay linearly to 0 at total_steps: the validation score of a
-            # constant-η run swung between driving and crashing from one validation to the next
-            lr_anneal=True,
             lr_critic=1e-3, beta=1.0 / 40_960, init="orthogonal", action_rule="categorical",
             # early stopping on held-out start poses: the policy kept is the best validated snapshot
             eval_every=4_096, eval_episodes=6, eval_max_steps=500,
