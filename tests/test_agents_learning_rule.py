@@ -154,8 +154,13 @@ def test_step7_categorical_rule_executes_with_the_mean_probabilities():
     assert CheckResult("categorical step 7", mean, freq, se).passed
     argmax = np.bincount([sample_gaussian_argmax(mean, cov, 0.2, rng)[0] for _ in range(n)], minlength=3) / n
     assert not CheckResult("argmax step 7 at μ", mean, argmax, se).passed  # ≈ [0.86, 0.10, 0.05]
-    k, a = sample_gaussian_categorical(np.array([-0.1, -0.2, -0.3]), np.zeros((3, 3)), rng)  # all ≤ 0: falls back
-    assert k in (0, 1, 2)
+    # every sampled probability ≤ 0 (and the mean too): the fallback is uniform over the three actions
+    draws = np.array([sample_gaussian_categorical(np.array([-0.1, -0.2, -0.3]), np.zeros((3, 3)), rng)[0]
+                      for _ in range(3000)])
+    uniform = np.full(3, 1 / 3)
+    fallback = CheckResult("uniform fallback", uniform, np.bincount(draws, minlength=3) / 3000,
+                           np.sqrt(uniform * (1 - uniform) / 3000))
+    assert fallback.passed, fallback.summary()
 
 
 def test_categorical_and_epsilon_greedy_frequencies():

@@ -223,7 +223,11 @@ def test_condition_summary_and_tables(tmp_path):
     assert set(t3["level"]) == {0.0, 0.1, 0.5} and set(t3["agent"]) == {"trust-nav", "det-nav"}
     md = paths["table3_md"].read_text().splitlines()
     assert md[0].startswith("| Noise level (std)") and len(md) == 2 + 3
-    assert "918.2 ± 2.0" in paths["table4_vs_paper"].read_text() or "—" in paths["table4_vs_paper"].read_text()
+    vs = paths["table4_vs_paper"].read_text().splitlines()
+    # the paper's Table 4 avg rewards beside ours (synthetic: Det-Nav loses 200 at the second level, ε = 0.1)
+    assert vs[3] == "| 0.01 | 916.5 ± 2.6 | 1014.5 ± 8.8 | 863.3 ± 6.9 | 1014.5 ± 8.8 |"
+    assert vs[4] == "| 0.1 | 880.3 ± 3.1 | 1014.5 ± 8.8 | 818.4 ± 8.8 | 814.5 ± 8.8 |"
+    assert vs[2].startswith("| 0 (clean) | — |")  # the paper has no clean row
     with pytest.raises(ValueError):
         tables.reward_table(df, "salt")
 
@@ -236,7 +240,12 @@ def test_figures_written(tmp_path):
                ("det-nav", 0): pd.DataFrame({"episode": range(5), "reward": -np.arange(5.0)})}
     paths = write_figures(df, tmp_path, metrics, dpi=40)
     assert set(paths) == {"fig3_training", "fig4_rewards", "fig5_observations", "fig6_snr"}
-    assert all(p.stat().st_size > 1000 for p in paths.values())
+    import matplotlib.image as mpimg
+
+    for name, path in paths.items():  # real images with something drawn, not empty canvases
+        img = mpimg.imread(path)
+        assert img.ndim == 3 and img.shape[0] > 50 and img.shape[1] > 50, name
+        assert img[..., :3].std() > 0.05, f"{name} looks blank"
 
 
 # ---------------------------------------------------------------------------------- CLI
