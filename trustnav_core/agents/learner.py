@@ -18,6 +18,18 @@ from trustnav_core.agents.presets import TrainConfig
 
 __all__ = ["Batch", "Learner"]
 
+_POOL = None
+
+
+def _second_thread():
+    """One worker thread shared by every learner in the process (created on first use)."""
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trustnav-critic")
+    return _POOL
+
 
 @dataclass
 class Batch:
@@ -166,27 +178,42 @@ class Learner:
             delta = losses.td_error(b.reward * cfg.reward_scale, v, v_next, b.terminated, cfg.gamma)
             adv = losses.lambda_advantages(delta, b.episode_end, cfg.gamma, cfg.gae_lambda)
             target = adv + v  # the λ-return (λ = 0: r + γV(s'), the bootstrapped target of Eq. 15)
-        order = torch.from_numpy(rng.permutation(n))
-        stats = []
-        for idx in order.split(cfg.minibatch_size):
-            critic = 0.5 * (target[idx] - agent.value(b.obs[idx])).pow(2).mean()
+        minibatches = list(torch.from_numpy(rng.permutation(n)).split(cfg.minibatch_size))
+
+        def critic_steps() -> list[float]:
+            out = []
+            for idx in minibatches:
+                loss = 0.5 * (target[idx] - agent.value(b.obs[idx])).pow(2).mean()
+                self._descend(self.opt_critic, agent.critic, loss)
+                out.append(float(loss.detach()))
+            return out
+
+        # With the targets and advantages fixed above, the critic's minibatch steps and the actor's
+        # share no tensor: the critic runs on a second thread (a second core, when one is free) and
+        # the numbers are those of running them one after the other.
+        critic = _second_thread().submit(critic_steps)
+        actor_losses, kls = [], []
+        for idx in minibatches:
             actor, _, kl, _ = self._actor_loss(self.normalise(adv[idx]), b, idx)
-            stats.append(self._step({"critic": critic, "actor": actor, "kl": kl}))
-        return {k: float(np.mean([s[k] for s in stats])) for k in stats[0]}
+            if self.actor_active:
+                self._descend(self.opt_actor, agent.actor, actor)
+            actor_losses.append(float(actor.detach()))
+            kls.append(float(kl.detach()))
+        return {"actor_loss": float(np.mean(actor_losses)), "critic_loss": float(np.mean(critic.result())),
+                "kl": float(np.mean(kls))}
+
+    def _descend(self, optimizer: torch.optim.Optimizer, net: torch.nn.Module, loss: torch.Tensor) -> None:
+        """One optimiser step on ``loss`` for ``net`` (gradient clipped to ``grad_clip``)."""
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.config.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(net.parameters(), self.config.grad_clip)
+        optimizer.step()
 
     def _step(self, parts: dict) -> dict[str, float]:
-        cfg = self.config
-        self.opt_critic.zero_grad(set_to_none=True)
-        self.opt_actor.zero_grad(set_to_none=True)
-        parts["critic"].backward()
-        if cfg.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(self.agent.critic.parameters(), cfg.grad_clip)
-        self.opt_critic.step()
+        self._descend(self.opt_critic, self.agent.critic, parts["critic"])
         if self.actor_active:
-            parts["actor"].backward()
-            if cfg.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(self.agent.actor.parameters(), cfg.grad_clip)
-            self.opt_actor.step()
+            self._descend(self.opt_actor, self.agent.actor, parts["actor"])
         return {k: float(parts[v].detach()) for k, v in (("actor_loss", "actor"), ("critic_loss", "critic"), ("kl", "kl"))}
 
     def state_dict(self) -> dict:
