@@ -1,11 +1,57 @@
-"""Figures for chapter 6 (EKF-SLAM and D-optimality): consistency bands, f_D along an episode."""
+"""Figures for chapter 6 (EKF-SLAM and D-optimality): the pose ellipse along a trajectory,
+consistency bands, f_D along an episode."""
 
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["plot_consistency", "plot_episode_uncertainty"]
+__all__ = ["plot_trajectory_ellipses", "plot_consistency", "plot_episode_uncertainty"]
+
+ELLIPSE_SIGMAS = 3.0  # the drawn ellipse is the 3σ contour of the position covariance
+
+
+def plot_trajectory_ellipses(true_xy, est_xy, pos_covs, n_visible, landmarks, segments=None,
+                             every: int = 25, exaggerate: float = 10.0):
+    """The EKF's position uncertainty along one episode.
+
+    Left: the true path and the estimate in the map [m], with the 3σ ellipse of the 2×2 position
+    covariance every ``every`` steps, magnified ``exaggerate`` times (they are millimetres wide).
+    Right: the ellipse's semi-axes √λ_max, √λ_min [mm] per step against the number of landmarks in view.
+    ``true_xy, est_xy [T, 2]``, ``pos_covs [T, 2, 2]`` [m²], ``n_visible [T]``, ``landmarks [L, 2]``,
+    ``segments [S, 2, 2]`` (walls, optional).
+    """
+    from matplotlib.patches import Ellipse
+
+    true_xy, est_xy, pos_covs = np.asarray(true_xy), np.asarray(est_xy), np.asarray(pos_covs)
+    lam, vec = np.linalg.eigh(pos_covs)  # ascending eigenvalues [T, 2], eigenvectors [T, 2, 2]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1.1, 1]})
+    ax = axes[0]
+    if segments is not None:
+        for (x0, y0), (x1, y1) in np.asarray(segments):
+            ax.plot([x0, x1], [y0, y1], color="0.3", lw=1)
+    ax.plot(*np.asarray(landmarks).T, "x", color="0.55", ms=4, label="landmarks")
+    ax.plot(*true_xy.T, color="k", lw=0.8, label="true path")
+    ax.plot(*est_xy.T, color="C0", lw=0.8, ls="--", label="EKF estimate")
+    for t in range(0, len(est_xy), every):
+        angle = np.degrees(np.arctan2(vec[t, 1, 1], vec[t, 0, 1]))
+        w, h = 2 * ELLIPSE_SIGMAS * exaggerate * np.sqrt(lam[t, ::-1])
+        ax.add_patch(Ellipse(est_xy[t], w, h, angle=angle, fill=False, color="C3", lw=1))
+    ax.set_aspect("equal")
+    ax.set_title(f"{ELLIPSE_SIGMAS:g}σ position ellipse every {every} steps, ×{exaggerate:g}", fontsize=9, loc="left")
+    ax.legend(fontsize=7, loc="upper right")
+    ax = axes[1]
+    steps = np.arange(len(lam))
+    ax.plot(steps, 1e3 * np.sqrt(lam[:, 1]), color="C3", label="major semi-axis √λ_max")
+    ax.plot(steps, 1e3 * np.sqrt(lam[:, 0]), color="C3", ls=":", label="minor semi-axis √λ_min")
+    ax.set_xlabel("step")
+    ax.set_ylabel("position σ [mm]")
+    ax.legend(fontsize=8, loc="upper left")
+    ax2 = ax.twinx()
+    ax2.step(steps, n_visible, color="0.6", lw=0.8, where="post")
+    ax2.set_ylabel("landmarks in view", color="0.45")
+    fig.tight_layout()
+    return fig
 
 
 def plot_consistency(bands: dict[str, dict], title: str, axes=None):
