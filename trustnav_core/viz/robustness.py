@@ -13,7 +13,7 @@ import numpy as np
 
 from trustnav_core.viz.agents import AGENT_STYLE, moving_average
 
-__all__ = ["training_curves", "reward_panels", "observation_panels", "snr_panels", "level_colours"]
+__all__ = ["training_curves", "reward_panels", "observation_panels", "snr_panels", "level_colours", "linf_ball_corner"]
 
 LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav"}
 COLOUR = {"trust-nav": AGENT_STYLE["trust-nav"]["color"], "det-nav": AGENT_STYLE["det-nav"]["color"]}
@@ -148,3 +148,43 @@ def snr_panels(summary, first_significant: dict | None = None):
                  "variance increase (Wilcoxon, one-sided, p < 0.01)", fontsize=10)
     fig.tight_layout()
     return fig
+
+
+def linf_ball_corner(grad=(1.0, 0.4), eps: float = 1.0, ax=None):
+    """Eq. 19 in two dimensions: why FGSM's step lands on a corner of the ℓ∞ ball.
+
+    Draws the ε-box ‖δ‖∞ ≤ ε, the level lines of the linearised change ∇ℓ·δ, the gradient
+    ``grad [2]``, the sign step −ε sign(∇ℓ) (a corner: ∇ℓ·δ = −ε‖∇ℓ‖₁) and the steepest-descent
+    step of the inscribed ℓ2 ball, −ε ∇ℓ/‖∇ℓ‖₂ (∇ℓ·δ = −ε‖∇ℓ‖₂, smaller in magnitude).
+    """
+    g = np.asarray(grad, dtype=np.float64)
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5.2, 4.6))
+    lim = 1.6 * eps
+    u = np.linspace(-lim, lim, 201)
+    U, V = np.meshgrid(u, u)
+    levels = ax.contourf(U, V, g[0] * U + g[1] * V, levels=15, cmap="RdBu_r", alpha=0.35)
+    ax.figure.colorbar(levels, ax=ax, shrink=0.8, label="∇ℓ·δ (first-order change of ℓ)")
+    ax.add_patch(plt.Rectangle((-eps, -eps), 2 * eps, 2 * eps, fill=False, lw=1.6, color="k"))
+    t = np.linspace(0, 2 * np.pi, 200)
+    ax.plot(eps * np.cos(t), eps * np.sin(t), color="0.35", lw=1, ls=":")
+    sign_step = -eps * np.sign(g)
+    l2_step = -eps * g / np.linalg.norm(g)
+    arrow = {"length_includes_head": True, "head_width": 0.06 * eps, "lw": 1.5}
+    ax.arrow(0, 0, *(0.8 * eps * g / np.linalg.norm(g)), color="C2", **arrow)
+    ax.arrow(0, 0, *sign_step, color="C3", **arrow)
+    ax.arrow(0, 0, *l2_step, color="C0", **arrow)
+    ax.annotate("∇ℓ", 0.85 * eps * g / np.linalg.norm(g), color="C2")
+    ax.annotate(f"−ε sign(∇ℓ): ∇ℓ·δ = −ε‖∇ℓ‖₁ = {g @ sign_step:.2f}", sign_step, xytext=(-lim * 0.98, -lim * 0.9),
+                color="C3", fontsize=8)
+    ax.annotate(f"−ε ∇ℓ/‖∇ℓ‖₂: ∇ℓ·δ = −ε‖∇ℓ‖₂ = {g @ l2_step:.2f}", l2_step, xytext=(-lim * 0.98, lim * 0.85),
+                color="C0", fontsize=8)
+    ax.plot(*sign_step, "o", color="C3")
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.set_aspect("equal")
+    ax.set_xlabel("δ₁")
+    ax.set_ylabel("δ₂")
+    ax.set_title(f"ℓ∞ ball ‖δ‖∞ ≤ ε = {eps:g} (square) and ℓ2 ball (dotted)", fontsize=9, loc="left")
+    return ax
+
