@@ -1,9 +1,8 @@
-"""EKF-SLAM: Jacobians against finite differences, filterpy's Joseph form, augmentation, NEES/NIS."""
+"""EKF-SLAM: Jacobians against finite differences, the update against filterpy's, augmentation, NEES/NIS."""
 
 from __future__ import annotations
 
 import copy
-import inspect
 
 import numpy as np
 import pytest
@@ -82,27 +81,49 @@ def _filter_with_landmarks():
     return f
 
 
-def test_filterpy_update_is_the_joseph_form():
-    src = inspect.getsource(ExtendedKalmanFilter.update)
-    assert "dot(I_KH, self.P).dot(I_KH.T) + dot(self.K, R).dot(self.K.T)" in src
+def _filterpy_reference(f, ids, z):
+    """filterpy's own EKF update, through its documented callables, on a copy of ``f``'s state."""
+    slots = f.slots(ids)
+    k = len(slots)
+    kf = ExtendedKalmanFilter(dim_x=f.dim_x, dim_z=2 * k)
+    kf.x, kf.P = f.x.copy(), f.P.copy()
+
+    def residual(a, b):
+        y = a - b
+        y[1::2] = (y[1::2] + np.pi) % (2 * np.pi) - np.pi
+        return y
+
+    kf.update(
+        z.reshape(2 * k, 1),
+        HJacobian=lambda s: observe_stacked(s[:, 0], slots)[1],
+        Hx=lambda s: observe_stacked(s[:, 0], slots)[0][:, None],
+        R=np.kron(np.eye(k), R),
+        residual=residual,
+    )
+    y = kf.y[:, 0]
+    return kf.x, kf.P, float(y @ kf.SI @ y)
 
 
-def test_stacked_update_equals_the_textbook_kalman_update():
-    f = _filter_with_landmarks()
-    x0, P0 = f.x[:, 0].copy(), f.P.copy()
-    ids = np.array([7, 1])
-    z = observe(POSE, LANDMARKS[1:]) + np.array([[0.01, -0.005], [-0.02, 0.01]])
+@pytest.mark.parametrize("sparse_update", [True, False])
+def test_update_equals_filterpys_extended_kalman_filter_update(sparse_update, rng):
+    f = EKFSLAM(POSE, np.diag([1e-4, 2e-4, 1e-4]), R, sparse_update=sparse_update)
+    f.add_landmarks(np.array([4, 7, 1, 9]), observe(POSE, np.vstack([LANDMARKS, [[0.4, -2.2]]])))
+    f.predict(DELTA, np.diag([1e-5, 1e-6, 4e-6]))
+    ids = np.array([9, 7, 4])  # not in state order, one landmark left out
+    z = observe(POSE, np.array([[0.4, -2.2], LANDMARKS[1], LANDMARKS[0]])) + rng.normal(0, [0.02, 0.01], (3, 2))
+    x_ref, P_ref, nis_ref = _filterpy_reference(f, ids, z)
     f.update_landmarks(ids, z)
-    slots = np.array([f._slot[7], f._slot[1]])
-    hx, H = observe_stacked(x0, slots)
-    Rk = np.kron(np.eye(2), R)
-    S = H @ P0 @ H.T + Rk
-    K = P0 @ H.T @ np.linalg.inv(S)
-    y = z.reshape(-1) - hx
-    y[1::2] = (y[1::2] + np.pi) % (2 * np.pi) - np.pi
-    np.testing.assert_allclose(f.x[:, 0], x0 + K @ y, atol=1e-12)
-    np.testing.assert_allclose(f.P, P0 - K @ S @ K.T, atol=1e-14)
-    assert f.nis == pytest.approx(y @ np.linalg.solve(S, y)) and f.nis_dof == 4
+    np.testing.assert_allclose(f.x, x_ref, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(f.P, P_ref, rtol=0, atol=1e-17)  # P ~ 1e-4: 1e-13 relative
+    assert f.nis == pytest.approx(nis_ref, rel=1e-10) and f.nis_dof == 6
+    np.testing.assert_allclose(f.P, f.P.T, rtol=0, atol=1e-18)
+    assert np.all(np.linalg.eigvalsh(f.P) > 0)
+
+
+def test_update_refuses_landmarks_that_are_not_mapped():
+    f = _filter_with_landmarks()
+    with pytest.raises(ValueError, match="not mapped"):
+        f.update_landmarks(np.array([7, 3]), observe(POSE, LANDMARKS[:2]))
 
 
 def test_block_predict_equals_filterpy_dense_predict():
@@ -141,7 +162,8 @@ def test_state_augmentation_matches_monte_carlo(rng):
 
 def test_state_grows_with_ids_and_refuses_duplicates():
     f = _filter_with_landmarks()
-    assert f.dim_x == 9 and f.landmark_ids == [4, 7, 1] and f._I.shape == (9, 9)
+    assert f.dim_x == 9 and f.landmark_ids == [4, 7, 1] and f.P.shape == (9, 9) and f.x.shape == (9, 1)
+    assert f.slots(np.array([1, 4, 7, 2, 30])).tolist() == [7, 3, 5, -1, -1]
     ids, pos, cov = f.landmark_estimates()
     np.testing.assert_allclose(pos, LANDMARKS, atol=1e-9)
     assert cov.shape == (3, 2, 2) and np.all(np.linalg.eigvalsh(cov) > 0)

@@ -1,8 +1,9 @@
-"""EKF-SLAM on filterpy and the D-optimality criterion (paper Eq. 1 and the Σ_s of Eq. 10).
+"""EKF-SLAM and the D-optimality criterion (paper Eq. 1 and the Σ_s of Eq. 10).
 
 - :func:`d_optimality` — Eq. 1, ``exp(mean(log eig Σ))``, stable for large d and tiny scales.
 - :class:`EKFSLAM` — pose + 2 coordinates per landmark, range–bearing updates, known data
-  association, state augmentation with cross-covariances (filterpy's Joseph-form update).
+  association, state augmentation with cross-covariances; a Joseph-form update restricted to the
+  columns the readings touch, held equal to filterpy's ``ExtendedKalmanFilter.update`` by the tests.
 - :mod:`trustnav_core.slam.models` — motion / observation models and their Jacobians.
 
 Book chapter 6 derives and checks all of it.

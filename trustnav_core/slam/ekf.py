@@ -1,4 +1,4 @@
-"""EKF-SLAM on filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter`.
+"""EKF-SLAM with range–bearing landmarks, checked against filterpy's extended Kalman filter.
 
 Book chapter 6, "EKF-SLAM". The state is the pose and two coordinates per mapped landmark,
 
@@ -9,31 +9,40 @@ and grows as landmarks are first seen. Each env step runs
 1. **predict** with the odometry increment δ and its covariance M (``models.motion``): only the
    pose moves, so ``F`` is the identity outside its 3×3 pose block and ``Q = G M Gᵀ`` sits in that
    block. ``F P Fᵀ + Q`` then only changes the pose rows and columns, which we update in O(d)
-   (filterpy's dense O(d³) ``predict`` is kept behind ``block_predict=False`` and gives the same P).
+   (``block_predict=False`` forms the dense O(d³) product with filterpy's ``kalman.predict``; a
+   test checks both give the same P).
 2. **update** with every re-observed landmark at once: the readings of the k visible, already
-   mapped landmarks are stacked into one 2k-vector with a block-diagonal ``R`` and one filterpy
-   ``update`` call (one 2k×2k inverse instead of k 2×2 updates — fewer numpy calls, measured
-   faster in ``bench env``). filterpy's update uses the Joseph form
-   ``P = (I − KH) P (I − KH)ᵀ + K R Kᵀ`` (see ``filterpy/kalman/EKF.py``), which stays symmetric
-   and positive definite under round-off. Bearing residuals are wrapped to [−π, π).
+   mapped landmarks are stacked into one 2k-vector with a block-diagonal ``R``, one 2k×2k
+   factorisation instead of k 2×2 updates. The Jacobian ``H`` is zero outside the pose columns
+   and the k landmarks' columns ``c`` (3 + 2k of them), so every product with it runs on those
+   columns only: ``P Hᵀ = P[:, c] H_cᵀ``, ``S = H_c (P Hᵀ)[c] + R``, ``K = P Hᵀ S⁻¹`` (Cholesky),
+   and the Joseph form ``P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ`` as ``A = P − K (P Hᵀ)ᵀ``,
+   ``P ← A − (A[:, c] H_cᵀ − K R) Kᵀ`` — the same matrix filterpy's
+   ``ExtendedKalmanFilter.update(z, HJacobian, Hx, R=…, residual=…)`` forms densely (I − KH is
+   d×d there), which stays symmetric and positive definite under round-off and is right for any
+   gain. ``sparse_update=False`` runs filterpy's update itself; a test checks the two agree.
+   Bearing residuals are wrapped to [−π, π).
 3. **augment** with landmarks seen for the first time: ``m = g(x, z)`` and the new blocks
    ``Σ_mm = G_x Σ_xx G_xᵀ + G_z R G_zᵀ`` and ``Σ_m· = G_x Σ_x·`` (cross-covariance with the pose
    *and* with every mapped landmark, through the pose). The reading that initialises a landmark is
    not used again in an update (it would be counted twice).
 
+Why not filterpy's update in the env: on the circuit (d ≈ 20–50, k ≈ 5) its dense Joseph form
+and ``scipy.linalg.inv`` cost 125 µs per update against 25 µs for the column-restricted one
+(``python -m trustnav_core.bench env``, "EKF update" line: 6 landmarks in a 43-dim state), and a
+whole env step costs about 3 LiDAR casts. filterpy stays the reference the tests hold this filter
+to, through its documented interface; nothing here subclasses it or writes its fields.
+
 **Data association: known landmark ids.** The simulated landmark detector reports which landmark
 it saw (the row of ``Map.landmarks``); the filter trusts the id. A real system would need
 nearest-neighbour or joint-compatibility gating here; this book studies the filter and the
 reward, not association.
-
-filterpy's filter has a fixed ``dim_x``; :meth:`EKFSLAM._grow` resizes ``x``, ``P`` and the
-internal matrices (``_I``, ``F``, ``Q``, ``K``, the prior/posterior copies) consistently.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
+from scipy.linalg import lapack
 
 from trustnav_core.slam.models import (
     inverse_observe,
@@ -48,13 +57,13 @@ __all__ = ["EKFSLAM"]
 
 
 def _residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
-    """Range–bearing residual ``[2k, 1]`` with bearings wrapped to [−π, π)."""
+    """Range–bearing residual ``[2k, 1]`` (or ``[2k]``) with bearings wrapped to [−π, π)."""
     y = z - hx
     y[1::2] = wrap_angle(y[1::2])
     return y
 
 
-class EKFSLAM(ExtendedKalmanFilter):
+class EKFSLAM:
     """EKF-SLAM with range–bearing landmarks and known data association.
 
     Parameters
@@ -64,9 +73,13 @@ class EKFSLAM(ExtendedKalmanFilter):
     obs_cov : covariance ``R`` ``[2, 2]`` of one range–bearing reading ([m²], [rad²]).
     block_predict : propagate the covariance in O(d) block form (default) or with filterpy's
         dense ``F P Fᵀ + Q`` (same result, O(d³); kept to check one against the other).
+    sparse_update : the column-restricted Joseph-form update (default) or filterpy's
+        ``ExtendedKalmanFilter.update`` (same result, dense; kept as the reference).
 
-    Attributes (beyond filterpy's)
+    Attributes
     ----------
+    x : state estimate ``[d, 1]`` (filterpy's column convention); ``P`` : its covariance ``[d, d]``;
+    R : ``obs_cov``; dim_x : d.
     landmark_ids : ids of the mapped landmarks, in state order (landmark i occupies
         ``x[3 + 2i : 5 + 2i]``).
     nis, nis_dof : normalised innovation squared ``yᵀ S⁻¹ y`` of the last update and its degrees of
@@ -74,11 +87,15 @@ class EKFSLAM(ExtendedKalmanFilter):
     """
 
     def __init__(
-        self, pose: np.ndarray, pose_cov: np.ndarray, obs_cov: np.ndarray, block_predict: bool = True
+        self,
+        pose: np.ndarray,
+        pose_cov: np.ndarray,
+        obs_cov: np.ndarray,
+        block_predict: bool = True,
+        sparse_update: bool = True,
     ) -> None:
-        super().__init__(dim_x=3, dim_z=2)
         self.block_predict = bool(block_predict)
-        self._stacked_R: dict[int, np.ndarray] = {}
+        self.sparse_update = bool(sparse_update)
         pose = np.asarray(pose, dtype=np.float64).reshape(3)
         pose_cov = np.asarray(pose_cov, dtype=np.float64)
         obs_cov = np.asarray(obs_cov, dtype=np.float64)
@@ -87,16 +104,18 @@ class EKFSLAM(ExtendedKalmanFilter):
         self.x = pose.reshape(3, 1).copy()
         self.P = pose_cov.copy()
         self.R = obs_cov.copy()
-        self.Q = np.zeros((3, 3))
         self.landmark_ids: list[int] = []
-        self._slot: dict[int, int] = {}  # landmark id -> state index of its x coordinate
+        self._slot_of = np.full(0, -1, dtype=np.intp)  # landmark id -> state index of its x coordinate, or -1
+        self._stacked_R: dict[int, np.ndarray] = {}
         self.nis = 0.0
         self.nis_dof = 0
-        self._delta = np.zeros(3)
-        self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
-        self.x_post, self.P_post = self.x.copy(), self.P.copy()
 
     # ------------------------------------------------------------------ state access
+    @property
+    def dim_x(self) -> int:
+        """State dimension d = 3 + 2L."""
+        return self.x.shape[0]
+
     @property
     def pose(self) -> np.ndarray:
         """Pose estimate ``[3]``; θ is continuous (wrap it for display)."""
@@ -110,6 +129,15 @@ class EKFSLAM(ExtendedKalmanFilter):
     @property
     def n_landmarks(self) -> int:
         return len(self.landmark_ids)
+
+    def slots(self, ids: np.ndarray) -> np.ndarray:
+        """State index of each landmark's x coordinate ``[k]``, −1 for landmarks not mapped yet."""
+        ids = np.asarray(ids, dtype=np.intp).reshape(-1)
+        if ids.size and ids.max() >= len(self._slot_of):
+            grown = np.full(int(ids.max()) + 1, -1, dtype=np.intp)
+            grown[: len(self._slot_of)] = self._slot_of
+            self._slot_of = grown
+        return self._slot_of[ids]
 
     def landmark_estimates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``ids [L]``, positions ``[L, 2]`` [m] and covariances ``[L, 2, 2]`` of the mapped landmarks."""
@@ -131,81 +159,105 @@ class EKFSLAM(ExtendedKalmanFilter):
         raise ValueError(f"covariance must be 'pose' or 'full', got {which!r}")
 
     # ------------------------------------------------------------------ filter steps
-    def _grow(self, n_new: int) -> None:
-        """Resizes filterpy's fixed-size internals after ``x`` and ``P`` grew to ``n_new``."""
-        self.dim_x = n_new
-        self._I = np.eye(n_new)
-        self.F = np.eye(n_new)
-        self.Q = np.zeros((n_new, n_new))
-        self.K = np.zeros((n_new, self.dim_z))
-        self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
-        self.x_post, self.P_post = self.x.copy(), self.P.copy()
-
-    def predict(self, delta: np.ndarray, M: np.ndarray) -> None:  # type: ignore[override]
+    def predict(self, delta: np.ndarray, M: np.ndarray) -> None:
         """Prediction with the odometry increment ``delta`` ``[3]`` (robot frame) and its covariance ``M`` ``[3, 3]``.
 
         ``F`` is the identity outside the pose block, so ``F P Fᵀ + Q`` only changes the pose rows
         and columns: with ``block_predict=True`` (default) they are updated in O(d) as
         ``P[:3, :] ← F_p P[:3, :]``, ``P[:, :3] ← P[:, :3] F_pᵀ``, ``P[:3, :3] += G M Gᵀ``; with
-        ``block_predict=False`` filterpy's own ``predict`` forms the dense O(d³) product. Both give
-        the same matrix (a test checks it); the block form is what keeps a 50-dim state cheap.
+        ``block_predict=False`` filterpy's ``kalman.predict`` forms the dense O(d³) product. Both
+        give the same matrix (a test checks it); the block form is what keeps a 50-dim state cheap.
         """
-        delta = np.asarray(delta, dtype=np.float64)
-        Fp, G = motion_jacobians(self.x[:3, 0], delta)
+        pose = self.x[:3, 0]
+        Fp, G = motion_jacobians(pose, delta)
         Qp = G @ M @ G.T
-        self._delta = delta
-        if not self.block_predict:
-            F = self._I.copy()
-            F[:3, :3] = Fp
-            self.F = F
-            self.Q[:3, :3] = Qp  # Q is zero outside the pose block
-            super().predict()
-            return
         P = self.P
-        P[:3, :] = Fp @ P[:3, :]
-        P[:, :3] = P[:, :3] @ Fp.T
-        P[:3, :3] += Qp
-        self.predict_x()
-        self.x_prior = self.x.copy()
-        self.P_prior = P.copy()
+        if self.block_predict:
+            P[:3, :] = Fp @ P[:3, :]
+            P[:, :3] = P[:, :3] @ Fp.T
+            P[:3, :3] += Qp
+        else:
+            from filterpy.kalman import predict
 
-    def predict_x(self, u=0) -> None:
-        """Nonlinear state prediction (called by filterpy's ``predict``): only the pose moves."""
-        self.x[:3, 0] = motion(self.x[:3, 0], self._delta)
+            d = self.dim_x
+            F, Q = np.eye(d), np.zeros((d, d))
+            F[:3, :3] = Fp
+            Q[:3, :3] = Qp
+            _, self.P = predict(self.x, P, F, Q)  # its linear x = F x is discarded: the motion is not linear
+        self.x[:3, 0] = motion(pose, delta)
 
     def update_landmarks(self, ids: np.ndarray, z: np.ndarray) -> None:
         """One stacked EKF update with readings ``z`` ``[k, 2]`` (range [m], bearing [rad]) of
-        already-mapped landmarks ``ids`` ``[k]`` (filterpy's ``update``, Joseph form)."""
-        ids = np.asarray(ids).reshape(-1)
-        k = len(ids)
+        already-mapped landmarks ``ids`` ``[k]`` (Joseph form, column-restricted or filterpy's)."""
+        slots = self.slots(ids)
+        if np.any(slots < 0):
+            raise ValueError(f"landmarks {np.asarray(ids).reshape(-1)[slots < 0].tolist()} are not mapped yet")
+        self._update(slots, np.asarray(z, dtype=np.float64).reshape(-1))
+
+    def _update(self, slots: np.ndarray, z: np.ndarray) -> None:
+        """The update on state indices ``slots`` ``[k]`` with the stacked readings ``z`` ``[2k]``."""
+        k = len(slots)
         if k == 0:
             self.nis, self.nis_dof = 0.0, 0
             return
-        slots = np.array([self._slot[int(i)] for i in ids], dtype=np.intp)
-        hx, H = observe_stacked(self.x[:, 0], slots)
         R = self._stacked_R.get(k)
         if R is None:
             R = self._stacked_R[k] = np.kron(np.eye(k), self.R)
-        super().update(
-            np.asarray(z, dtype=np.float64).reshape(2 * k, 1),
-            lambda _x: H,
-            lambda _x: hx[:, None],
+        if self.sparse_update:
+            self._sparse_update(slots, z, R)
+        else:
+            self._filterpy_update(slots, z, R)
+        self.nis_dof = 2 * k
+
+    def _sparse_update(self, slots: np.ndarray, z: np.ndarray, R: np.ndarray) -> None:
+        """The update of the module docstring (step 2) on the 3 + 2k columns ``c`` H touches."""
+        k = len(slots)
+        c = np.empty(3 + 2 * k, dtype=np.intp)
+        c[:3] = (0, 1, 2)
+        c[3::2] = slots
+        c[4::2] = slots + 1
+        x, P = self.x, self.P
+        # The observation model on the compact state (pose, observed landmarks) gives H_c directly.
+        hx, Hc = observe_stacked(x[c, 0], np.arange(3, 3 + 2 * k, 2))
+        PHt = P[:, c] @ Hc.T  # [d, 2k]
+        S = Hc @ PHt[c] + R  # [2k, 2k]
+        L, info = lapack.dpotrf(S, lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"innovation covariance is not positive definite (LAPACK info {info})")
+        K = lapack.dpotrs(L, PHt.T, lower=1)[0].T  # S⁻¹ (P Hᵀ)ᵀ, transposed: K = P Hᵀ S⁻¹ [d, 2k]
+        y = _residual(z, hx)
+        x[:, 0] += K @ y
+        self.nis = float(y @ lapack.dpotrs(L, y, lower=1)[0])
+        A = P - K @ PHt.T  # (I − KH) P
+        self.P = A - (A[:, c] @ Hc.T - K @ R) @ K.T  # (I − KH) P (I − KH)ᵀ + K R Kᵀ
+
+    def _filterpy_update(self, slots: np.ndarray, z: np.ndarray, R: np.ndarray) -> None:
+        """filterpy's ``ExtendedKalmanFilter.update`` with the stacked model as its callables."""
+        from filterpy.kalman import ExtendedKalmanFilter
+
+        d, k = self.dim_x, len(slots)
+        kf = ExtendedKalmanFilter(dim_x=d, dim_z=2 * k)
+        kf.x, kf.P = self.x, self.P
+        kf.update(
+            z.reshape(2 * k, 1),
+            HJacobian=lambda s: observe_stacked(s[:, 0], slots)[1],
+            Hx=lambda s: observe_stacked(s[:, 0], slots)[0][:, None],
             R=R,
             residual=_residual,
         )
-        y = self.y[:, 0]
-        self.nis = float(y @ self.SI @ y)
-        self.nis_dof = 2 * k
+        self.x, self.P = kf.x, kf.P
+        y = kf.y[:, 0]
+        self.nis = float(y @ kf.SI @ y)
 
     def add_landmarks(self, ids: np.ndarray, z: np.ndarray) -> None:
         """State augmentation with first readings ``z`` ``[k, 2]`` of new landmarks ``ids`` ``[k]``."""
-        ids = np.asarray(ids).reshape(-1)
+        ids = np.asarray(ids, dtype=np.intp).reshape(-1)
         k = len(ids)
         if k == 0:
             return
-        for i in ids:
-            if int(i) in self._slot:
-                raise ValueError(f"landmark {int(i)} is already in the state")
+        known = self.slots(ids) >= 0
+        if np.any(known) or len(np.unique(ids)) < k:
+            raise ValueError(f"landmarks {ids[known].tolist() or ids.tolist()} are already in the state")
         pose = self.x[:3, 0]
         m = inverse_observe(pose, z)  # [k, 2]
         Gx, Gz = inverse_observe_jacobians(pose, z)
@@ -223,16 +275,18 @@ class EKFSLAM(ExtendedKalmanFilter):
         P[n:, n:] = new
         self.P = P
         self.x = np.vstack([self.x, m.reshape(2 * k, 1)])
-        for j, i in enumerate(ids):
-            self._slot[int(i)] = n + 2 * j
-            self.landmark_ids.append(int(i))
-        self._grow(n + 2 * k)
+        self._slot_of[ids] = n + 2 * np.arange(k)
+        self.landmark_ids.extend(int(i) for i in ids)
 
     def step(self, delta: np.ndarray, M: np.ndarray, ids: np.ndarray, z: np.ndarray) -> None:
         """Predict with odometry, update with re-observed landmarks, augment with new ones."""
         self.predict(delta, M)
-        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        ids = np.asarray(ids, dtype=np.intp).reshape(-1)
         z = np.asarray(z, dtype=np.float64).reshape(-1, 2)
-        known = np.array([int(i) in self._slot for i in ids], dtype=bool)
-        self.update_landmarks(ids[known], z[known])
+        slots = self.slots(ids)
+        known = slots >= 0
+        if known.all():
+            self._update(slots, z.reshape(-1))
+            return
+        self._update(slots[known], z[known].reshape(-1))
         self.add_landmarks(ids[~known], z[~known])

@@ -26,6 +26,8 @@ with Jacobians ``H_x = ∂h/∂x`` (2×3) and ``H_m = ∂h/∂m`` (2×2); bearin
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -49,22 +51,18 @@ def unicycle_increment(v: float, omega: float, dt: float) -> np.ndarray:
 
 def motion(pose: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """f(x, δ): composes pose ``[3]`` with the robot-frame increment ``delta`` ``[3]``; θ is not wrapped."""
-    x, y, th = pose
-    c, s = np.cos(th), np.sin(th)
-    return np.array([x + delta[0] * c - delta[1] * s, y + delta[0] * s + delta[1] * c, th + delta[2]])
+    x, y, th = pose.tolist() if isinstance(pose, np.ndarray) else pose
+    dx, dy, dth = delta.tolist() if isinstance(delta, np.ndarray) else delta
+    c, s = math.cos(th), math.sin(th)  # scalar math: one pose per call, so no numpy call overhead
+    return np.array([x + dx * c - dy * s, y + dx * s + dy * c, th + dth])
 
 
 def motion_jacobians(pose: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``F = ∂f/∂x`` ``[3, 3]`` and ``G = ∂f/∂δ`` ``[3, 3]`` at (pose, delta)."""
-    th = pose[2]
-    c, s = np.cos(th), np.sin(th)
-    F = np.array(
-        [
-            [1.0, 0.0, -delta[0] * s - delta[1] * c],
-            [0.0, 1.0, delta[0] * c - delta[1] * s],
-            [0.0, 0.0, 1.0],
-        ]
-    )
+    th = float(pose[2])
+    dx, dy = float(delta[0]), float(delta[1])
+    c, s = math.cos(th), math.sin(th)
+    F = np.array([[1.0, 0.0, -dx * s - dy * c], [0.0, 1.0, dx * c - dy * s], [0.0, 0.0, 1.0]])
     G = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     return F, G
 
@@ -129,28 +127,26 @@ def observe_stacked(state: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, n
     ``state`` is the SLAM state ``[n]``; ``slots [k]`` the indices of the landmarks' x coordinates.
     Returns ``hx [2k]`` (range, bearing, range, bearing, …; bearings *not* wrapped — the filter's
     residual wraps them) and ``H = ∂hx/∂state`` ``[2k, n]``, zero except the pose columns and each
-    landmark's two columns. The same numbers as :func:`observe` and :func:`observe_jacobians`,
-    assembled without per-landmark Python work.
+    landmark's two columns: the rows of :func:`observe` and :func:`observe_jacobians`. The loop is
+    scalar on purpose: with the handful of landmarks a step sees (k ≈ 5), 9 scalars per landmark
+    and one scatter into ``H`` cost less than the ~20 numpy calls of a vectorised assembly
+    (7 µs against 17 µs at k = 5, 11 µs against 17 µs at k = 8).
     """
     n = state.shape[0]
-    k = len(slots)
-    dx = state[slots] - state[0]
-    dy = state[slots + 1] - state[1]
-    q = dx * dx + dy * dy
-    r = np.sqrt(q)
-    hx = np.empty(2 * k)
-    hx[0::2] = r
-    hx[1::2] = np.arctan2(dy, dx) - state[2]
-    H = np.zeros((2 * k, n))
-    cr, sr = dx / r, dy / r
-    cq, sq = dx / q, dy / q
-    H[0::2, 0] = -cr
-    H[0::2, 1] = -sr
-    H[1::2, 0] = sq
-    H[1::2, 1] = -cq
-    H[1::2, 2] = -1.0
-    # Landmark columns: four entries per landmark, written through the flat view in one go.
-    base = 2 * n * np.arange(k) + slots  # flat index of (row 2j, column slot_j)
-    flat = H.reshape(-1)
-    flat[np.concatenate([base, base + 1, base + n, base + n + 1])] = np.concatenate([cr, sr, -sq, cq])
-    return hx, H
+    s = state.tolist()
+    px, py, th = s[0], s[1], s[2]
+    hx: list[float] = []
+    index: list[int] = []
+    value: list[float] = []
+    for j, m in enumerate(np.asarray(slots).tolist()):
+        dx, dy = s[m] - px, s[m + 1] - py
+        q = dx * dx + dy * dy
+        r = math.sqrt(q)
+        hx += (r, math.atan2(dy, dx) - th)
+        cr, sr, cq, sq = dx / r, dy / r, dx / q, dy / q
+        row = 2 * j * n  # flat index of (range row, column 0); the bearing row starts n later
+        index += (row, row + 1, row + m, row + m + 1, row + n, row + n + 1, row + n + 2, row + n + m, row + n + m + 1)
+        value += (-cr, -sr, cr, sr, sq, -cq, -1.0, -sq, cq)
+    H = np.zeros(len(hx) * n)
+    H[index] = value
+    return np.array(hx), H.reshape(len(hx), n)
