@@ -13,6 +13,8 @@ from trustnav_core.world.env import TurtleBotEnv
 from trustnav_core.world.policies import WallAvoider
 from trustnav_core.world.reward import exploration_bonus, reward
 
+ZETA = 1e-5  # of the order of this robot's pose f_D, so that the bonus tanh(ζ/f_D) varies along an episode
+
 
 def test_eq10_cases():
     f = 2e-3
@@ -34,35 +36,84 @@ def test_eq10_bonus_limits_and_refusals():
         reward(False, 3, 1.0)
 
 
-def _episode(env, steps=60, seed=0):
-    obs, info = env.reset(seed=seed)
+def _episode(env, steps=60, seed=0, options=None, straight=False):
+    """One logged episode: rewards, actions, collision flags, pose covariances, true poses, obstacles."""
+    obs, info = env.reset(seed=seed, options=options)
+    obstacles = (info["map"]["segments"], info["map"]["poles"])
     policy = WallAvoider()
     rows = []
     for t in range(steps):
-        a = policy(obs) if t % 9 else 2
+        a = 0 if straight else policy(obs) if t % 9 else 2
         obs, r, term, trunc, info = env.step(a)
-        rows.append((r, a, info["collision"], info["f_d"]))
+        rows.append((r, a, info["collision"], info["pose_cov"], info["pose"]))
         if term:
             break
-    r, a, c, f = map(np.array, zip(*rows))
-    return r, a, c, f
+    r, a, c, cov, pose = map(np.array, zip(*rows))
+    return r, a, c, cov, pose, obstacles
 
 
-def test_eq10_env_rewards_match_the_equation():
-    env = TurtleBotEnv(zeta=1e-4)
-    r, a, c, f = _episode(env)
+def _text_version(collision, action, f_d, zeta):  # "turning receives a smaller positive reward"
+    return -100.0 if collision else (1.0 if action == 0 else 0.1) + math.tanh(zeta / f_d)
+
+
+def _uncertainty_bonus(collision, action, f_d, zeta):  # the bonus read as rewarding uncertainty
+    return -100.0 if collision else (1.0 if action == 0 else -0.1) + math.tanh(f_d / zeta)
+
+
+def test_eq10_env_rewards_match_the_equation_recomputed_from_the_log():
+    env = TurtleBotEnv(zeta=ZETA)
+    r, a, c, cov, pose, obstacles = _episode(env)
     assert {0, 2} <= set(a.tolist())
-    assert eq10_check(r, a, c, f, zeta=1e-4).passed
+    assert 0.01 < np.std(np.tanh(ZETA / np.array([d_optimality(p) for p in cov]))) < 1  # an informative bonus
+    check = eq10_check(r, a, c, cov, zeta=ZETA)
+    assert check.passed and check.max_abs_z < 1.0, check.summary()
+    with_poses = eq10_check(r, a, c, cov, zeta=ZETA, poses=pose, obstacles=obstacles)
+    assert with_poses.passed and with_poses.z.size == 2 * len(r), with_poses.summary()
 
 
-def test_eq10_check_fails_for_the_texts_positive_turning_reward():
-    env = TurtleBotEnv(zeta=1e-4)
-    r, a, c, f = _episode(env)
+def test_eq10_check_recomputes_collisions_from_the_true_poses():
+    env = TurtleBotEnv(zeta=ZETA)
+    # Circuit corridor along y = 0, facing the outer wall: the episode ends in a collision.
+    r, a, c, cov, pose, obstacles = _episode(env, steps=40, options={"pose": [2.0, 0.0, -np.pi / 2]}, straight=True)
+    assert c[-1] and r[-1] == -100.0 and not c[:-1].any()
+    assert eq10_check(r, a, c, cov, zeta=ZETA, poses=pose, obstacles=obstacles).passed
+    lying = c.copy()
+    lying[-1] = False  # a log that hides the collision (and keeps the −100) is caught from the poses
+    assert not eq10_check(r, a, lying, cov, zeta=ZETA, poses=pose, obstacles=obstacles).passed
+    with pytest.raises(ValueError, match="obstacles"):
+        eq10_check(r, a, c, cov, zeta=ZETA, poses=pose)
 
-    def text_version(collision, action, f_d, zeta):  # "turning receives a smaller positive reward"
-        return -100.0 if collision else (1.0 if action == 0 else 0.1) + exploration_bonus(f_d, zeta)
 
-    assert not eq10_check(r, a, c, f, zeta=1e-4, reward_fn=text_version).passed
+def test_eq10_check_fails_for_wrong_readings_of_the_formula():
+    env = TurtleBotEnv(zeta=ZETA)
+    r, a, c, cov, pose, obstacles = _episode(env)
+    for wrong in (_text_version, _uncertainty_bonus):
+        check = eq10_check(r, a, c, cov, zeta=ZETA, reward_fn=wrong)
+        assert not check.passed and check.max_abs_z > 1e9, check.summary()
+
+
+def test_eq10_check_catches_a_bug_in_the_envs_reward(monkeypatch):
+    """The check shares no code with the env's reward: plant the text's +0.1 in the env and it fails."""
+    import trustnav_core.world.env as env_module
+
+    monkeypatch.setattr(env_module, "reward", lambda c, a, f, zeta: _text_version(c, a, f, zeta))
+    r, a, c, cov, pose, obstacles = _episode(TurtleBotEnv(zeta=ZETA))
+    assert not eq10_check(r, a, c, cov, zeta=ZETA).passed
+
+
+def test_eq10_check_with_the_full_state_covariance():
+    env = TurtleBotEnv(zeta=3e-6, fd_cov="full", map="room")
+    env.reset(seed=2)
+    rewards, actions, flags, covs = [], [], [], []
+    for t in range(30):
+        _, rew, term, _, info = env.step(t % 3)
+        rewards.append(rew), actions.append(t % 3), flags.append(info["collision"]), covs.append(env.slam.P.copy())
+        if term:
+            break
+    assert len({p.shape for p in covs}) > 1  # the map grew during the episode
+    assert eq10_check(rewards, actions, flags, covs, zeta=3e-6).passed
+    pose_only = [p[:3, :3] for p in covs]
+    assert not eq10_check(rewards, actions, flags, pose_only, zeta=3e-6).passed
 
 
 def test_eq10_collision_reward_in_the_env():

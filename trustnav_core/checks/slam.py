@@ -4,7 +4,8 @@
   differences' own error estimate (Richardson: two step sizes) as the standard error.
 - :func:`ellipsoid_volume_check` — Eq. 1's meaning: the confidence ellipsoid {x : xᵀΣ⁻¹x ≤ 1}
   has volume V_d · f_D(Σ)^{d/2}; Monte Carlo hit-or-miss in its bounding box measures it.
-- :func:`eq10_check` — the env's rewards against Eq. 10 recomputed from its ``info``.
+- :func:`eq10_check` — the env's rewards against Eq. 10 recomputed from the logged actions,
+  collision flags (or true poses) and EKF covariances, by its own lines of the formula.
 - :func:`run_consistency` + :func:`nees_check` / :func:`nis_check` — filter honesty: over many
   seeded episodes, the pose NEES averages to 3 and the NIS to its degrees of freedom at every time
   step (Bar-Shalom, Li & Kirubarajan 2001, §5.4), with :func:`chi2_band` for the classic
@@ -102,23 +103,83 @@ def ellipsoid_volume_check(
 
 
 # ---------------------------------------------------------------------------------- Eq. 10
+EQ10_COLLISION, EQ10_STRAIGHT, EQ10_TURN = -100.0, 1.0, -0.1  # Eq. 10 as printed, restated here on purpose
+
+
+def _clearance(point: np.ndarray, segments: np.ndarray, poles: np.ndarray) -> float:
+    """Distance [m] from ``point`` ``[2]`` to the nearest wall segment ``[S, 2, 2]`` or pole surface ``[C, 3]``."""
+    a, e = segments[:, 0], segments[:, 1] - segments[:, 0]
+    u = np.clip(np.einsum("ij,ij->i", point - a, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-300), 0.0, 1.0)
+    walls = np.hypot(*(a + u[:, None] * e - point).T)
+    rings = np.hypot(*(poles[:, :2] - point).T) - poles[:, 2]
+    return float(np.min(np.concatenate([walls, rings, [np.inf]])))
+
+
 def eq10_check(
     rewards: np.ndarray,
     actions: np.ndarray,
     collisions: np.ndarray,
-    f_ds: np.ndarray,
+    covariances,
     zeta: float,
     reward_fn: Callable[[bool, int, float, float], float] | None = None,
+    poses: np.ndarray | None = None,
+    obstacles: tuple[np.ndarray, np.ndarray] | None = None,
+    collision_distance: float | None = None,
     k: float = 5.0,
 ) -> CheckResult:
-    """The env's ``rewards`` ``[T]`` against Eq. 10 recomputed from ``actions``, ``collisions`` and
-    ``f_ds`` (from ``info``). An exact identity: the standard error is float round-off,
-    ``1e-12 (1 + |r|)``. ``reward_fn`` defaults to :func:`trustnav_core.world.reward.reward`."""
+    """The env's ``rewards`` ``[T]`` against Eq. 10 recomputed from what the episode logged, along a
+    code path of its own (not :mod:`trustnav_core.world.reward`, not :func:`~trustnav_core.slam.d_optimality`):
+
+        f_D = det(Σ_s)^{1/d}  (from ``slogdet``),   r = −100 if collision,
+        else (1 if a = 0 else −0.1) + tanh(ζ / f_D),
+
+    with ``actions`` ``[T]``, ``collisions`` ``[T]`` and ``covariances`` the EKF covariance of each
+    step (``info["pose_cov"]`` ``[T, 3, 3]``, or a list of the full ``P`` for ``fd_cov="full"``).
+    With ``poses`` ``[T, ≥2]`` (``info["pose"]``) and ``obstacles`` = (segments ``[S, 2, 2]``,
+    poles ``[C, 3]``), the collision flags are recomputed too, from the distance of each true pose
+    to the nearest obstacle surface (a collision is a distance below ``collision_distance``,
+    default the robot's radius plus the env's margin): Eq. 10 then uses the recomputed flags and
+    the check carries one more entry per step, logged flag against recomputed flag.
+
+    ``reward_fn(collision, action, f_d, zeta)`` replaces the formula (a wrong reading, to see the
+    check fail). Both sides evaluate one formula in float64 along different paths, so the standard
+    error is round-off, ``1e-12 (1 + |r|)``: a right env gives |z| ≈ 0, a wrong term |z| ≈ 1e11.
+    """
+    actions = np.asarray(actions).reshape(-1)
+    flags = np.asarray(collisions, dtype=bool).reshape(-1)
+    got = np.asarray(rewards, dtype=np.float64).reshape(-1)
+    if not (len(actions) == len(flags) == len(got) == len(covariances)):
+        raise ValueError("rewards, actions, collisions and covariances must have one entry per step")
+    f_d = np.empty(len(got))
+    for t, cov in enumerate(covariances):
+        cov = np.asarray(cov, dtype=np.float64)
+        sign, logdet = np.linalg.slogdet(cov)
+        if sign <= 0:
+            raise ValueError(f"step {t}: the covariance is not positive definite")
+        f_d[t] = math.exp(logdet / cov.shape[0])
+    collided = flags
+    if poses is not None:
+        if obstacles is None:
+            raise ValueError("recomputing the collision flags from poses needs obstacles=(segments, poles)")
+        if collision_distance is None:
+            from trustnav_core.world.env import COLLISION_MARGIN
+            from trustnav_core.world.robot import RADIUS
+
+            collision_distance = RADIUS + COLLISION_MARGIN
+        segments = np.asarray(obstacles[0], dtype=np.float64).reshape(-1, 2, 2)
+        poles = np.asarray(obstacles[1], dtype=np.float64).reshape(-1, 3)
+        points = np.asarray(poses, dtype=np.float64)[:, :2]
+        collided = np.array([_clearance(p, segments, poles) < collision_distance for p in points])
     if reward_fn is None:
-        from trustnav_core.world.reward import reward as reward_fn
-    expected = np.array([reward_fn(bool(c), int(a), float(f), zeta) for a, c, f in zip(actions, collisions, f_ds)])
-    got = np.asarray(rewards, dtype=np.float64)
-    return CheckResult("Eq. 10 reward", expected, got, 1e-12 * (1 + np.abs(expected)), k=k, n_samples=len(got))
+        expected = np.where(collided, EQ10_COLLISION, np.where(actions == 0, EQ10_STRAIGHT, EQ10_TURN) + np.tanh(zeta / f_d))
+    else:
+        expected = np.array([reward_fn(bool(c), int(a), float(f), zeta) for a, c, f in zip(actions, collided, f_d)])
+    analytic, estimate = expected, got
+    if poses is not None:
+        analytic = np.concatenate([expected, collided.astype(np.float64)])
+        estimate = np.concatenate([got, flags.astype(np.float64)])
+    notes = "collision flags recomputed from the true poses" if poses is not None else "logged collision flags"
+    return CheckResult("Eq. 10 reward", analytic, estimate, 1e-12 * (1 + np.abs(analytic)), k=k, n_samples=len(got), notes=notes)
 
 
 # ---------------------------------------------------------------------------------- NEES / NIS
