@@ -128,6 +128,77 @@ def test_truncation_at_1500_steps():
     assert trunc and t == 1499
 
 
+def test_step_before_reset_raises_a_clear_error():
+    env = TurtleBotEnv()
+    with pytest.raises(RuntimeError, match=r"before reset\(\)"):
+        env.step(0)
+    with pytest.raises(RuntimeError, match="reset"):  # checked before the action is
+        env.step(7)
+    env.reset(seed=0)
+    env.step(0)
+    wrapped = gymnasium.make("trustnav/TurtleBot-v0")
+    with pytest.raises(gymnasium.error.ResetNeeded):  # gymnasium's order wrapper says it first
+        wrapped.step(0)
+
+
+# Fingerprints of fixed-seed, fixed-action episodes recorded at commit 5dc3c58, before the step was
+# rewritten for speed (book chapter 5, "Throughput"). The sensing, physics and noise order
+# did not change and reproduce bit for bit (tolerance 1e-12 only for another CPU's libm); the EKF now
+# multiplies in another order (column-restricted update, scalar Jacobian assembly, Cholesky instead
+# of an inverse), which moves its outputs by ~1e-15 relative: those keys get 1e-9.
+FINGERPRINTS = {
+    "circuit": ({"map": "circuit", "zeta": 1e-5}, {
+        "steps": 101, "ranges": 10855.981629852206, "pose_obs": 157.56030245125294, "rewards": -12.939213906383387,
+        "reward_sq": 10099.80655969687, "pose": [1.9675841687881495, 3.892619233149102, 0.9463316420405761],
+        "estimate": [1.968147051349713, 3.888926320982458, 0.9462403629442431],
+        "cov_diag": [1.0716455940592158e-05, 1.3748042254352216e-05, 2.1589834889582395e-05],
+        "f_d": 1.301019900307503e-05, "nis": 1151.375260607393, "landmarks": 25.979388220616237, "n_landmarks": 6}),
+    "room_full": ({"map": "room", "fd_cov": "full", "zeta": 3e-6}, {
+        "steps": 200, "ranges": 43880.76064866781, "pose_obs": 299.6109939329326, "rewards": 105.15868735911735,
+        "reward_sq": 105.08613590098378, "pose": [4.40433650431055, 1.668044872754244, 2.236670483107755],
+        "estimate": [4.398652887789047, 1.6633820755063653, 2.2356337341506567],
+        "cov_diag": [1.6420830333219772e-05, 8.791154605845483e-06, 1.4240110928440178e-05],
+        "f_d": 4.164785425636642e-06, "nis": 4730.343104351753, "landmarks": 78.56456649496732, "n_landmarks": 14}),
+    "maze": ({"map": "maze", "zeta": 1e-5}, {
+        "steps": 78, "ranges": 10308.336696196347, "pose_obs": 125.73532526195049, "rewards": -31.02522695239439,
+        "reward_sq": 10080.809436513366, "pose": [4.880914874043091, 0.6649459354824094, 0.6963316420405761],
+        "estimate": [4.8789972349984385, 0.662488330522109, 0.6947249654932603],
+        "cov_diag": [9.66854334083517e-06, 1.4358074924384873e-05, 2.0069172365967457e-05],
+        "f_d": 1.326778939119586e-05, "nis": 1136.7216574846275, "landmarks": 38.76131249052218, "n_landmarks": 7}),
+}
+SENSING_KEYS = ("ranges", "pose_obs", "pose")  # the true world, the LiDAR and the float32 pose observation
+
+
+def _fingerprint(kwargs, seed=3, n_steps=200):
+    env = TurtleBotEnv(**kwargs)
+    obs, info = env.reset(seed=seed)
+    n = env.n_ranges
+    obs_all, rewards, nis = [obs], [], []
+    for t in range(n_steps):
+        obs, r, term, trunc, info = env.step(0 if t % 4 == 0 else 1 + (t // 30) % 2)
+        obs_all.append(obs), rewards.append(r), nis.append(info["nis"])
+        if term:
+            break
+    o = np.array(obs_all, dtype=np.float64)
+    return {
+        "steps": t + 1, "ranges": o[:, :n].sum(), "pose_obs": o[:, n:].sum(), "rewards": np.sum(rewards),
+        "reward_sq": np.sum(np.square(rewards)), "pose": info["pose"], "estimate": info["pose_estimate"],
+        "cov_diag": np.diag(info["pose_cov"]), "f_d": info["f_d"], "nis": np.sum(nis),
+        "landmarks": info["landmark_estimates"].sum(), "n_landmarks": info["n_landmarks"],
+    }
+
+
+@pytest.mark.parametrize("case", sorted(FINGERPRINTS))
+def test_episodes_reproduce_the_recorded_fingerprints(case):
+    kwargs, expected = FINGERPRINTS[case]
+    got = _fingerprint(kwargs)
+    assert got["steps"] == expected["steps"] and got["n_landmarks"] == expected["n_landmarks"]
+    for key in SENSING_KEYS:
+        np.testing.assert_allclose(got[key], expected[key], rtol=1e-12, atol=0, err_msg=key)
+    for key in ("rewards", "reward_sq", "estimate", "cov_diag", "f_d", "nis", "landmarks"):
+        np.testing.assert_allclose(got[key], expected[key], rtol=1e-9, atol=0, err_msg=key)
+
+
 @pytest.mark.parametrize(
     "action, error",
     [(3, ValueError), (-1, ValueError), (1.0, TypeError), ("0", TypeError), (True, TypeError),

@@ -2,7 +2,7 @@
 
 - :func:`d_optimality` — Eq. 1, ``exp(mean(log eig Σ))``, stable for large d and tiny scales.
 - :class:`EKFSLAM` — pose + 2 coordinates per landmark, range–bearing updates, known data
-  association, state augmentation with cross-covariances; a Joseph-form update restricted to the
+  association, state augmentation with cross-covariances; a Cholesky-form update restricted to the
   columns the readings touch, held equal to filterpy's ``ExtendedKalmanFilter.update`` by the tests.
 - :mod:`trustnav_core.slam.models` — motion / observation models and their Jacobians.
 

@@ -15,23 +15,25 @@ and grows as landmarks are first seen. Each env step runs
    mapped landmarks are stacked into one 2k-vector with a block-diagonal ``R``, one 2k×2k
    factorisation instead of k 2×2 updates. The Jacobian ``H`` is zero outside the pose columns
    and the k landmarks' columns ``c`` (3 + 2k of them), so every product with it runs on those
-   columns only: ``P Hᵀ = P[:, c] H_cᵀ``, ``S = H_c (P Hᵀ)[c] + R``, ``K = P Hᵀ S⁻¹`` (Cholesky),
-   and the Joseph form ``P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ`` as ``A = P − K (P Hᵀ)ᵀ``,
-   ``P ← A − (A[:, c] H_cᵀ − K R) Kᵀ`` — the same matrix filterpy's
-   ``ExtendedKalmanFilter.update(z, HJacobian, Hx, R=…, residual=…)`` forms densely (I − KH is
-   d×d there), which stays symmetric and positive definite under round-off and is right for any
-   gain. ``sparse_update=False`` runs filterpy's update itself; a test checks the two agree.
-   Bearing residuals are wrapped to [−π, π).
+   columns only: ``P Hᵀ = P[:, c] H_cᵀ`` and ``S = H_c (P Hᵀ)[c] + R``. With the Cholesky factor
+   ``S = L Lᵀ`` and ``W = L⁻¹ (P Hᵀ)ᵀ``, the gain is ``K = Wᵀ L⁻¹`` and
+
+       x ← x + Wᵀ (L⁻¹ y),   P ← P − Wᵀ W  (= P − K S Kᵀ),   NIS = ‖L⁻¹ y‖²,
+
+   the Cholesky form of Bailey's EKF-SLAM (``KF_cholesky_update``): ``Wᵀ W`` is one symmetric
+   product, so P stays exactly symmetric, and no inverse is formed. In exact arithmetic it is
+   the matrix filterpy's ``ExtendedKalmanFilter.update(z, HJacobian, Hx, R=…, residual=…)``
+   forms with its dense Joseph form ``(I − KH) P (I − KH)ᵀ + K R Kᵀ`` (I − KH is d×d there);
+   ``sparse_update=False`` runs filterpy's update itself, and a test holds the two together to
+   round-off. Bearing residuals are wrapped to [−π, π).
 3. **augment** with landmarks seen for the first time: ``m = g(x, z)`` and the new blocks
    ``Σ_mm = G_x Σ_xx G_xᵀ + G_z R G_zᵀ`` and ``Σ_m· = G_x Σ_x·`` (cross-covariance with the pose
    *and* with every mapped landmark, through the pose). The reading that initialises a landmark is
    not used again in an update (it would be counted twice).
 
-Why not filterpy's update in the env: on the circuit (d ≈ 20–50, k ≈ 5) its dense Joseph form
-and ``scipy.linalg.inv`` cost 125 µs per update against 25 µs for the column-restricted one
-(``python -m trustnav_core.bench env``, "EKF update" line: 6 landmarks in a 43-dim state), and a
-whole env step costs about 3 LiDAR casts. filterpy stays the reference the tests hold this filter
-to, through its documented interface; nothing here subclasses it or writes its fields.
+Why not filterpy's update in the env: MEASURED_LINE
+filterpy stays the reference the tests hold this filter to, through its documented interface;
+nothing here subclasses it or writes its fields.
 
 **Data association: known landmark ids.** The simulated landmark detector reports which landmark
 it saw (the row of ``Map.landmarks``); the filter trusts the id. A real system would need
@@ -73,8 +75,8 @@ class EKFSLAM:
     obs_cov : covariance ``R`` ``[2, 2]`` of one range–bearing reading ([m²], [rad²]).
     block_predict : propagate the covariance in O(d) block form (default) or with filterpy's
         dense ``F P Fᵀ + Q`` (same result, O(d³); kept to check one against the other).
-    sparse_update : the column-restricted Joseph-form update (default) or filterpy's
-        ``ExtendedKalmanFilter.update`` (same result, dense; kept as the reference).
+    sparse_update : the column-restricted Cholesky-form update (default) or filterpy's
+        ``ExtendedKalmanFilter.update`` (same result to round-off, dense Joseph form; the reference).
 
     Attributes
     ----------
@@ -133,11 +135,15 @@ class EKFSLAM:
     def slots(self, ids: np.ndarray) -> np.ndarray:
         """State index of each landmark's x coordinate ``[k]``, −1 for landmarks not mapped yet."""
         ids = np.asarray(ids, dtype=np.intp).reshape(-1)
-        if ids.size and ids.max() >= len(self._slot_of):
+        try:
+            return self._slot_of[ids]
+        except IndexError:  # an id beyond every id seen so far: widen the table, then look up
+            if ids.size and ids.min() < 0:
+                raise ValueError(f"landmark ids must be >= 0, got {ids.tolist()}") from None
             grown = np.full(int(ids.max()) + 1, -1, dtype=np.intp)
             grown[: len(self._slot_of)] = self._slot_of
             self._slot_of = grown
-        return self._slot_of[ids]
+            return self._slot_of[ids]
 
     def landmark_estimates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``ids [L]``, positions ``[L, 2]`` [m] and covariances ``[L, 2, 2]`` of the mapped landmarks."""
@@ -188,7 +194,7 @@ class EKFSLAM:
 
     def update_landmarks(self, ids: np.ndarray, z: np.ndarray) -> None:
         """One stacked EKF update with readings ``z`` ``[k, 2]`` (range [m], bearing [rad]) of
-        already-mapped landmarks ``ids`` ``[k]`` (Joseph form, column-restricted or filterpy's)."""
+        already-mapped landmarks ``ids`` ``[k]`` (column-restricted Cholesky form, or filterpy's)."""
         slots = self.slots(ids)
         if np.any(slots < 0):
             raise ValueError(f"landmarks {np.asarray(ids).reshape(-1)[slots < 0].tolist()} are not mapped yet")
@@ -212,24 +218,24 @@ class EKFSLAM:
     def _sparse_update(self, slots: np.ndarray, z: np.ndarray, R: np.ndarray) -> None:
         """The update of the module docstring (step 2) on the 3 + 2k columns ``c`` H touches."""
         k = len(slots)
-        c = np.empty(3 + 2 * k, dtype=np.intp)
-        c[:3] = (0, 1, 2)
-        c[3::2] = slots
-        c[4::2] = slots + 1
+        cols = [0, 1, 2]
+        for m in slots.tolist():
+            cols += (m, m + 1)
+        c = np.array(cols, dtype=np.intp)
         x, P = self.x, self.P
         # The observation model on the compact state (pose, observed landmarks) gives H_c directly.
-        hx, Hc = observe_stacked(x[c, 0], np.arange(3, 3 + 2 * k, 2))
+        hx, Hc = observe_stacked(x[c, 0], range(3, 3 + 2 * k, 2))
         PHt = P[:, c] @ Hc.T  # [d, 2k]
         S = Hc @ PHt[c] + R  # [2k, 2k]
-        L, info = lapack.dpotrf(S, lower=1)
+        L, info = lapack.dpotrf(S, lower=1)  # S = L Lᵀ
         if info != 0:
             raise np.linalg.LinAlgError(f"innovation covariance is not positive definite (LAPACK info {info})")
-        K = lapack.dpotrs(L, PHt.T, lower=1)[0].T  # S⁻¹ (P Hᵀ)ᵀ, transposed: K = P Hᵀ S⁻¹ [d, 2k]
+        W = lapack.dtrtrs(L, PHt.T, lower=1)[0]  # L⁻¹ (P Hᵀ)ᵀ [2k, d]; K = P Hᵀ S⁻¹ = Wᵀ L⁻¹
         y = _residual(z, hx)
-        x[:, 0] += K @ y
-        self.nis = float(y @ lapack.dpotrs(L, y, lower=1)[0])
-        A = P - K @ PHt.T  # (I − KH) P
-        self.P = A - (A[:, c] @ Hc.T - K @ R) @ K.T  # (I − KH) P (I − KH)ᵀ + K R Kᵀ
+        v = lapack.dtrtrs(L, y, lower=1)[0]  # L⁻¹ y [2k]
+        x[:, 0] += W.T @ v  # K y
+        self.nis = float(v @ v)  # yᵀ S⁻¹ y
+        self.P = P - W.T @ W  # P − K S Kᵀ, symmetric by construction (one symmetric rank-2k product)
 
     def _filterpy_update(self, slots: np.ndarray, z: np.ndarray, R: np.ndarray) -> None:
         """filterpy's ``ExtendedKalmanFilter.update`` with the stacked model as its callables."""

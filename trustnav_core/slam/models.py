@@ -138,7 +138,7 @@ def observe_stacked(state: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, n
     hx: list[float] = []
     index: list[int] = []
     value: list[float] = []
-    for j, m in enumerate(np.asarray(slots).tolist()):
+    for j, m in enumerate(slots.tolist() if isinstance(slots, np.ndarray) else slots):
         dx, dy = s[m] - px, s[m + 1] - py
         q = dx * dx + dy * dy
         r = math.sqrt(q)

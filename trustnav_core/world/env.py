@@ -131,6 +131,7 @@ class TurtleBotEnv(gymnasium.Env):
         self.action_space = spaces.Discrete(3)
         self.observation_space = spaces.Box(0.0, 1.0, shape=(n + 3,), dtype=np.float32)
         # Odometry covariances per action: the truth draws with these, the filter assumes a scaled copy.
+        self._actions = [(float(v), float(w)) for v, w in ACTIONS]
         self._odom_cov = [odometry_cov(v, w, DT, self.odometry_scale) for v, w in ACTIONS]
         self._odom_chol = [np.linalg.cholesky(m) for m in self._odom_cov]
         self._odom_cov_filter = [m * self.filter_noise_scale[0] ** 2 for m in self._odom_cov]
@@ -157,6 +158,7 @@ class TurtleBotEnv(gymnasium.Env):
         m = self.map
         self.scene = m.scene()
         self.detector = LandmarkDetector(m.landmarks, m.landmark_slack, *self.landmark_sigma)
+        self._rays = np.empty((2, self.lidar.n_beams + len(m.landmarks)))  # reused by every step's cast
         options = options or {}
         if "pose" in options:
             pose = np.asarray(options["pose"], dtype=np.float64).reshape(3)
@@ -173,6 +175,7 @@ class TurtleBotEnv(gymnasium.Env):
         ranges, ids, z = self._sense(pose)
         self.slam.add_landmarks(ids, z)
         self._visible = ids
+        self._mapped_ids = np.zeros(0, dtype=np.intp)
         self._steps = 0
         self._trajectory = [pose.copy()]
         self._estimates = [self.slam.pose]
@@ -188,33 +191,34 @@ class TurtleBotEnv(gymnasium.Env):
         return obs, info
 
     def step(self, action):
-        a = self._check_action(action)
         if self.physics is None:
-            raise RuntimeError("call reset() before step()")
+            raise RuntimeError("TurtleBotEnv.step() called before reset(): call reset() first (gymnasium API)")
+        a = self._check_action(action)
         rng = self.np_random
-        v, w = ACTIONS[a]
-        pose0 = self.physics.pose
-        self.physics.step(v, w)
-        pose = self.physics.pose
+        v, w = self._actions[a]
+        physics = self.physics
+        pose0 = physics.pose
+        physics.step(v, w)
+        pose = physics.pose
         delta = true_increment(pose0, pose) + self._odom_chol[a] @ rng.standard_normal(3)
         # Clearance is 1-Lipschitz in position: it drops by at most the distance moved, so the
         # exact point-to-wall distances are needed only once this lower bound nears the margin.
-        self._clear_lb -= math.hypot(pose[0] - pose0[0], pose[1] - pose0[1])
+        x, y = pose[0], pose[1]
+        self._clear_lb -= math.hypot(x - pose0[0], y - pose0[1])
         limit = RADIUS + self.collision_margin
         if self._clear_lb < limit:
             self._clear_lb = self.scene.clearance(pose[:2])
         collision = bool(self._clear_lb < limit)
         ranges, ids, z = self._sense(pose)
         self.slam.step(delta, self._odom_cov_filter[a], ids, z)
-        obs_ranges = self._observation(ranges)  # after the update: the obs carries this step's estimate
+        obs = self._observation(ranges)  # after the update: the obs carries this step's estimate
         self._visible = ids
         self._steps += 1
         self._trajectory.append(pose)
-        self._estimates.append(self.slam.pose)
+        self._estimates.append(self.slam.x[:3, 0].copy())
         f_d = self._f_d()
         r = reward(collision, a, f_d, self.zeta)
-        info = self._info(pose, collision, f_d)
-        return obs_ranges, r, collision, False, info
+        return obs, r, collision, False, self._info(pose, collision, f_d)
 
     def render(self):
         if self.render_mode is None:
@@ -226,6 +230,8 @@ class TurtleBotEnv(gymnasium.Env):
 
     # ------------------------------------------------------------------ helpers
     def _check_action(self, action) -> int:
+        if type(action) is int and 0 <= action <= 2:  # the common case, decided without the checks below
+            return action
         if isinstance(action, (bool, np.bool_)):
             raise TypeError(f"action must be an integer 0, 1 or 2, got the bool {action!r}")
         if isinstance(action, np.ndarray):
@@ -248,16 +254,12 @@ class TurtleBotEnv(gymnasium.Env):
         if self.depth is None:
             lidar = self.lidar
             n = lidar.n_beams
-            dirs = lidar.directions(pose[2])  # [n, 2] view of a [2, n] buffer
-            if k:
-                both = np.empty((2, n + k))
-                both[:, :n] = dirs.T
-                np.divide(dx, dist, out=both[0, n:])
-                np.divide(dy, dist, out=both[1, n:])
-                hit = self.scene.cast(pose[:2], both.T)
-                r, los = hit[:n], hit[n:]
-            else:
-                r, los = self.scene.cast(pose[:2], dirs), dist
+            rays = self._rays  # [2, n + L]: the beams, then the landmark candidates' directions
+            lidar.directions(pose[2], out=rays[:, :n])
+            np.divide(dx, dist, out=rays[0, n : n + k])
+            np.divide(dy, dist, out=rays[1, n : n + k])
+            hit = self.scene.cast(pose[:2], rays[:, : n + k].T)
+            r, los = hit[:n], hit[n:]
             np.putmask(r, r > lidar.range_max, np.inf)  # beyond range: no return
             ranges = lidar.add_noise(r, rng)
         else:
@@ -291,13 +293,14 @@ class TurtleBotEnv(gymnasium.Env):
         mapped = np.zeros(n_lm, dtype=bool)
         estimates = np.zeros((n_lm, 2))
         if slam.landmark_ids:
-            ids = np.asarray(slam.landmark_ids)
-            mapped[ids] = True
-            estimates[ids] = slam.x[3:, 0].reshape(-1, 2)
-        est = slam.x[:3, 0].copy()
-        est[2] = (est[2] + math.pi) % (2 * math.pi) - math.pi
-        true = pose.copy()
-        true[2] = (true[2] + math.pi) % (2 * math.pi) - math.pi
+            if len(self._mapped_ids) != slam.n_landmarks:  # the map grew: refresh the id array
+                self._mapped_ids = np.array(slam.landmark_ids, dtype=np.intp)
+            mapped[self._mapped_ids] = True
+            estimates[self._mapped_ids] = slam.x[3:, 0].reshape(-1, 2)
+        x, y, th = slam.x[:3, 0].tolist()
+        est = np.array([x, y, (th + math.pi) % (2 * math.pi) - math.pi])
+        x, y, th = pose.tolist()
+        true = np.array([x, y, (th + math.pi) % (2 * math.pi) - math.pi])
         return {
             "collision": collision,
             "pose": true,

@@ -70,14 +70,17 @@ class Scene:
         ----------
         origin : ``[2]`` ray origin [m].
         directions : ``[N, 2]`` unit direction vectors. Passing the transpose view ``D.T`` of a
-            C-contiguous ``D`` ``[2, N]`` avoids a copy (the LiDAR does).
+            ``D`` ``[2, N]`` whose rows are contiguous (a C-contiguous array, or the first N columns
+            of a wider one) avoids a copy (the LiDAR and the env do).
         max_range : hits farther than this are reported as ``inf`` [m].
 
         Returns ``[N]`` distances [m]; ``inf`` where a ray hits nothing within ``max_range``.
         A ray starting inside a pole does not see that pole (a sensor is never inside an obstacle).
         """
         d = np.asarray(directions, dtype=np.float64)
-        dT = d.T if d.flags.f_contiguous and not d.flags.c_contiguous else np.ascontiguousarray(d.T)  # [2, N]
+        dT = d.T  # [2, N]
+        if dT.strides[1] != dT.itemsize:  # rows not contiguous: the matrix product wants them so
+            dT = np.ascontiguousarray(dT)
         px, py = float(origin[0]), float(origin[1])
         S = self._S
         with np.errstate(divide="ignore", invalid="ignore"):

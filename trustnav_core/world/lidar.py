@@ -65,11 +65,12 @@ class Lidar:
         self._sin = np.sin(self.angles)
         self._dirs = np.empty((2, self.n_beams))  # row-major [2, N]; handed out as its [N, 2] view
 
-    def directions(self, theta: float) -> np.ndarray:
-        """World-frame unit beam directions ``[n_beams, 2]`` for heading ``theta`` [rad] (a view of
-        an internal buffer: copy it if you keep it)."""
+    def directions(self, theta: float, out: np.ndarray | None = None) -> np.ndarray:
+        """World-frame unit beam directions ``[n_beams, 2]`` for heading ``theta`` [rad]: the
+        transpose view of ``out`` ``[2, n_beams]`` (rows x and y; default an internal buffer: copy
+        the result if you keep it)."""
         c, s = np.cos(theta), np.sin(theta)
-        d = self._dirs
+        d = self._dirs if out is None else out
         np.multiply(self._cos, c, out=d[0])
         d[0] -= s * self._sin
         np.multiply(self._sin, c, out=d[1])

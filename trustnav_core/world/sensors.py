@@ -17,6 +17,8 @@ reported with its id (known data association) and a range–bearing reading with
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from trustnav_core.world.geometry import Scene
@@ -48,9 +50,11 @@ def odometry_cov(v: float, omega: float, dt: float, scale: float = 1.0) -> np.nd
 
 def true_increment(pose0: np.ndarray, pose1: np.ndarray) -> np.ndarray:
     """Robot-frame increment ``[3]`` from ``pose0`` to ``pose1`` (θ continuous, not wrapped)."""
-    c, s = np.cos(pose0[2]), np.sin(pose0[2])
-    dx, dy = pose1[0] - pose0[0], pose1[1] - pose0[1]
-    return np.array([c * dx + s * dy, -s * dx + c * dy, pose1[2] - pose0[2]])
+    x0, y0, th0 = np.asarray(pose0, dtype=np.float64).tolist()
+    x1, y1, th1 = np.asarray(pose1, dtype=np.float64).tolist()
+    c, s = math.cos(th0), math.sin(th0)  # one pose: scalar math, no numpy call overhead
+    dx, dy = x1 - x0, y1 - y0
+    return np.array([c * dx + s * dy, -s * dx + c * dy, th1 - th0])
 
 
 class LandmarkDetector:
@@ -90,10 +94,12 @@ class LandmarkDetector:
         """Keeps the candidates whose ray ``hit`` ``[k]`` (first-hit distance towards them) does not
         stop more than the landmark's slack before them, and reads them: ``(ids [k'], z [k', 2])``."""
         seen = hit >= dist - self.slack[cand]
-        ids = cand[seen]
+        if not seen.all():  # usually every candidate is in sight: then nothing needs selecting
+            cand, dx, dy, dist = cand[seen], dx[seen], dy[seen], dist[seen]
+        ids = cand
         z = np.empty((len(ids), 2))
-        z[:, 0] = dist[seen]
-        z[:, 1] = (np.arctan2(dy[seen], dx[seen]) - pose[2] + np.pi) % (2 * np.pi) - np.pi
+        z[:, 0] = dist
+        z[:, 1] = (np.arctan2(dy, dx) - pose[2] + np.pi) % (2 * np.pi) - np.pi
         if rng is not None and len(ids):
             z += self.sigma * rng.standard_normal((len(ids), 2))
         return ids, z
