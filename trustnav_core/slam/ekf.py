@@ -31,9 +31,13 @@ and grows as landmarks are first seen. Each env step runs
    *and* with every mapped landmark, through the pose). The reading that initialises a landmark is
    not used again in an update (it would be counted twice).
 
-Why not filterpy's update in the env: MEASURED_LINE
-filterpy stays the reference the tests hold this filter to, through its documented interface;
-nothing here subclasses it or writes its fields.
+Why not filterpy's update in the env: measured by ``python -m trustnav_core.bench env`` (CPU
+time, a loaded 2-core machine), one update of 6 landmarks in a 43-dim state costs 49–50 µs here
+against 121–140 µs for filterpy's (dense Joseph form, ``scipy.linalg.inv``), and the whole EKF
+step of the circuit, replayed, 61–72 µs against 119–125 µs for the filter that subclassed
+filterpy — the largest share of an env step after the LiDAR cast. filterpy stays the reference
+the tests hold this filter to, through its documented interface; nothing here subclasses it or
+writes its fields.
 
 **Data association: known landmark ids.** The simulated landmark detector reports which landmark
 it saw (the row of ``Map.landmarks``); the filter trusts the id. A real system would need
