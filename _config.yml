@@ -13,6 +13,7 @@ exclude_patterns:
   - tests
   - .ci
   - _ext
+  - tools
   - runs
   - README.md
   - .pytest_cache
@@ -43,7 +44,16 @@ html:
 sphinx:
   local_extensions:
     paper_equation_numbers: _ext  # equations labelled eq-N are numbered N, as in the paper
+  # MathJax 3.2.2 served from the build (_static/mathjax/), not a CDN, so the math renders offline.
+  # The files come from the pinned pip package sphinx-mathjax-offline (Apache-2.0, the MathJax
+  # license); its extension copies them into _static/mathjax when the build finishes.
+  extra_extensions:
+    - sphinx-mathjax-offline
   config:
+    mathjax_path: mathjax/tex-chtml.js  # relative to _static/; tex-chtml autoloads TeX extensions from beside it
+    # text/markdown outputs (display(Markdown(...)), generated tables) are parsed as MyST, which has
+    # tables; myst-nb's default, CommonMark, has none and prints a table as one paragraph of "| … |"
+    nb_render_markdown_format: myst
     nb_execution_raise_on_error: true
     nb_execution_show_tb: true
     numfig: true
