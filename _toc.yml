@@ -26,3 +26,4 @@ parts:
   - caption: Appendix
     chapters:
       - file: book/appendix_errata
+      - file: book/course
