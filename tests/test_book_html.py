@@ -71,6 +71,13 @@ def test_static_check_flags_a_cdn_and_a_table_printed_as_text():
     assert book_html.static_problems(clean) == []
 
 
+def test_static_check_flags_a_glued_number_left_unformatted_in_prose_only():
+    page = ("<html><body><p>The error is np.float64(0.7747935576924764) cm.</p>"
+            "<div class='cell_output'><pre>{'z': np.float64(1.2)}</pre></div></body></html>")
+    problems = book_html.static_problems(page)
+    assert problems == ["a glued value printed unformatted: 'np.float64(0.7747935576924764)'"]
+
+
 @needs_browser
 def test_rendered_check_flags_math_that_could_not_load_offline(tmp_path):
     page = tmp_path / "cdn.html"

@@ -8,7 +8,8 @@ After the book command (README), run::
 Each page is checked twice:
 
 - **statically** (no browser): no script or stylesheet is loaded at page load from another host
-  (a CDN), and no paragraph starts with ``|`` (a Markdown table printed as text);
+  (a CDN), no paragraph starts with ``|`` (a Markdown table printed as text), and no glued number
+  shows as ``np.float64(…)`` (myst-nb could not format it);
 - **rendered**, when Chromium is installed (``apt-get install -y chromium``): the page is opened
   headless from ``file://`` with every host name unresolvable (the network off), and after its
   scripts ran every math element must hold a typeset ``mjx-container``, no raw ``\\(`` / ``\\[``
@@ -33,8 +34,10 @@ BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stab
 OFFLINE_FLAGS = ('--host-resolver-rules=MAP * ~NOTFOUND', "--headless", "--no-sandbox", "--disable-gpu",
                  "--hide-scrollbars")
 SCRIPT_BUDGET_MS = 15_000  # virtual time the page's scripts get to typeset (MathJax runs asynchronously)
-BROWSER_TIMEOUT_S = 120
+BROWSER_TIMEOUT_S = 300  # a page renders in seconds; minutes only on a machine under heavy load
 RAW_TEX = re.compile(r"\\\(|\\\[|\$\$")
+# myst-nb prints a glued numpy scalar as its repr when it cannot apply the role's format spec
+UNFORMATTED_GLUE = re.compile(r"np\.(?:float|int)\d+\([^)]*\)")
 NOT_PROSE = ("pre", "code", "script", "style", "textarea", "mjx-container", "mjx-assistive-mml")
 
 
@@ -64,6 +67,10 @@ def static_problems(html: str) -> list[str]:
             if remote.match(url):
                 problems.append(f"loads {tag} from another host: {url}")
     problems += [f"paragraph starts with '|' (table printed as text): {t!r}" for t in _table_paragraphs(soup)]
+    for tag in soup.find_all(NOT_PROSE) + soup.select(".cell_output"):
+        tag.decompose()  # cell outputs may print numpy reprs; the prose may not
+    text = (soup.body or soup).get_text(" ")
+    problems += [f"a glued value printed unformatted: {m.group(0)!r}" for m in UNFORMATTED_GLUE.finditer(text)]
     return problems
 
 
