@@ -9,7 +9,7 @@ Each page is checked twice:
 
 - **statically** (no browser): no script or stylesheet is loaded at page load from another host
   (a CDN), no paragraph starts with ``|`` (a Markdown table printed as text), and no glued number
-  shows as ``np.float64(…)`` (myst-nb could not format it);
+  shows as ``np.float64(…)`` (a numpy scalar glued and shown by its repr);
 - **rendered**, when Chromium is installed (``apt-get install -y chromium``): the page is opened
   headless from ``file://`` with every host name unresolvable (the network off), and after its
   scripts ran every math element must hold a typeset ``mjx-container``, no raw ``\\(`` / ``\\[``
@@ -36,7 +36,8 @@ OFFLINE_FLAGS = ('--host-resolver-rules=MAP * ~NOTFOUND', "--headless", "--no-sa
 SCRIPT_BUDGET_MS = 15_000  # virtual time the page's scripts get to typeset (MathJax runs asynchronously)
 BROWSER_TIMEOUT_S = 300  # a page renders in seconds; minutes only on a machine under heavy load
 RAW_TEX = re.compile(r"\\\(|\\\[|\$\$")
-# myst-nb prints a glued numpy scalar as its repr when it cannot apply the role's format spec
+# a plain {glue} role shows a numpy scalar by its repr, np.float64(...) (with a format spec that fails,
+# myst-nb warns and shows nothing: the -W of the book command catches that one)
 UNFORMATTED_GLUE = re.compile(r"np\.(?:float|int)\d+\([^)]*\)")
 NOT_PROSE = ("pre", "code", "script", "style", "textarea", "mjx-container", "mjx-assistive-mml")
 
