@@ -27,3 +27,4 @@ parts:
   - caption: Appendix
     chapters:
       - file: book/appendix_errata
+      - file: book/course
