@@ -24,6 +24,7 @@ import tempfile
 import time
 
 DEFAULT_STEPS = 4096
+DEFAULT_PAPER_STEPS = 512  # the paper preset updates after every step: ~50× slower per step, so fewer steps
 DEFAULT_ROUNDS = 2
 CONTENDERS = {
     "teaching": ("teaching", {}),
@@ -55,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     from trustnav_core.registry import PAPER_AGENTS
 
     parser = argparse.ArgumentParser(prog="trustnav bench train", description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="env steps per contender per round")
+    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="env steps per teaching contender per round")
+    parser.add_argument("--paper-steps", type=int, default=DEFAULT_PAPER_STEPS, help="env steps of the paper contender")
     parser.add_argument("--rounds", type=int, default=DEFAULT_ROUNDS, help="interleaved rounds")
     parser.add_argument("--agents", nargs="+", default=list(PAPER_AGENTS), choices=list(PAPER_AGENTS))
     parser.add_argument("--contenders", nargs="+", default=list(CONTENDERS), choices=list(CONTENDERS))
@@ -70,9 +72,10 @@ def main(argv: list[str] | None = None) -> int:
         for agent in args.agents:
             for name in args.contenders:
                 preset, over = CONTENDERS[name]
-                rates.setdefault((agent, name), []).append(_rate(agent, preset, over, args.steps))
-    print(f"training throughput: the training loop itself, {args.rounds} interleaved rounds × {args.steps} env steps, "
-          f"one torch thread (torch {torch.__version__})")
+                steps = args.paper_steps if preset == "paper" else args.steps
+                rates.setdefault((agent, name), []).append(_rate(agent, preset, over, steps))
+    print(f"training throughput: the training loop itself, {args.rounds} interleaved rounds × {args.steps} env steps "
+          f"({args.paper_steps} for the paper preset), one torch thread per process (torch {torch.__version__})")
     print(f"{'agent':<10} {'contender':<15} {'steps/s min':>11} {'median':>7} {'max':>7} {'vs 1 env':>9} {'full run':>16}")
     for (agent, name), r in rates.items():
         preset, over = CONTENDERS[name]
@@ -92,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
 
         from trustnav_core.experiments.manifest import git_commit, platform_fingerprint
 
-        out = {"steps": args.steps, "rounds": args.rounds, **git_commit(), "platform": platform_fingerprint(),
+        out = {"steps": args.steps, "paper_steps": args.paper_steps, "rounds": args.rounds, **git_commit(), "platform": platform_fingerprint(),
                "rates": [{"agent": a, "contender": n, "steps_per_s": r} for (a, n), r in rates.items()]}
         pathlib.Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         pathlib.Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
