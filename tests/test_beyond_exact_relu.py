@@ -139,7 +139,7 @@ def test_cross_cov_is_psd_and_exact_for_a_gaussian_input_of_any_structure():
     g = correlated_relu_case()
     cov = relu_cross_cov(g.mean, g.cov)
     assert torch.linalg.eigvalsh(cov).min() > -1e-12
-    block = ReLU(rule="exact-relu")(g.to_block(2))  # 2 channels of 3: the same pairs inside each block
+    block = ReLU(rule="exact-relu")(g.convert("channel", 2))  # 2 channels of 3: the same pairs inside each block
     torch.testing.assert_close(block.cov[0], cov[:3, :3])
     torch.testing.assert_close(block.cov[1], cov[3:, 3:])
 

@@ -86,7 +86,7 @@ def test_lowrank_type_conversions_sampling_and_validation():
     full = g.to_full()
     assert full.cov.shape == (2, 15, 15) and g.rank == 4 and g.n == 15
     torch.testing.assert_close(g.var.flatten(-2), full.var)
-    block = g.to_block()
+    block = g.convert("channel")
     torch.testing.assert_close(block.to_full().cov.reshape(2, 3, 5, 3, 5).diagonal(dim1=1, dim2=3).movedim(-1, 1),
                                full.cov.reshape(2, 3, 5, 3, 5).diagonal(dim1=1, dim2=3).movedim(-1, 1))
     torch.testing.assert_close(g.to_diag().var, g.var)
@@ -153,7 +153,7 @@ def test_other_modes_accept_a_lowrank_input():
     for mode in ("diag", "channel", "full"):
         other = VariationalConv1d(2, 3, 3, padding=1, cov=mode, dtype=F64)
         other.load_state_dict(layer.state_dict())
-        ref = other(g.to_full() if mode == "full" else g.to_block() if mode == "channel" else g.to_diag())
+        ref = other(g.convert(mode))
         torch.testing.assert_close(other(g).var, ref.var)
 
 

@@ -86,7 +86,7 @@ def test_eq07_conv_full_check_fails_when_cross_channel_covariances_are_dropped()
         blocky = VariationalConv1d(layer.in_channels, layer.out_channels, layer.kernel_size, layer.stride,
                                    layer.padding, cov="channel", dtype=F64)
         blocky.load_state_dict(layer.state_dict())
-        return blocky(g.to_block(layer.in_channels))
+        return blocky(g.convert("channel", layer.in_channels))
 
     result = check_conv_layer("full", moments_fn=channel_only)
     assert not result.passed, result.summary()

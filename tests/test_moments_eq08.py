@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from trustnav_core.checks.moments import check_eq08_small_noise, random_spd, report_eq08
-from trustnav_core.moments import (BlockGaussian, DiagGaussian, ELU, Gaussian, MomentRule, MonteCarloRule, ReLU,
+from trustnav_core.moments import (BlockGaussian, DiagGaussian, ELU, Gaussian, MomentActivation, MomentRule, MonteCarloRule, ReLU,
                                    Sigmoid, Softmax, Tanh, register_rule)
 from trustnav_core.moments.rules import RULES
 
@@ -19,12 +19,19 @@ def test_eq08_taylor_matches_monte_carlo_in_the_small_noise_limit(act):
     assert result.passed, result.summary()
 
 
-class TanhWithoutSquare(Tanh):
+class _Unfused:
+    """A wrong ``derivative`` must reach the rule: use the base class's unfused forms."""
+
+    f_and_derivative = MomentActivation.f_and_derivative
+    f_and_scaled_var = MomentActivation.f_and_scaled_var
+
+
+class TanhWithoutSquare(_Unfused, Tanh):
     def derivative(self, x):  # wrong: 1 − tanh instead of 1 − tanh²
         return 1.0 - torch.tanh(x)
 
 
-class SigmoidWithoutComplement(Sigmoid):
+class SigmoidWithoutComplement(_Unfused, Sigmoid):
     def derivative(self, x):  # wrong: s instead of s (1 − s)
         return torch.sigmoid(x)
 
@@ -70,7 +77,7 @@ def test_eq08_elementwise_rule_is_consistent_across_moment_types():
     var = torch.rand(2, 3, 4, generator=gen, dtype=F64)
     for act in (ReLU(), ELU(), Tanh(), Sigmoid()):
         d = act(DiagGaussian(mean, var))
-        b = act(DiagGaussian(mean, var).to_block())
+        b = act(DiagGaussian(mean, var).convert("channel"))
         f = act(DiagGaussian(mean.flatten(-2), var.flatten(-2)).to_full())
         torch.testing.assert_close(b.var, d.var)
         torch.testing.assert_close(f.var, d.var.flatten(-2))

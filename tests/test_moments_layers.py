@@ -200,9 +200,9 @@ def test_pooling_is_exact_and_consistent_across_types():
             a[c * 4 + i, c * 8 + 2 * i: c * 8 + 2 * i + 2] = 0.5
     torch.testing.assert_close(out.mean, a @ full.mean)
     torch.testing.assert_close(out.cov, a @ full.cov @ a.T)
-    torch.testing.assert_close(pool(full.to_block(2)).to_full().cov, out.to_block(2).to_full().cov)
+    torch.testing.assert_close(pool(full.convert("channel", 2)).to_full().cov, out.convert("channel", 2).to_full().cov)
     diag = DiagGaussian(mean, full.var.view(2, 8))
-    torch.testing.assert_close(pool(diag).var, pool(diag.to_block()).var)
+    torch.testing.assert_close(pool(diag).var, pool(diag.convert("channel")).var)
 
 
 def test_concat_extra_joins_a_deterministic_vector():

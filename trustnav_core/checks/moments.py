@@ -10,10 +10,20 @@ direction of Eq. 16) return a :class:`BoundResult`.
 
 Each check takes an optional wrong formula (``cov_fn``, ``moments_fn``, ``kl_fn``,
 ``activation``, ``loglik_fn``) so that the tests can show it fails on the printed form.
+
+Every moment path an agent's policy takes is checked the same way: :func:`check_linear_on` and
+:func:`check_conv_on` run a layer on each moment type it accepts (point, diagonal, block, full,
+low-rank inputs), and :func:`check_policy_action_moments` runs the whole §4.1 policy
+(:func:`~trustnav_core.moments.build_policy`, full trunk) against ``sample_forward``;
+:func:`report_policy_action_cov` measures the diagonal trunk's error on the same samples. The
+wrong-formula twins :func:`halved_input_term` and :func:`halved_noise_term` halve one of the two
+terms of Eq. 7 (``μ_jᵀ Σ_x μ_j'``, the input covariance seen through the mean weights; and the
+weight noise ``σ_j (tr Σ_x + ‖μ_x‖² + 1)``) for any layer and input type.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import Callable
@@ -25,7 +35,8 @@ from trustnav_core.checks.result import ApproximationReport, CheckResult, sample
 from trustnav_core.moments.activations import MomentActivation, Softmax, Tanh
 from trustnav_core.moments.container import MomentSequential
 from trustnav_core.moments.conv import VariationalConv1d
-from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian
+from trustnav_core.moments.architectures import build_policy
+from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian, LowRankGaussian
 from trustnav_core.moments.likelihood import gaussian_log_likelihood, simplex_basis
 from trustnav_core.moments.linear import VariationalLinear
 from trustnav_core.moments.printed import printed_eq7_cov
@@ -40,6 +51,9 @@ __all__ = [
     "check_eq16_plane_entropy", "small_policy", "ObservationModel", "likelihood_terms",
     "check_eq13_jensen", "check_eq16_direction", "check_eq02_evidence_bound",
     "taylor_error_vs_noise", "deep_net", "taylor_error_vs_depth", "eq07_z_by_class", "conv_via_product_moments",
+    "INPUT_TYPES", "CONV_EXACT_INPUTS", "random_map_moments", "check_linear_on", "check_conv_on",
+    "halved_input_term", "halved_noise_term", "POLICY_CHECK_LAYERS", "policy_case", "policy_samples",
+    "check_policy_action_moments", "report_policy_action_cov",
 ]
 
 F64 = torch.float64
@@ -210,10 +224,7 @@ def check_conv_layer(cov: str = "full", in_channels: int = 2, out_channels: int 
         raise ValueError(f"cov must be 'full', 'channel' or 'diag', got {cov!r}")
     with torch.no_grad():
         out = layer(g) if moments_fn is None else moments_fn(layer, g)
-        if isinstance(out, DiagGaussian):  # variances of a [C, L'] map
-            out_full = Gaussian(out.mean.flatten(-2), torch.diag_embed(out.var.flatten(-2)))
-        else:
-            out_full = out.to_full()
+        out_full = out.convert("full", out_channels) if not isinstance(out, Gaussian) else out
         xs = g.sample(n_samples, gen).reshape(n_samples, c, length)
         ys = layer.sampled(xs, gen).flatten(-2)
     l_out = layer.output_length(length)
@@ -625,3 +636,217 @@ def conv_via_product_moments(layer: VariationalConv1d, g: Gaussian) -> Gaussian:
     mz, cz = product_moments((sel @ x_mean).reshape(l_out, d), sel @ x_cov @ sel.T, mean_w, layer.weight_var)
     perm = torch.tensor([i * c_out + j for j in range(c_out) for i in range(l_out)])  # Fig. 1 order → ours
     return Gaussian(mz[perm], cz[perm][:, perm])
+
+
+# --------------------------------------------------------------------------- every moment path an agent uses
+INPUT_TYPES = ("point", "diag", "block", "full", "lowrank")
+# Input types on which each conv mode is exact for the entries it keeps (it treats correlations its
+# structure cannot hold as zero, so a richer input would make it an approximation, not a check).
+CONV_EXACT_INPUTS = {"diag": ("point", "diag"), "channel": ("point", "diag", "block"),
+                     "full": ("point", "diag", "block", "full"), "lowrank": ("point", "diag", "lowrank")}
+
+
+def random_map_moments(kind: str, channels: int, length: int, gen: torch.Generator):
+    """A random float64 moment object over a map ``[channels, length]`` of type ``kind``.
+
+    ``"point"`` a zero-variance ``DiagGaussian.deterministic`` (what the first conv layer of a
+    policy sees); ``"diag"`` variances in [0.1, 0.6]; ``"block"`` a random SPD block per channel;
+    ``"full"`` one SPD covariance over the channel-major flattened map; ``"lowrank"`` two random
+    directions plus a diagonal in [0, 0.2]. Means N(0, 1)."""
+    mean = torch.randn(channels, length, generator=gen, dtype=F64)
+    if kind == "point":
+        return DiagGaussian.deterministic(mean)
+    if kind == "diag":
+        return DiagGaussian(mean, 0.1 + 0.5 * torch.rand(channels, length, generator=gen, dtype=F64))
+    if kind == "block":
+        return BlockGaussian(mean, torch.stack([random_spd(length, gen, scale=0.5) for _ in range(channels)]))
+    if kind == "full":
+        return Gaussian(mean.flatten(), random_spd(channels * length, gen, scale=0.5))
+    if kind == "lowrank":
+        return LowRankGaussian(mean, 0.5 * torch.randn(2, channels, length, generator=gen, dtype=F64),
+                               0.2 * torch.rand(channels, length, generator=gen, dtype=F64))
+    raise ValueError(f"kind must be one of {INPUT_TYPES}, got {kind!r}")
+
+
+def _randomise(layer, gen: torch.Generator, var_lo: float, var_hi: float):
+    """Means N(0, 1), σ_j uniform in [var_lo, var_hi]: every term of Eq. 7 of order one."""
+    with torch.no_grad():
+        layer.weight_mean.normal_(0.0, 1.0, generator=gen)
+        layer.bias_mean.normal_(0.0, 1.0, generator=gen)
+        n = layer.weight_rho.shape[0]
+        layer.weight_rho.copy_(torch.log(torch.expm1(var_lo + (var_hi - var_lo) * torch.rand(n, generator=gen, dtype=F64))))
+    return layer
+
+
+def _as_full(out, channels: int | None = None) -> Gaussian:
+    """Any layer output as a full Gaussian over its flattened entries (a map via ``convert``)."""
+    if isinstance(out, Gaussian):
+        return out
+    if isinstance(out, DiagGaussian) and out.mean.ndim == 1:  # dense-layer variances [m]
+        return out.to_full()
+    return out.convert("full", channels)
+
+
+def _quiet_copy(layer):
+    """The same mean weights with every σ_j at its floor: the input term of Eq. 7 alone."""
+    quiet = copy.deepcopy(layer)
+    with torch.no_grad():
+        quiet.weight_rho.fill_(-200.0)  # σ_j = softplus(−200) + VAR_FLOOR ≈ 1e-12
+    return quiet
+
+
+def _total_and_input_term(layer, g) -> tuple[Gaussian, Gaussian]:
+    channels = getattr(layer, "out_channels", None)  # a conv output is a map
+    return _as_full(layer(g), channels), _as_full(_quiet_copy(layer)(g), channels)
+
+
+def halved_input_term(layer, g) -> Gaussian:
+    """Wrong twin (the planted bug of issue 14): ``μ_jᵀ Σ_x μ_j'`` — for a conv ``K Σ_x Kᵀ`` — halved.
+
+    The layer's own output minus half of what a copy without weight noise gives; any layer, any
+    input type, returned as a full Gaussian (compare with the same mask as the layer's output)."""
+    out, inp = _total_and_input_term(layer, g)
+    return Gaussian(out.mean, out.cov - 0.5 * inp.cov)
+
+
+def halved_noise_term(layer, g) -> Gaussian:
+    """Wrong twin: the weight-noise term ``σ_j (tr Σ_x + ‖μ_x‖² + 1)`` — for a conv ``σ_j (G + 1)`` — halved."""
+    out, inp = _total_and_input_term(layer, g)
+    return Gaussian(out.mean, inp.cov + 0.5 * (out.cov - inp.cov))
+
+
+def _label(what: str, moments_fn) -> str:
+    return what if moments_fn is None else f"{what} via {getattr(moments_fn, '__name__', 'moments_fn')}"
+
+
+def check_linear_on(input_type: str = "diag", output_cov: str = "full", channels: int = 2, length: int = 3,
+                    out_features: int = 3, n_samples: int = 200_000, seed: int = 40,
+                    moments_fn: Callable | None = None, k: float = 5.0) -> CheckResult:
+    """``VariationalLinear`` (Eq. 7 with n = 1) on each input type it accepts, against Monte Carlo.
+
+    The input is ``d = channels × length`` features: a ``DiagGaussian [d]`` (``"point"``, ``"diag"``:
+    the Trust-Nav head after a diagonal trunk), a ``BlockGaussian [C, L]`` (``"block"``), a full
+    ``Gaussian [d]`` (``"full"``: after a full or channel trunk) or a flattened ``LowRankGaussian``
+    (``"lowrank"``: after the low-rank trunk). Input and weights are sampled (the layer's
+    ``.sampled``); every entry is compared for ``output_cov="full"``, the means and variances for
+    ``"diag"``. ``moments_fn(layer, g)`` replaces the moment forward (e.g. :func:`halved_input_term`).
+    """
+    gen = _gen(seed)
+    layer = _randomise(VariationalLinear(channels * length, out_features, output_cov=output_cov, dtype=F64), gen, 0.1, 0.5)
+    g = random_map_moments(input_type, channels, length, gen)
+    if isinstance(g, DiagGaussian):
+        g = DiagGaussian.deterministic(g.mean.flatten()) if g.is_point else DiagGaussian(g.mean.flatten(), g.var.flatten())
+    elif isinstance(g, LowRankGaussian):
+        g = g.flatten()
+    with torch.no_grad():
+        out = _as_full(layer(g) if moments_fn is None else moments_fn(layer, g))
+        xs = g.sample(n_samples, gen).reshape(n_samples, channels * length)
+        ys = layer.sampled(xs, gen)
+    mask = None if output_cov == "full" else np.eye(out_features, dtype=bool)
+    name = f"VariationalLinear on {type(g).__name__} ({input_type}), output_cov={output_cov!r}"
+    return _moment_check(_label(name, moments_fn), out.mean, out.cov, ys, mask=mask, k=k)
+
+
+def _conv_draws(layer: VariationalConv1d, xs: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
+    """One filter draw per input draw ``xs [N, C_in, L]`` by im2col (independent of ``.sampled``):
+    ``z_j(i) = Σ_{c,t} w_jct x_c(s i + t − p) + b_j``, returned flattened channel-major ``[N, C_out L']``."""
+    w, b = layer.sample_weights(xs.shape[0], gen)  # [N, C_out, C_in, k], [N, C_out]
+    p = layer.padding
+    patches = torch.nn.functional.pad(xs, (p, p)).unfold(-1, layer.kernel_size, layer.stride)  # [N, C_in, L', k]
+    z = torch.einsum("nclk,njck->njl", patches, w)
+    return (z + b[:, :, None]).flatten(-2) if b is not None else z.flatten(-2)
+
+
+def check_conv_on(input_type: str = "diag", cov: str = "diag", in_channels: int = 2, out_channels: int = 3,
+                  length: int = 8, kernel_size: int = 3, stride: int = 2, padding: int = 1, n_samples: int = 200_000,
+                  seed: int = 41, moments_fn: Callable | None = None, k: float = 5.0) -> CheckResult:
+    """``VariationalConv1d(cov=cov)`` on an input of ``input_type`` against Monte Carlo (input and
+    filters sampled), for the entries its output keeps: the variances (``"diag"``; ``"lowrank"``,
+    whose means and variances are exact at any rank), the per-channel blocks (``"channel"``) or
+    every entry (``"full"``). ``input_type`` must be one the mode is exact on
+    (:data:`CONV_EXACT_INPUTS`); ``"point"`` takes the zero-variance fast path of the policy's
+    first layer. The samples come from an im2col product, not the layer's own ``.sampled``.
+    ``moments_fn(layer, g)`` replaces the moment forward.
+    """
+    if cov not in CONV_EXACT_INPUTS or input_type not in CONV_EXACT_INPUTS[cov]:
+        raise ValueError(f"cov={cov!r} is exact on inputs {CONV_EXACT_INPUTS.get(cov)}, not {input_type!r}")
+    gen = _gen(seed)
+    layer = _randomise(VariationalConv1d(in_channels, out_channels, kernel_size, stride=stride, padding=padding,
+                                         cov=cov, dtype=F64), gen, 0.05, 0.25)
+    g = random_map_moments(input_type, in_channels, length, gen)
+    with torch.no_grad():
+        out = _as_full(layer(g) if moments_fn is None else moments_fn(layer, g), out_channels)
+        xs = g.sample(n_samples, gen).reshape(n_samples, in_channels, length)
+        ys = _conv_draws(layer, xs, gen)
+    n_out = out.n
+    if cov == "full":
+        mask = None
+    elif cov == "channel":
+        ch = np.repeat(np.arange(out_channels), n_out // out_channels)
+        mask = ch[:, None] == ch[None, :]
+    else:
+        mask = np.eye(n_out, dtype=bool)
+    name = f"VariationalConv1d cov={cov!r} on {type(g).__name__} ({input_type})"
+    return _moment_check(_label(name, moments_fn), out.mean, out.cov, ys, mask=mask, k=k)
+
+
+# --------------------------------------------------------------------------- the whole §4.1 policy
+# The §4.1 trunk's kernels and strides with fewer filters (4, 6, 8 instead of 32, 64, 128): the same
+# modules and moment paths as the agents' policy, but 10^5 weight draws take seconds, not minutes.
+POLICY_CHECK_LAYERS = ((4, 5, 2), (4, 5, 2), (4, 5, 2), (6, 3, 2), (6, 3, 1), (6, 3, 2), (8, 1, 1), (8, 1, 1), (8, 1, 1))
+
+
+def policy_case(trunk_cov: str = "full", n_beams: int = 24, seed: int = 30, layers=POLICY_CHECK_LAYERS,
+                var_scale: float = 1.0):
+    """A float64 §4.1 policy (``build_policy``: conv trunk → Flatten → pose → dense head with full
+    3×3 action covariance → softmax), its default initial weights (seeded, the global RNG left
+    untouched) with every σ_j × ``var_scale``, and one state: ``(net, ranges [1, 1, n_beams], pose [1, 3])``.
+    Equal ``seed`` gives equal weights for every ``trunk_cov``."""
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        net = build_policy(n_beams=n_beams, trunk_cov=trunk_cov, layers=layers, dtype=F64)
+    gen = _gen(seed + 1)
+    with torch.no_grad():
+        for layer in net.variational_layers():
+            layer.weight_rho.copy_(torch.log(torch.expm1(layer.weight_var * var_scale)))
+    x = torch.rand(1, 1, n_beams, generator=gen, dtype=F64)
+    pose = torch.rand(1, 3, generator=gen, dtype=F64)
+    return net, x, pose
+
+
+def policy_samples(n_samples: int = 100_000, seed: int = 30, **case) -> torch.Tensor:
+    """Action probabilities ``[n_samples, 3]`` of :func:`policy_case` under weights drawn from q
+    (``sample_forward``; the trunk structure does not matter to sampling)."""
+    net, x, pose = policy_case(seed=seed, **case)
+    with torch.no_grad():
+        return net.sample_forward(x, n_samples, extra=pose, generator=_gen(seed + 2), chunk_size=5000)[:, 0]
+
+
+def check_policy_action_moments(trunk_cov: str = "full", n_samples: int = 100_000, seed: int = 30, k: float = 5.0,
+                                samples: torch.Tensor | None = None, **case) -> CheckResult:
+    """The whole policy's action mean μ_a and covariance Σ_a (moment forward) against ``sample_forward``.
+
+    With the full trunk every layer is exact and the only approximation is Eq. 8 through ELU and
+    the softmax, whose error at the initial weight variances is below the sampling error of 10^5
+    draws: a check. (The diagonal trunk is an approximation: :func:`report_policy_action_cov`.)
+    ``samples`` reuses draws of :func:`policy_samples` with the same ``seed`` and ``case``.
+    """
+    net, x, pose = policy_case(trunk_cov, seed=seed, **case)
+    ys = policy_samples(n_samples, seed, **case) if samples is None else samples
+    with torch.no_grad():
+        g = net(x, extra=pose)
+    return _moment_check(f"§4.1 policy, {trunk_cov} trunk: μ_a and Σ_a vs sample_forward", g.mean[0], g.cov[0], ys, k=k)
+
+
+def report_policy_action_cov(trunk_cov: str = "diag", n_samples: int = 100_000, seed: int = 30,
+                             samples: torch.Tensor | None = None, **case) -> ApproximationReport:
+    """Σ_a of the policy with ``trunk_cov`` (default the agents' diagonal trunk) against
+    ``sample_forward``, with MC's own standard errors: its error, measured, not a verdict."""
+    net, x, pose = policy_case(trunk_cov, seed=seed, **case)
+    ys = policy_samples(n_samples, seed, **case) if samples is None else samples
+    with torch.no_grad():
+        g = net(x, extra=pose)
+    m = sample_moments(ys.numpy())
+    n_beams = x.shape[-1]
+    return ApproximationReport(f"§4.1 policy Σ_a, {trunk_cov} trunk", g.cov[0].numpy(), m["cov"], m["cov_se"],
+                               regime=f"{n_beams} beams, initial weight variances, {ys.shape[0]:,} weight draws")

@@ -18,12 +18,19 @@ from torch import nn
 from trustnav_core.moments.gaussian import is_moments
 from trustnav_core.moments.rules import resolve_rule
 
-__all__ = ["MomentActivation", "ReLU", "ELU", "Tanh", "Sigmoid", "Softmax"]
+__all__ = ["MomentActivation", "ReLU", "ELU", "Tanh", "Sigmoid", "Softmax", "ACTIVATIONS"]
+
+_aten = torch.ops.aten  # autograd's fused derivative kernels: ``g · f'(x)`` in one pass, differentiable
 
 
 class MomentActivation(nn.Module):
     """Base class. Subclasses define ``f(x)`` and, if elementwise, ``derivative(x) = f'(x)``;
-    vector maps define ``jacobian(x) [..., K, K]`` and set ``elementwise = False``."""
+    vector maps define ``jacobian(x) [..., K, K]`` and set ``elementwise = False``.
+
+    The Taylor rule calls the fused forms :meth:`f_and_derivative` and :meth:`f_and_scaled_var`;
+    their defaults are built from ``f`` and ``derivative``. A subclass that overrides them (the
+    shipped activations do, for speed) must keep them equal to ``f`` and ``derivative``; the
+    tests check each against autograd and finite differences."""
 
     elementwise = True
 
@@ -40,6 +47,11 @@ class MomentActivation(nn.Module):
     def f_and_derivative(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(f(x), f'(x))``; subclasses share work between the two (one pass fewer)."""
         return self.f(x), self.derivative(x)
+
+    def f_and_scaled_var(self, x: torch.Tensor, var: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(f(x), var · f'(x)²)``: Eq. 8 on independent entries (a ``DiagGaussian``)."""
+        y, d = self.f_and_derivative(x)
+        return y, var * d.square()
 
     def forward(self, x):
         """Tensor → ``f(x)``; a moment type → moments by ``self.rule`` (Eq. 8 by default)."""
@@ -67,10 +79,11 @@ class ReLU(MomentActivation):
         return (x > 0).to(x.dtype)
 
     def f_and_derivative(self, x):
-        if type(self).derivative is not ReLU.derivative:  # a subclass redefined f'
-            return super().f_and_derivative(x)
         d = (x > 0).to(x.dtype)
         return x * d, d
+
+    def f_and_scaled_var(self, x, var):
+        return torch.relu(x), _aten.threshold_backward(var, x, 0.0)  # var where x > 0, else 0
 
 
 class ELU(MomentActivation):
@@ -90,12 +103,16 @@ class ELU(MomentActivation):
         return torch.where(x > 0, torch.ones_like(x), self.alpha * torch.exp(torch.clamp(x, max=0.0)))
 
     def f_and_derivative(self, x):
-        if type(self).derivative is not ELU.derivative:  # a subclass redefined f'
-            return super().f_and_derivative(x)
         y = torch.nn.functional.elu(x, alpha=self.alpha)
         if self.alpha == 1.0:  # f' = min(f + 1, 1): eˣ ≤ 1 for x ≤ 0, x + 1 > 1 for x > 0
             return y, (y + 1.0).clamp(max=1.0)
         return y, torch.where(x > 0, 1.0, y + self.alpha)  # α eˣ = f(x) + α for x ≤ 0
+
+    def f_and_scaled_var(self, x, var):
+        y = torch.nn.functional.elu(x, alpha=self.alpha)
+        # elu_backward(g, ..., is_result=True, y) = g · f'(x), with f' = 1 (y > 0) or y + α: applied twice
+        scaled = _aten.elu_backward(var, self.alpha, 1.0, 1.0, True, y)
+        return y, _aten.elu_backward(scaled, self.alpha, 1.0, 1.0, True, y)
 
     def extra_repr(self) -> str:
         return f"alpha={self.alpha:g}, rule={self.rule!r}"
@@ -111,10 +128,12 @@ class Tanh(MomentActivation):
         return 1.0 - torch.tanh(x).pow(2)
 
     def f_and_derivative(self, x):
-        if type(self).derivative is not Tanh.derivative:  # a subclass redefined f'
-            return super().f_and_derivative(x)
         t = torch.tanh(x)
         return t, 1.0 - t.square()
+
+    def f_and_scaled_var(self, x, var):
+        t = torch.tanh(x)
+        return t, _aten.tanh_backward(_aten.tanh_backward(var, t), t)  # var (1 − t²)²
 
 
 class Sigmoid(MomentActivation):
@@ -128,10 +147,12 @@ class Sigmoid(MomentActivation):
         return s * (1.0 - s)
 
     def f_and_derivative(self, x):
-        if type(self).derivative is not Sigmoid.derivative:  # a subclass redefined f'
-            return super().f_and_derivative(x)
         s = torch.sigmoid(x)
         return s, s * (1.0 - s)
+
+    def f_and_scaled_var(self, x, var):
+        s = torch.sigmoid(x)
+        return s, _aten.sigmoid_backward(_aten.sigmoid_backward(var, s), s)  # var (s (1 − s))²
 
 
 class Softmax(MomentActivation):
@@ -149,3 +170,7 @@ class Softmax(MomentActivation):
     def jacobian(self, x):
         p = torch.softmax(x, dim=-1)
         return torch.diag_embed(p) - p.unsqueeze(-1) * p.unsqueeze(-2)
+
+
+ACTIVATIONS: dict[str, type[MomentActivation]] = {"elu": ELU, "relu": ReLU, "tanh": Tanh, "sigmoid": Sigmoid}
+"""The elementwise activations by name (``build_policy(activation=...)``, the agents' configs)."""

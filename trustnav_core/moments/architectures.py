@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import torch
 
-from trustnav_core.moments.activations import ELU, MomentActivation, ReLU, Sigmoid, Softmax, Tanh
+from trustnav_core.moments.activations import ACTIVATIONS, MomentActivation, ReLU, Softmax
 from trustnav_core.moments.container import MomentSequential
 from trustnav_core.moments.exact_relu import ExactReLURule
 from trustnav_core.moments.rules import resolve_rule
@@ -41,7 +41,6 @@ TRUNK_LAYERS: tuple[tuple[int, int, int], ...] = (
     (64, 3, 2), (64, 3, 1), (64, 3, 2),
     (128, 1, 1), (128, 1, 1), (128, 1, 1),
 )
-ACTIVATIONS = {"elu": ELU, "relu": ReLU, "tanh": Tanh, "sigmoid": Sigmoid}
 
 
 def trunk_lengths(n_beams: int = N_BEAMS, layers=TRUNK_LAYERS) -> list[int]:
@@ -69,7 +68,8 @@ def build_policy(n_beams: int = N_BEAMS, n_extra: int = POSE_DIM, n_outputs: int
         layer), ``"full"`` (exact, tiny sizes only) or ``"lowrank"`` (``trunk_rank`` global directions
         plus exact variances; book chapter 10). See :mod:`trustnav_core.moments.conv`.
     head_cov : ``"full"`` (3×3 action covariance) or ``"diag"``.
-    activation : ``"elu"`` | ``"relu"`` | ``"tanh"`` | ``"sigmoid"``, or a :class:`MomentActivation` class.
+    activation : a name in :data:`~trustnav_core.moments.activations.ACTIVATIONS` (``"elu"``, the
+        authors' choice, ``"relu"``, ``"tanh"``, ``"sigmoid"``) or a :class:`MomentActivation` class.
     output : ``"softmax"`` (policy) or ``"linear"`` (e.g. a value head with ``n_outputs=1``).
     rule : moment rule of every activation, a name or a :class:`~trustnav_core.moments.MomentRule`:
         ``"taylor"`` (Eq. 8), ``"unscented"``, ``"unscented-joint"``, ``"exact-relu"`` (needs

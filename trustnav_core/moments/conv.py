@@ -54,11 +54,11 @@ import torch
 import torch.nn.functional as F
 
 from trustnav_core.moments.base import VariationalLayer
-from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian, LowRankGaussian
+from trustnav_core.moments.gaussian import STRUCTURES, BlockGaussian, DiagGaussian, Gaussian, LowRankGaussian, is_moments
 
 __all__ = ["VariationalConv1d", "CONV_COVS", "conv_output_length", "DEFAULT_NOISE_RANK"]
 
-CONV_COVS = ("diag", "channel", "full", "lowrank")
+CONV_COVS = STRUCTURES  # one output structure per mode (moments.gaussian)
 DEFAULT_NOISE_RANK = 1  # eigen-directions of the weight noise per output channel (cov="lowrank")
 
 
@@ -164,31 +164,18 @@ class VariationalConv1d(VariationalLayer):
             flat, batch = _flat_batch(x, 2)
             y = self._conv(flat, self.weight_mean, self.bias_mean)
             return y.reshape(*batch, *y.shape[-2:])
-        if isinstance(x, Gaussian):
-            if x.dtype != self.weight_mean.dtype:
-                raise TypeError(f"input dtype {x.dtype} differs from the layer's {self.weight_mean.dtype}")
-            if x.n % self.in_channels:
-                raise ValueError(f"a full Gaussian input must hold a flattened map of {self.in_channels} channels; n = {x.n}")
-        elif isinstance(x, LowRankGaussian):
-            if x.event_ndim != 2:
-                raise ValueError("a LowRankGaussian input to a conv layer must be a map [..., C, L] (event_ndim=2)")
-            if self.cov == "lowrank":
-                return self._forward_lowrank(x)
-            x = x.to_diag() if self.cov == "diag" else x.to_block() if self.cov == "channel" else x.to_full()
-        elif not isinstance(x, (DiagGaussian, BlockGaussian)):
+        if not is_moments(x):
             raise TypeError(f"VariationalConv1d expects a Tensor or a Gaussian moment type, got {type(x).__name__}")
-        if self.cov == "lowrank":
-            return self._forward_lowrank(self._to_lowrank(x))
+        if x.dtype != self.weight_mean.dtype:
+            raise TypeError(f"input dtype {x.dtype} differs from the layer's {self.weight_mean.dtype}")
+        x = x.convert(self.cov, channels=self.in_channels, rank=self.rank)  # what this mode keeps of the input
         if self.cov == "diag":
-            return self._forward_diag(x.to_diag() if not isinstance(x, Gaussian) else self._full_to_diag(x))
+            return self._forward_diag(x)
         if self.cov == "channel":
-            return self._forward_channel(x.to_block(self.in_channels) if isinstance(x, Gaussian) else x.to_block())
-        return self._forward_full(x if isinstance(x, Gaussian) else x.to_full() if isinstance(x, BlockGaussian)
-                                  else Gaussian(x.mean.flatten(-2), torch.diag_embed(x.var.flatten(-2))))
-
-    def _full_to_diag(self, x: Gaussian) -> DiagGaussian:
-        length = x.n // self.in_channels
-        return DiagGaussian(x.mean.unflatten(-1, (self.in_channels, length)), x.var.unflatten(-1, (self.in_channels, length)))
+            return self._forward_channel(x)
+        if self.cov == "lowrank":
+            return self._forward_lowrank(x)
+        return self._forward_full(x)
 
     def _forward_diag(self, x: DiagGaussian) -> DiagGaussian:
         """Variances only: ``var_j(i) = Σ μ_j² * v + σ_j (Σ_{c,t} (v + μ²) + 1)``. O(C_in C_out k L')."""
@@ -261,16 +248,6 @@ class VariationalConv1d(VariationalLayer):
         out = mixed + noise_full
         out = 0.5 * (out + out.transpose(-1, -2))
         return Gaussian(mean.reshape(*batch, n_out), out.reshape(*batch, n_out, n_out))
-
-    def _to_lowrank(self, x) -> LowRankGaussian:
-        """A Diag input is exactly rank 0 plus its variances; Block/full inputs keep their best
-        ``rank`` directions (eigendecomposition) plus the exact diagonal."""
-        if isinstance(x, DiagGaussian):
-            return LowRankGaussian.from_diag(x)
-        if isinstance(x, BlockGaussian):
-            x = x.to_full()
-        length = x.n // self.in_channels
-        return LowRankGaussian.from_cov(x.mean.unflatten(-1, (self.in_channels, length)), x.cov, self.rank)
 
     def _forward_lowrank(self, x: LowRankGaussian) -> LowRankGaussian:
         """Low rank plus diagonal (module docstring). Shapes: ``mean, diag [..., C, L]``,

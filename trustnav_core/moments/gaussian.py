@@ -11,13 +11,21 @@ type                 tensors                                         memory per 
 ``DiagGaussian``     ``mean [...]``, ``var [...]`` (same shape)       O(n)    variances only
 ===================  ==============================================  ==========================
 
-``Gaussian`` is the public form (GUIDE §3) that dense layers, activations and the likelihood
+``Gaussian`` is the public form (book chapter 1) that dense layers, activations and the likelihood
 accept and return. ``BlockGaussian`` keeps the spatial correlations inside each channel of a 1D
 feature map and drops those between channels; ``DiagGaussian`` keeps variances only (what the
 authors' code did in its conv layers). ``LowRankGaussian`` keeps ``r`` global directions of
 covariance (across channels and positions) plus the exact variances (book chapter 10,
 "Structured covariance"). A feature map ``[C, L]`` flattened into a vector uses the
 channel-major order of ``torch.flatten`` (index ``c * L + t``).
+
+Every type has one conversion method, ``convert(structure, channels=None, rank=None)``, that
+reads it as a feature map ``[C, L]`` and returns it in the structure a conv layer keeps
+(``STRUCTURES``: ``"diag"`` → ``DiagGaussian [..., C, L]``, ``"channel"`` → ``BlockGaussian``,
+``"full"`` → ``Gaussian [..., C L]``, ``"lowrank"`` → ``LowRankGaussian`` map), dropping what the
+target cannot hold (``"lowrank"`` keeps the best ``rank`` directions and the exact variances).
+``channels`` is needed to read a flat ``Gaussian`` as a map. ``to_full()`` and ``to_diag()`` are
+the feature-vector shortcuts (the likelihood and the dense head work on ``[..., n]``).
 
 A deterministic input is a Gaussian with zero (co)variance: :meth:`Gaussian.deterministic`,
 :meth:`DiagGaussian.deterministic`. Batch dimensions broadcast: the constructor expands
@@ -28,7 +36,10 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["Gaussian", "DiagGaussian", "BlockGaussian", "LowRankGaussian", "GaussianLike", "as_moments", "is_moments"]
+__all__ = ["Gaussian", "DiagGaussian", "BlockGaussian", "LowRankGaussian", "GaussianLike", "STRUCTURES", "as_moments",
+           "is_moments"]
+
+STRUCTURES = ("diag", "channel", "full", "lowrank")  # what convert() returns: variances, blocks, all, low rank
 
 
 def _check_tensor(name: str, t) -> torch.Tensor:
@@ -37,6 +48,11 @@ def _check_tensor(name: str, t) -> torch.Tensor:
     if not t.is_floating_point():
         raise TypeError(f"{name} must be a floating-point tensor (float32 or float64), got {t.dtype}")
     return t
+
+
+def _check_structure(structure: str) -> None:
+    if structure not in STRUCTURES:
+        raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
 
 
 def _sqrt_psd(cov: torch.Tensor) -> torch.Tensor:
@@ -129,14 +145,28 @@ class Gaussian(_MomentsBase):
         """Drop the off-diagonal covariances."""
         return DiagGaussian(self.mean, self.var)
 
-    def to_block(self, channels: int) -> "BlockGaussian":
-        """Read ``n = C L`` as a channel-major map ``[C, L]`` and keep the per-channel blocks."""
-        if self.n % channels:
-            raise ValueError(f"n = {self.n} is not a multiple of channels = {channels}")
+    def convert(self, structure: str, channels: int | None = None, rank: int | None = None):
+        """Read ``n = C L`` as a channel-major map ``[C, L]`` (``C = channels``) in ``structure``
+        (module docstring): ``"full"`` is this Gaussian; ``"channel"`` keeps the per-channel blocks;
+        ``"diag"`` the variances; ``"lowrank"`` the best ``rank`` directions plus the exact variances."""
+        _check_structure(structure)
+        if channels is None:
+            if structure == "full":
+                return self
+            raise ValueError(f"convert({structure!r}) of a full Gaussian needs channels= to read it as a map")
+        if not isinstance(channels, int) or channels < 1 or self.n % channels:
+            raise ValueError(f"a full Gaussian must hold a flattened map of {channels} channels; n = {self.n}")
+        if structure == "full":
+            return self
         length = self.n // channels
+        mean = self.mean.unflatten(-1, (channels, length))
+        if structure == "diag":
+            return DiagGaussian._trusted(mean, self.var.unflatten(-1, (channels, length)))
+        if structure == "lowrank":
+            return LowRankGaussian.from_cov(mean, self.cov, channels if rank is None else rank)
         c5 = self.cov.reshape(*self.batch_shape, channels, length, channels, length)
         blocks = torch.diagonal(c5, dim1=-4, dim2=-2).movedim(-1, -3)  # [..., C, L, L]
-        return BlockGaussian(self.mean.reshape(*self.batch_shape, channels, length), blocks)
+        return BlockGaussian(mean, blocks)
 
     def sample(self, n_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
         """Draw ``[n_samples, ..., n]`` samples (works for singular covariances)."""
@@ -217,11 +247,20 @@ class DiagGaussian(_MomentsBase):
     def to_diag(self) -> "DiagGaussian":
         return self
 
-    def to_block(self) -> "BlockGaussian":
-        """Read the last two dims as ``[C, L]``: diagonal per-channel blocks."""
-        if self.mean.ndim < 2:
-            raise ValueError("to_block needs a map [..., C, L]")
-        return BlockGaussian(self.mean, torch.diag_embed(self.var))
+    def convert(self, structure: str, channels: int | None = None, rank: int | None = None):
+        """Read the last two dims as a map ``[C, L]`` in ``structure`` (module docstring); exact
+        for every structure (independent entries fit all of them). ``rank`` is unused."""
+        _check_structure(structure)
+        if structure == "diag":
+            return self
+        if self.mean.ndim < 2 or (channels is not None and self.mean.shape[-2] != channels):
+            raise ValueError(f"convert({structure!r}) needs a map [..., {channels or 'C'}, L], got {tuple(self.shape)}")
+        if structure == "channel":
+            return BlockGaussian(self.mean, torch.diag_embed(self.var))
+        if structure == "full":
+            return Gaussian(self.mean.flatten(-2), torch.diag_embed(self.var.flatten(-2)))
+        batch = self.mean.shape[:-2]
+        return LowRankGaussian._trusted(self.mean, self.mean.new_zeros(*batch, 0, *self.mean.shape[-2:]), self.var, 2)
 
     def sample(self, n_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
         eps = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
@@ -232,9 +271,6 @@ class DiagGaussian(_MomentsBase):
 
     def detach(self) -> "DiagGaussian":
         return DiagGaussian(self.mean.detach(), self.var.detach())
-
-    def _scale(self, new_mean: torch.Tensor, d: torch.Tensor) -> "DiagGaussian":
-        return DiagGaussian._trusted(new_mean, self.var * d.square())
 
     def __repr__(self) -> str:
         return f"DiagGaussian(shape={tuple(self.shape)}, dtype={self.dtype})"
@@ -293,8 +329,20 @@ class BlockGaussian(_MomentsBase):
     def to_diag(self) -> "DiagGaussian":
         return DiagGaussian(self.mean, self.var)
 
-    def to_block(self) -> "BlockGaussian":
-        return self
+    def convert(self, structure: str, channels: int | None = None, rank: int | None = None):
+        """This map in ``structure`` (module docstring); ``"lowrank"`` keeps the best ``rank``
+        (default ``C``) directions of the block-diagonal covariance plus the exact variances."""
+        _check_structure(structure)
+        if channels is not None and self.mean.shape[-2] != channels:
+            raise ValueError(f"expected a map [..., {channels}, L], got {tuple(self.shape)}")
+        if structure == "channel":
+            return self
+        if structure == "diag":
+            return self.to_diag()
+        full = self.to_full()
+        if structure == "full":
+            return full
+        return LowRankGaussian.from_cov(self.mean, full.cov, self.mean.shape[-2] if rank is None else rank)
 
     def sample(self, n_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
         a = _sqrt_psd(self.cov)
@@ -367,13 +415,6 @@ class LowRankGaussian(_MomentsBase):
         return cls(x, x.new_zeros(*batch, 0, *x.shape[x.ndim - event_ndim:]), torch.zeros_like(x), event_ndim)
 
     @classmethod
-    def from_diag(cls, g: "DiagGaussian", event_ndim: int = 2) -> "LowRankGaussian":
-        """Exact: a diagonal Gaussian is rank 0 plus its variances."""
-        m = g.mean
-        batch = m.shape[: m.ndim - event_ndim]
-        return cls(m, m.new_zeros(*batch, 0, *m.shape[m.ndim - event_ndim:]), g.var, event_ndim)
-
-    @classmethod
     def from_cov(cls, mean: torch.Tensor, cov: torch.Tensor, rank: int, event_ndim: int = 2) -> "LowRankGaussian":
         """Best rank-``rank`` part of ``cov [..., n, n]`` (top eigenvectors) plus the exact diagonal
         remainder; ``mean [..., *E]`` with ``prod(E) = n``. O(n³) (an eigendecomposition).
@@ -434,15 +475,22 @@ class LowRankGaussian(_MomentsBase):
     def to_diag(self) -> "DiagGaussian":
         return DiagGaussian(self.mean, self.var)
 
-    def to_block(self) -> "BlockGaussian":
-        """Per-channel blocks ``Σ_m u_mc u_mcᵀ + diag(d_c)`` of a map (drops cross-channel terms)."""
-        if self.event_ndim != 2:
-            raise ValueError("to_block needs a map [..., C, L] (event_ndim=2)")
+    def convert(self, structure: str, channels: int | None = None, rank: int | None = None):
+        """This map (``event_ndim=2``) in ``structure`` (module docstring): ``"channel"`` keeps the
+        blocks ``Σ_m u_mc u_mcᵀ + diag(d_c)`` (drops cross-channel terms). ``rank`` is unused: the
+        low-rank conv layer cuts its own output."""
+        _check_structure(structure)
+        if self.event_ndim != 2 or (channels is not None and self.mean.shape[-2] != channels):
+            raise ValueError(f"convert({structure!r}) needs a map [..., {channels or 'C'}, L] (event_ndim=2), "
+                             f"got {tuple(self.shape)} with event_ndim={self.event_ndim}")
+        if structure == "lowrank":
+            return self
+        if structure == "diag":
+            return self.to_diag()
+        if structure == "full":
+            return self.to_full()
         blocks = torch.einsum("...rcl,...rck->...clk", self.factor, self.factor) + torch.diag_embed(self.diag)
         return BlockGaussian(self.mean, blocks)
-
-    def to_lowrank(self) -> "LowRankGaussian":
-        return self
 
     def flatten(self) -> "LowRankGaussian":
         """The same Gaussian over the flattened event ``[..., n]`` (``event_ndim=1``)."""

@@ -49,6 +49,8 @@ class TaylorRule(MomentRule):
     name = "taylor"
 
     def elementwise(self, act, g):
+        if isinstance(g, DiagGaussian):
+            return DiagGaussian._trusted(*act.f_and_scaled_var(g.mean, g.var))
         return g._scale(*act.f_and_derivative(g.mean))
 
     def vector(self, act, g):
