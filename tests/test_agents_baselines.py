@@ -82,19 +82,39 @@ def test_baseline_api_and_reseeding(name):
 
 
 def test_bbb_is_trust_navs_model_sampled():
-    """Same weights: BBB's k-sample moments converge to the network's MC moments, and with the
-    weight variance at its floor BBB's mean is Trust-Nav's mean (the moment forward's mean)."""
+    """Same weights: BBB's k-sample moments converge to the network's MC moments — the average of
+    many k = 2 estimates (unbiased mean and covariance) matches 4·10^4 weight draws of the shared
+    actor within their joint standard errors — and with the weight variance at its floor BBB's
+    mean is Trust-Nav's mean (the moment forward's mean)."""
     from trustnav_core.agents import BBBAgent, TrustNavAgent
+    from trustnav_core.checks import CheckResult
     from trustnav_core.moments.base import VariationalLayer
 
     bbb = _agent("bbb", mc_samples=2)
     tn = TrustNavAgent(bbb.config.replace(agent="trust-nav"), actor=bbb.actor, critic=bbb.critic)
     assert bbb.actor is tn.actor and isinstance(bbb, BBBAgent)
+    obs = _obs(3)
+    bbb.reseed(7)
+    with torch.no_grad():
+        est = [bbb.action_distribution(obs) for _ in range(600)]
+        ranges, pose = split_obs(obs, bbb.config.scan_shift, bbb.config.scan_transform)
+        ref = bbb.actor.sample_forward(ranges, 40_000, extra=pose, generator=torch.Generator().manual_seed(8),
+                                       chunk_size=2000).double()  # [N, 3, 3 actions]
+    flat = lambda mean, cov: torch.cat([mean, cov.flatten(-2)], -1)  # noqa: E731 — [.., 3 + 9]
+    runs = torch.stack([flat(g.mean.double(), g.cov.double()) for g in est])  # [R, B, 12]
+    c = ref - ref.mean(0)
+    ref_terms = torch.cat([ref, (c.unsqueeze(-1) * c.unsqueeze(-2)).flatten(-2)], -1)  # per-draw terms of mean, cov
+    se = (runs.var(0) / runs.shape[0] + ref_terms.var(0) / ref.shape[0]).sqrt()
+    result = CheckResult("BBB k=2 moments, averaged, vs MC of the actor", ref_terms.mean(0).numpy(), runs.mean(0).numpy(),
+                         se.numpy(), n_samples=runs.shape[0])
+    assert result.passed, result.summary()
+    biased = CheckResult("a biased 1/k covariance", ref_terms.mean(0).numpy(),
+                         torch.cat([runs[..., :3].mean(0), 0.5 * runs[..., 3:].mean(0)], -1).numpy(), se.numpy())
+    assert not biased.passed, biased.summary()  # the test resolves a factor (k − 1)/k = 1/2
     with torch.no_grad():
         for layer in bbb.actor.modules():
             if isinstance(layer, VariationalLayer):
                 layer.weight_rho.fill_(-40.0)  # softplus(-40) ≈ 4e-18: point weights, up to VAR_FLOOR
-    obs = _obs(3)
     torch.testing.assert_close(bbb.action_distribution(obs).mean, tn.action_distribution(obs).mean, rtol=1e-4, atol=1e-5)
 
 

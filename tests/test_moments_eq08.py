@@ -95,6 +95,34 @@ def test_eq08_derivatives_match_autograd():
     torch.testing.assert_close(Softmax().jacobian(z), jac)
 
 
+@pytest.mark.parametrize("alpha", [0.3, 1.0, 2.5])
+def test_eq08_fused_elu_derivative_matches_finite_differences(alpha):
+    """The fused forms the Taylor rule calls — ``f_and_derivative`` (α ≠ 1 has its own branch) and
+    ``f_and_scaled_var`` — against central differences of ``f``, on both sides of the kink."""
+    act = ELU(alpha=alpha)
+    x = torch.cat([torch.linspace(-6, -0.05, 40, dtype=F64), torch.linspace(0.05, 4, 20, dtype=F64)])
+    h = 1e-6
+    fd = (act.f(x + h) - act.f(x - h)) / (2 * h)  # truncation error O(h²) ≈ 1e-12, round-off ≈ 1e-10
+    y, d = act.f_and_derivative(x)
+    torch.testing.assert_close(y, act.f(x), rtol=0, atol=1e-15)
+    torch.testing.assert_close(d, fd, rtol=0, atol=1e-8)
+    var = torch.rand(x.shape, generator=torch.Generator().manual_seed(5), dtype=F64)
+    y2, scaled = act.f_and_scaled_var(x, var)
+    torch.testing.assert_close(y2, act.f(x), rtol=0, atol=1e-15)
+    torch.testing.assert_close(scaled, var * fd**2, rtol=0, atol=1e-8)
+    wrong = ELU(alpha=1.0).f_and_derivative(x)[1]  # α dropped from the derivative
+    assert alpha == 1.0 or (wrong - fd).abs().max() > 1e-3
+
+
+@pytest.mark.parametrize("act", [ReLU(), Tanh(), Sigmoid()], ids=lambda a: type(a).__name__)
+def test_eq08_fused_scaled_variance_matches_the_derivative(act):
+    x = torch.linspace(-3, 3, 61, dtype=F64).add(1e-3)  # off ReLU's kink
+    var = torch.rand(61, generator=torch.Generator().manual_seed(6), dtype=F64)
+    y, scaled = act.f_and_scaled_var(x, var)
+    torch.testing.assert_close(y, act.f(x))
+    torch.testing.assert_close(scaled, var * act.derivative(x) ** 2)
+
+
 def test_eq08_monte_carlo_rule_is_the_reference():
     gen = torch.Generator().manual_seed(3)
     g = Gaussian(torch.tensor([0.3, -0.4], dtype=F64), torch.tensor([[0.5, 0.2], [0.2, 0.4]], dtype=F64))

@@ -1,6 +1,6 @@
 """trustnav_core: the library behind the Trust-Nav executable textbook.
 
-Subpackages (one concept each; see ``shared/GUIDE.md`` §2 for the map paper → code → chapter):
+Subpackages (one concept each; each chapter of the book ends with the map paper → code → checks):
 
 - :mod:`trustnav_core.moments`     Gaussian moment propagation through variational layers (Eq. 2–8, 16).
 - :mod:`trustnav_core.world`       pymunk TurtleBot3 world behind the gymnasium API (§4.1).

@@ -6,8 +6,9 @@ Times, side by side in one run, on the §4.1 policy (:func:`trustnav_core.moment
 360 beams, nine conv layers + the dense head, 3 actions, float32):
 
 - the deterministic forward (point weights = weight means; Det-Nav's cost);
-- the moment forward with the full 3×3 action covariance, with a ``diag`` trunk and a
-  ``channel`` trunk (``--with-full-trunk`` adds the exact ``full`` trunk: seconds, GBs);
+- the moment forward with the full 3×3 action covariance, with a ``diag`` trunk (the agents'),
+  chapter 10's ``lowrank`` trunk and a ``channel`` trunk (``--with-full-trunk`` adds the exact
+  ``full`` trunk: seconds, GBs);
 - Monte Carlo weight sampling with N ∈ {10, 100, 1000} (sample covariance of the action probabilities);
 
 and prints each one's action-covariance error against a reference of ``--ref-samples`` weight
@@ -15,10 +16,12 @@ samples (default 10^5): the relative Frobenius error ``‖Σ − Σ_ref‖_F / �
 the states. MC's error falls like N^-½, so the N at which MC matches the moment pass's error is
 extrapolated from N = 1000 as ``N* = 1000 (e_1000 / e_moment)²`` and its time as linear in N.
 
-Targets (issue 2): moment forward with full action covariance ≤ 3× the deterministic forward;
-MC needs ≥ 20× the moment pass's time to reach the same covariance error. Timings are medians
-over interleaved rounds (every contender once per round), with ``--threads`` threads (default 1, so that other jobs on a shared machine disturb
-the ratios less); the reference is computed with all cores.
+Targets: the moment forward (diag trunk, full 3×3 action covariance) ≤ 2.5× the deterministic
+forward at batch 1 and at batch 32 (``--batches``), robustly: the ratio is measured in each of
+``--repeats`` interleaved rounds (every contender once per round, so a load change hits all alike)
+and printed as min/median/max; MC needs ≥ 20× the moment pass's time to reach the same covariance
+error. Torch runs ``--threads`` threads (default 1) for the timed contenders; the reference is
+computed with all cores. The errors are measured on the ``--states`` states.
 
 States are synthetic LiDAR scans (smooth walls at ranges in [0, 1], three sinusoids plus a
 random offset) and random poses in [0, 1]: the cost does not depend on the content, and the
@@ -32,7 +35,7 @@ import math
 import os
 import time
 
-TARGET_MOMENT_OVER_DET = 3.0  # issue 2: moment forward ≤ 3× deterministic
+TARGET_MOMENT_OVER_DET = 2.5  # moment forward (diag trunk, full action cov) ≤ 2.5× deterministic
 TARGET_MC_OVER_MOMENT = 20.0  # issue 2: MC at equal covariance error ≥ 20× moment pass
 MC_SIZES = (10, 100, 1000)
 
@@ -52,15 +55,15 @@ def synthetic_scans(n_states: int, n_beams: int, seed: int):
 
 
 def _interleaved_times(fns: dict, rounds: int, min_batch_s: float = 0.05) -> dict:
-    """Median time per call of each function, measured in interleaved rounds.
+    """Time per call of each function in every one of ``rounds`` interleaved rounds: ``{name: [s, ...]}``.
 
     Each round times every contender once (repeating a cheap call until ``min_batch_s`` has
-    passed), so a load change on a shared machine hits all contenders alike; the ratios of the
-    medians are what the benchmark reports.
+    passed), so a load change on a shared machine hits all contenders alike; ratios are taken
+    round by round.
     """
     inner = {}
     for name, fn in fns.items():
-        fn()  # warm-up (oneDNN primitive creation)
+        fn()  # warm-up (oneDNN primitive creation, cached weight moments)
         t = time.perf_counter()
         fn()
         one = time.perf_counter() - t
@@ -72,7 +75,16 @@ def _interleaved_times(fns: dict, rounds: int, min_batch_s: float = 0.05) -> dic
             for _ in range(inner[name]):
                 fn()
             samples[name].append((time.perf_counter() - t) / inner[name])
-    return {name: sorted(v)[len(v) // 2] for name, v in samples.items()}
+    return samples
+
+
+def _median(v):
+    return sorted(v)[len(v) // 2]
+
+
+def _spread(v) -> str:
+    v = sorted(v)
+    return f"{v[0]:.2f} / {_median(v):.2f} / {v[-1]:.2f}"
 
 
 def _cov_error(cov, ref) -> float:
@@ -95,7 +107,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--var-scale", type=float, default=1.0,
                         help="multiply every initial weight variance (default 1: σ_j = 0.01 / fan-in)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads for the timed contenders (default 1)")
-    parser.add_argument("--repeats", type=int, default=7, help="interleaved timing rounds (median)")
+    parser.add_argument("--repeats", type=int, default=9, help="interleaved timing rounds (min/median/max)")
+    parser.add_argument("--batches", type=int, nargs="+", default=[1, 32], help="batch sizes timed side by side (default 1 32)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--with-full-trunk", action="store_true", help="also time the exact full-covariance trunk (slow)")
 
@@ -117,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     with torch.no_grad():
         for layer in net.variational_layers():
             layer.weight_rho.copy_(torch.log(torch.expm1(layer.weight_var * args.var_scale)))
-    trunks = ["diag", "channel"] + (["full"] if args.with_full_trunk else [])
+    trunks = ["diag", "lowrank", "channel"] + (["full"] if args.with_full_trunk else [])
     nets = {}
     for trunk in trunks:
         nets[trunk] = build_policy(trunk_cov=trunk)
@@ -125,64 +138,81 @@ def main(argv: list[str] | None = None) -> int:
     x, pose = synthetic_scans(args.states, N_BEAMS, args.seed)
 
     print(f"moments benchmark: §4.1 policy (1×{N_BEAMS} LiDAR + 3 pose → 9 conv + dense → softmax over 3 actions), "
-          f"float32, {args.states} states, {args.threads} thread(s), weight variance ×{args.var_scale:g} of init")
+          f"float32, {args.threads} thread(s), weight variance ×{args.var_scale:g} of init")
     t0 = time.perf_counter()
     torch.set_num_threads(os.cpu_count() or 1)
     gen = torch.Generator().manual_seed(args.seed + 1)
     ref = streaming_moments(net, x, args.ref_samples, extra=pose, generator=gen, chunk_size=500).cov
     ref_noise = math.sqrt(2.0 / args.ref_samples)
-    print(f"reference: {args.ref_samples:,} weight samples in {time.perf_counter() - t0:.1f} s "
+    print(f"reference: {args.ref_samples:,} weight samples on {args.states} states in {time.perf_counter() - t0:.1f} s "
           f"(its own relative noise per entry ≈ {100 * ref_noise:.2f} %)")
     torch.set_num_threads(args.threads)
 
     with torch.no_grad():
-        fns = {"det": lambda: net.mean_forward(x, pose)}
-        for trunk in trunks:
-            fns[trunk] = (lambda t: lambda: nets[t](x, extra=pose))(trunk)
-        for n in MC_SIZES:
-            fns[n] = (lambda k: lambda: net.sample_forward(x, k, extra=pose, chunk_size=500))(n)
-        times = _interleaved_times(fns, args.repeats)
-        t_det = times["det"]
-        rows = [("deterministic (mean weights)", t_det, None)]
-        moment_err, moment_time = {}, {}
-        for trunk in trunks:
-            moment_time[trunk] = times[trunk]
-            moment_err[trunk] = _cov_error(nets[trunk](x, extra=pose).cov, ref)
-            rows.append((f"moments, {trunk} trunk, full action cov", times[trunk], moment_err[trunk]))
-        mc = {}
+        moment_err = {t: _cov_error(nets[t](x, extra=pose).cov, ref) for t in trunks}
+        mc_err = {}
         for n in MC_SIZES:
             gen_mc = torch.Generator().manual_seed(args.seed + 100 + n)
-            err = _cov_error(_sample_cov(net.sample_forward(x, n, extra=pose, generator=gen_mc, chunk_size=500)), ref)
-            mc[n] = (times[n], err)
-            rows.append((f"Monte Carlo, N = {n}", times[n], err))
+            mc_err[n] = _cov_error(_sample_cov(net.sample_forward(x, n, extra=pose, generator=gen_mc, chunk_size=500)), ref)
+        # time at each batch size, all contenders interleaved round by round
+        times = {}
+        for b in args.batches:
+            xb, pb = synthetic_scans(b, N_BEAMS, args.seed + b)
+            fns = {"det": lambda xb=xb, pb=pb: net.mean_forward(xb, pb)}
+            for trunk in trunks if b == args.batches[0] else ("diag", "lowrank"):  # the others cost seconds at B=32
+                fns[trunk] = (lambda t, xb=xb, pb=pb: lambda: nets[t](xb, extra=pb))(trunk)
+            if b == args.batches[0]:
+                for n in MC_SIZES:
+                    fns[n] = (lambda k, xb=xb, pb=pb: lambda: net.sample_forward(xb, k, extra=pb, chunk_size=500))(n)
+            times[b] = _interleaved_times(fns, args.repeats)
 
-    print(f"\n{'contender':<42} {'time [ms]':>10} {'× det':>8} {'cov error':>10}")
-    for name, t, err in rows:
+    b0 = args.batches[0]
+    cols = "".join(f" {'× det, B=' + str(b) + ' (min/med/max)':>30}" for b in args.batches)
+    print(f"\n{'contender':<40} {'ms, B=' + str(b0):>10}{cols} {'cov error':>10}")
+    rows = [("deterministic (mean weights)", "det", None)]
+    rows += [(f"moments, {t} trunk, full action cov", t, moment_err[t]) for t in trunks]
+    rows += [(f"Monte Carlo, N = {n}", n, mc_err[n]) for n in MC_SIZES]
+    ratio = {}
+    for label, key, err in rows:
+        cells = ""
+        for b in args.batches:
+            if key in times[b]:
+                ratio[b, key] = [t / d for t, d in zip(times[b][key], times[b]["det"])]
+                cells += f" {_spread(ratio[b, key]):>30}"
+            else:
+                cells += f" {'—':>30}"
         e = "—" if err is None else f"{100 * err:.1f} %"
-        print(f"{name:<42} {1e3 * t:>10.2f} {t / t_det:>8.1f} {e:>10}")
+        print(f"{label:<40} {1e3 * _median(times[b0][key]):>10.2f}{cells} {e:>10}")
 
-    t_big, e_big = mc[MC_SIZES[-1]]
     print()
-    verdicts = []
-    ratio_det = moment_time["diag"] / t_det
-    ok = ratio_det <= TARGET_MOMENT_OVER_DET
-    verdicts.append(ok)
-    print(f"target 1: moment forward (diag trunk, full 3×3 action cov) / deterministic = {ratio_det:.2f}× "
-          f"(target ≤ {TARGET_MOMENT_OVER_DET:g}×): {'MET' if ok else 'MISSED'}")
+    for b in args.batches:
+        worst = max(ratio[b, "diag"])
+        ok = worst <= TARGET_MOMENT_OVER_DET
+        print(f"target 1, batch {b}: moment forward (diag trunk, full 3×3 action cov) / deterministic = "
+              f"{_spread(ratio[b, 'diag'])}× min/median/max over {args.repeats} rounds "
+              f"(target ≤ {TARGET_MOMENT_OVER_DET:g}× in every round): {'MET' if ok else 'MISSED'}")
+    t_big, e_big = _median(times[b0][MC_SIZES[-1]]), mc_err[MC_SIZES[-1]]
     for trunk in trunks:
         e_m = moment_err[trunk]
         n_star = MC_SIZES[-1] * (e_big / e_m) ** 2
         t_star = t_big * n_star / MC_SIZES[-1]
-        ratio = t_star / moment_time[trunk]
-        ok = ratio >= TARGET_MC_OVER_MOMENT
-        verdicts.append(ok)
+        r = t_star / _median(times[b0][trunk])
+        ok = r >= TARGET_MC_OVER_MOMENT
         floor = " (moment error near the reference's own noise: N* is a lower bound)" if e_m < 3 * ref_noise else ""
         print(f"target 2 ({trunk} trunk): MC matches its {100 * e_m:.1f} % error at N* ≈ {n_star:,.0f} samples "
-              f"≈ {1e3 * t_star:,.0f} ms = {ratio:,.0f}× the moment pass (target ≥ {TARGET_MC_OVER_MOMENT:g}×): "
+              f"≈ {1e3 * t_star:,.0f} ms = {r:,.0f}× the moment pass (target ≥ {TARGET_MC_OVER_MOMENT:g}×): "
               f"{'MET' if ok else 'MISSED'}{floor}")
-    if moment_err["diag"] > 0 and "channel" in moment_err:
-        print(f"diag trunk vs channel trunk: error {100 * moment_err['diag']:.1f} % vs {100 * moment_err['channel']:.1f} %, "
-              f"time ratio {moment_time['channel'] / moment_time['diag']:.0f}×")
+    # where the structures sit on the time-vs-error curve (median ratios at the first batch size)
+    curve = sorted(trunks, key=lambda t: _median(ratio[b0, t]))
+    print(f"time vs error (B={b0}): " + " → ".join(f"{t} {_median(ratio[b0, t]):.1f}× det, {100 * moment_err[t]:.1f} %"
+                                               for t in curve))
+    if {"diag", "lowrank", "channel"} <= set(trunks):
+        lo, mid, hi = (moment_err[t] for t in ("diag", "lowrank", "channel"))
+        tl, tm_, th = (_median(ratio[b0, t]) for t in ("diag", "lowrank", "channel"))
+        between = "between" if min(lo, hi) <= mid <= max(lo, hi) else "outside"
+        dominated = " and is dominated by the diag trunk (slower and no more accurate)" if mid >= lo and tm_ >= tl else ""
+        print(f"the low-rank trunk sits {between} the diag and channel trunks in error ({100 * mid:.1f} % vs "
+              f"{100 * lo:.1f} % and {100 * hi:.1f} %) at {tm_:.1f}× det (diag {tl:.1f}×, channel {th:.0f}×){dominated}")
     print(f"total benchmark time {time.perf_counter() - t0:.0f} s")
     return 0  # a benchmark reports; it does not fail (MET/MISSED is printed above)
 

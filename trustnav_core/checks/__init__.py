@@ -1,4 +1,4 @@
-"""Numerical checks shared by the book and the tests (GUIDE §4).
+"""Numerical checks shared by the book and the tests (book chapter 1 shows the first, on Eq. 7).
 
 A check compares an analytic value with an estimate (Monte Carlo, finite differences) and carries
 the estimate's own standard error, so that the verdict is a z-score, not a tolerance picked from

@@ -1,6 +1,6 @@
 """Sampling-free Gaussian moment propagation through variational networks (Eq. 2–8, 16).
 
-Public names (GUIDE §3)::
+Public names (the book's chapters 1–4 import these)::
 
     from trustnav_core.moments import Gaussian, VariationalLinear, VariationalConv1d
     from trustnav_core.moments import ReLU, Tanh, Sigmoid, Softmax, ELU

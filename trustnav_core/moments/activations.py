@@ -48,6 +48,10 @@ class MomentActivation(nn.Module):
         """``(f(x), f'(x))``; subclasses share work between the two (one pass fewer)."""
         return self.f(x), self.derivative(x)
 
+    def f_and_jacobian(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(f(x), J(x) [..., K, K])`` of a vector map (what the Taylor rule calls)."""
+        return self.f(x), self.jacobian(x)
+
     def f_and_scaled_var(self, x: torch.Tensor, var: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(f(x), var · f'(x)²)``: Eq. 8 on independent entries (a ``DiagGaussian``)."""
         y, d = self.f_and_derivative(x)
@@ -169,7 +173,7 @@ class Softmax(MomentActivation):
 
     def jacobian(self, x):
         p = torch.softmax(x, dim=-1)
-        return torch.diag_embed(p) - p.unsqueeze(-1) * p.unsqueeze(-2)
+        return torch.diag_embed(p).sub_(p.unsqueeze(-1) * p.unsqueeze(-2))
 
 
 ACTIVATIONS: dict[str, type[MomentActivation]] = {"elu": ELU, "relu": ReLU, "tanh": Tanh, "sigmoid": Sigmoid}

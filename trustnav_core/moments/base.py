@@ -78,6 +78,32 @@ class VariationalLayer(nn.Module):
         """D: entries of one augmented weight vector (fan-in, plus 1 with a bias)."""
         return self.fan_in + int(self.has_bias)
 
+    def derived(self, name: str, compute):
+        """``compute()``, a function of this layer's weights, reused between calls while autograd
+        is off (acting, evaluation) and no weight changed since.
+
+        The key is each parameter's storage and in-place version counter, which every optimizer
+        step, ``load_state_dict`` and ``copy_`` bumps. With gradients on, or while tracing, it is
+        computed afresh so that gradients reach the parameters.
+        """
+        wm, rho = self.weight_mean, self.weight_rho
+        if (torch.is_grad_enabled() and (wm.requires_grad or rho.requires_grad)) or torch.jit.is_tracing():
+            return compute()
+        key = (wm.data_ptr(), wm._version, rho.data_ptr(), rho._version, wm.dtype, wm.device)
+        if self.bias_mean is not None:
+            key += (self.bias_mean.data_ptr(), self.bias_mean._version)
+        cache = self.__dict__.setdefault("_derived_cache", {})
+        hit = cache.get(name)
+        if hit is None or hit[0] != key:
+            with torch.no_grad():
+                hit = (key, compute())
+            cache[name] = hit
+        return hit[1]
+
+    def weight_moments(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(μ_W² [out, *in_shape], σ [out])``: what every moment forward needs of the weights."""
+        return self.derived("moments", lambda: (self.weight_mean.square(), self.weight_var))
+
     def mean_sq_norm(self) -> torch.Tensor:
         """‖μ_j‖² of the augmented weight vectors, ``[out]``."""
         sq = self.weight_mean.flatten(1).pow(2).sum(1)

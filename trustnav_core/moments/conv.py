@@ -184,17 +184,18 @@ class VariationalConv1d(VariationalLayer):
         batch = mu.shape[:-2]
         if mu.ndim != 3:
             mu, v = mu.reshape(-1, *mu.shape[-2:]), v.reshape(-1, *v.shape[-2:])
-        sig = self.weight_var
+        w_sq, sig = self.weight_moments()
         mean = self._conv(mu, self.weight_mean, self.bias_mean)
         # Σ μ_j² v, plus the bias's own variance σ_j (as the conv's bias term: no extra pass)
         # + σ_j Σ_{c,t} E[x²] over the patch: channel-summed second moment, windowed
         if x.is_point:  # zero input variance: no input-variance conv, E[x²] = μ²
             second = mu.square().sum(1, keepdim=True)
             var = sig[:, None] if self.has_bias else torch.zeros_like(sig)[:, None]
+            var = torch.addcmul(var, sig[:, None], self._window_mean(second), value=self.kernel_size)
         else:
-            var = self._conv(v, self.weight_mean.square(), sig if self.has_bias else None)
+            var = self._conv(v, w_sq, sig if self.has_bias else None)
             second = torch.addcmul(v, mu, mu).sum(1, keepdim=True)  # [N, 1, L]
-        var = torch.addcmul(var, sig[:, None], self._window_mean(second), value=self.kernel_size)
+            var.addcmul_(sig[:, None], self._window_mean(second), value=self.kernel_size)  # var is ours: in place
         if len(batch) != 1:
             mean, var = mean.reshape(*batch, *mean.shape[-2:]), var.reshape(*batch, *var.shape[-2:])
         return DiagGaussian._trusted(mean, var)
@@ -205,6 +206,8 @@ class VariationalConv1d(VariationalLayer):
         (A 1-in/1-out ``conv1d`` takes a slow non-oneDNN path on CPU; average pooling does not.)
         """
         k, p = self.kernel_size, self.padding
+        if k == 1 and p == 0 and self.stride == 1:  # 1×1 conv: the window is the entry itself
+            return x
         if p > k // 2:  # avg_pool1d limits its own padding to k/2
             x, p = F.pad(x, (p, p)), 0
         return F.avg_pool1d(x, k, self.stride, padding=p, count_include_pad=True)

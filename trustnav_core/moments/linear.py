@@ -100,24 +100,32 @@ class VariationalLinear(VariationalLayer):
     def _noise_scale(self, second_moment_sum: torch.Tensor) -> torch.Tensor:
         """σ_j (E‖x‖² + 1): the weight-noise variance of output j, ``[..., m]``."""
         s = second_moment_sum + (1.0 if self.has_bias else 0.0)
-        return s.unsqueeze(-1) * self.weight_var
+        return s.unsqueeze(-1) * self.weight_moments()[1]
 
     def _assemble(self, mean, mixed, noise):
         """mixed: ``[..., m, m]`` (full) or ``[..., m]`` (diag) part from the input covariance."""
         if self.output_cov == "full":
-            cov = 0.5 * (mixed + mixed.transpose(-1, -2)) + torch.diag_embed(noise)
-            return Gaussian(mean, cov)
-        return DiagGaussian(mean, mixed + noise)
+            cov = torch.add(mixed, mixed.transpose(-1, -2)).mul_(0.5)  # symmetric to the last bit
+            cov.diagonal(dim1=-2, dim2=-1).add_(noise)
+            return Gaussian._trusted(mean, cov)
+        return DiagGaussian._trusted(mean, mixed + noise)
+
+    def _weight_outer(self) -> torch.Tensor:
+        """``P [d, m m]`` with ``P[i, (j, j')] = μ_ji μ_j'i``: ``μ_jᵀ diag(v) μ_j' = (v P)_{jj'}`` is one
+        matrix product, with no ``[..., m, d]`` temporary."""
+        m_w = self.weight_mean
+        return self.derived("outer", lambda: (m_w.T.unsqueeze(-1) * m_w.T.unsqueeze(-2)).reshape(self.in_features, -1))
 
     def _forward_diag(self, x: DiagGaussian):
         self._check_features(x.n)
         m_w = self.weight_mean
         mean = F.linear(x.mean, m_w, self.bias_mean)
-        noise = self._noise_scale((x.var + x.mean.pow(2)).sum(-1))
+        noise = self._noise_scale(torch.addcmul(x.var, x.mean, x.mean).sum(-1))
+        m = self.out_features
         if self.output_cov == "full":
-            mixed = (m_w * x.var.unsqueeze(-2)) @ m_w.T  # μ_jᵀ diag(v) μ_j'
+            mixed = (x.var @ self._weight_outer()).unflatten(-1, (m, m))  # μ_jᵀ diag(v) μ_j'
         else:
-            mixed = x.var @ m_w.pow(2).T
+            mixed = x.var @ self.weight_moments()[0].T
         return self._assemble(mean, mixed, noise)
 
     def _forward_full(self, x: Gaussian):

@@ -31,7 +31,7 @@ class Flatten(nn.Module):
         if isinstance(x, DiagGaussian):
             if x.mean.ndim < 2:
                 raise ValueError(f"Flatten expects [..., C, L], got {tuple(x.shape)}")
-            return DiagGaussian(x.mean.flatten(-2), x.var.flatten(-2))
+            return DiagGaussian._trusted(x.mean.flatten(-2), x.var.flatten(-2))
         if isinstance(x, BlockGaussian):
             return x.to_full()
         if isinstance(x, Gaussian):
@@ -96,8 +96,10 @@ class ConcatExtra(nn.Module):
             if isinstance(extra, Gaussian):
                 x = x.to_full()
             else:
-                ev = extra.var if isinstance(extra, DiagGaussian) else torch.zeros_like(e)
-                return DiagGaussian(torch.cat([x.mean, e], -1), torch.cat([x.var, ev.expand_as(e)], -1))
+                mean = torch.cat([x.mean, e.to(x.dtype)], -1)
+                if isinstance(extra, DiagGaussian):
+                    return DiagGaussian._trusted(mean, torch.cat([x.var, extra.var.expand_as(e)], -1))
+                return DiagGaussian._trusted(mean, F.pad(x.var, (0, self.extra_features)))  # a point extra
         if isinstance(x, Gaussian):
             e = self._check_extra(extra, x.batch_shape)
             if isinstance(extra, Gaussian):

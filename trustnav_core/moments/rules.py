@@ -54,15 +54,14 @@ class TaylorRule(MomentRule):
         return g._scale(*act.f_and_derivative(g.mean))
 
     def vector(self, act, g):
-        mean = act.f(g.mean)
-        jac = act.jacobian(g.mean)  # [..., K, K]
+        if not isinstance(g, (DiagGaussian, Gaussian)):
+            raise TypeError(f"{type(act).__name__} needs a Gaussian or DiagGaussian over the last dim, got {type(g).__name__}")
+        mean, jac = act.f_and_jacobian(g.mean)  # [..., K], [..., K, K]
         if isinstance(g, DiagGaussian):
             cov = (jac * g.var.unsqueeze(-2)) @ jac.transpose(-1, -2)
-        elif isinstance(g, Gaussian):
-            cov = jac @ g.cov @ jac.transpose(-1, -2)
         else:
-            raise TypeError(f"{type(act).__name__} needs a Gaussian or DiagGaussian over the last dim, got {type(g).__name__}")
-        return Gaussian(mean, 0.5 * (cov + cov.transpose(-1, -2)))
+            cov = jac @ g.cov @ jac.transpose(-1, -2)
+        return Gaussian._trusted(mean, torch.add(cov, cov.transpose(-1, -2)).mul_(0.5))
 
 
 def _sample_cov(x: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
