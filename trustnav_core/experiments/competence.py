@@ -231,7 +231,8 @@ def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str,
                    configs=configs, wall_s=wall_s,
                    extra={"criterion": {"driving_fraction": CRITERION, "min_distance_m": MIN_DISTANCE_M,
                                         "episodes": EPISODES, "max_steps": MAX_STEPS, "stream": "test"},
-                          "workers": workers, "units": len(rows)})
+                          "workers": workers, "units": len(rows)},
+                   threads=1)  # every unit runs single-threaded (train() and the engine's workers set it)
 
 
 if __name__ == "__main__":

@@ -77,12 +77,15 @@ def config_hash(config: dict) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def write_manifest(path, *, command: str, configs: dict, wall_s: float, extra: dict | None = None) -> dict:
-    """Write ``path`` (JSON): commit, configs with hashes, command, wall time, platform, date."""
+def write_manifest(path, *, command: str, configs: dict, wall_s: float, extra: dict | None = None,
+                   threads: int | None = None) -> dict:
+    """Write ``path`` (JSON): commit, configs with hashes, command, wall time, platform, date.
+    ``threads``: the torch threads the computation ran with, when that is not this process's."""
     manifest = {"created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                 **git_commit(), "source_sha256": source_hash(), "command": command, "wall_s": round(float(wall_s), 1),
                 "configs": configs, "config_hashes": {k: config_hash(v) for k, v in configs.items()},
-                "platform": platform_fingerprint(), **(extra or {})}
+                "platform": {**platform_fingerprint(), **({"torch_threads": threads} if threads else {})},
+                **(extra or {})}
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
