@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from trustnav_core.agents import export_torchscript, load_exported
-    from trustnav_core.bench.moments import _interleaved_times
+    from trustnav_core.bench.moments import interleaved_medians
 
     p = argparse.ArgumentParser(prog="python -m trustnav_core.bench baselines", description=__doc__.splitlines()[0])
     p.add_argument("--batch", type=int, nargs="+", default=[1, 32], help="states per call")
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             fns = {name: (lambda a=a: a.action_distribution(obs)) for name, a in agents.items()}
             fns["trust-nav (TorchScript)"] = lambda: exported(obs)
             with torch.no_grad():
-                times = _interleaved_times(fns, args.rounds)
+                times = interleaved_medians(fns, args.rounds)
             for name, t in times.items():
                 print(f"{b:>4} {name:<24} {1e3 * t:>9.3f} {t / times['det-nav']:>10.2f}")
     return 0

@@ -82,6 +82,11 @@ def _median(v):
     return sorted(v)[len(v) // 2]
 
 
+def interleaved_medians(fns: dict, rounds: int, min_batch_s: float = 0.05) -> dict:
+    """:func:`_interleaved_times` reduced to the median time per call of each contender ``{name: s}``."""
+    return {name: _median(v) for name, v in _interleaved_times(fns, rounds, min_batch_s).items()}
+
+
 def _spread(v) -> str:
     v = sorted(v)
     return f"{v[0]:.2f} / {_median(v):.2f} / {v[-1]:.2f}"

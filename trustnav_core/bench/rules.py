@@ -106,7 +106,7 @@ def cost_table(rounds: int = 3, dtype=None, mc_samples: int = 1000) -> list[dict
     """Rows ``input, rule → time [ms] and × Taylor`` for one ``ReLU`` call (interleaved medians)."""
     import torch
 
-    from trustnav_core.bench.moments import _interleaved_times
+    from trustnav_core.bench.moments import interleaved_medians
     from trustnav_core.moments import MonteCarloRule, ReLU
 
     dtype = dtype or torch.float32
@@ -115,7 +115,7 @@ def cost_table(rounds: int = 3, dtype=None, mc_samples: int = 1000) -> list[dict
         acts = {rule: ReLU(rule=rule) for rule in RULES_RELU}
         acts[f"mc N={mc_samples}"] = ReLU(rule=MonteCarloRule(mc_samples, generator=torch.Generator().manual_seed(1)))
         with torch.no_grad():
-            times = _interleaved_times({k: (lambda a: lambda: a(g))(a) for k, a in acts.items()}, rounds, min_batch_s=0.02)
+            times = interleaved_medians({k: (lambda a: lambda: a(g))(a) for k, a in acts.items()}, rounds, min_batch_s=0.02)
         for k, t in times.items():
             rows.append({"input": name, "rule": k, "time [ms]": 1e3 * t, "× taylor": t / times["taylor"]})
     return rows
@@ -132,7 +132,7 @@ def policy_table(var_scales=(1.0, 10.0), ref_samples: int = 20_000, threads: int
     runs with ``ref_threads`` threads (default: the current setting), the timings with ``threads``."""
     import torch
 
-    from trustnav_core.bench.moments import _cov_error, _interleaved_times, synthetic_scans
+    from trustnav_core.bench.moments import _cov_error, interleaved_medians, synthetic_scans
     from trustnav_core.moments import build_policy, streaming_moments
     from trustnav_core.moments.architectures import N_BEAMS
 
@@ -155,7 +155,7 @@ def policy_table(var_scales=(1.0, 10.0), ref_samples: int = 20_000, threads: int
             nets[(trunk, rule)] = build_policy(activation="relu", trunk_cov=trunk, rule=rule, dtype=f32)
             nets[(trunk, rule)].load_state_dict(base.state_dict())
         with torch.no_grad():
-            times = _interleaved_times({k: (lambda n: lambda: n(x, extra=pose))(n) for k, n in nets.items()}, rounds,
+            times = interleaved_medians({k: (lambda n: lambda: n(x, extra=pose))(n) for k, n in nets.items()}, rounds,
                                        min_batch_s=0.01)
             for (trunk, rule), net in nets.items():
                 rows.append({"weight var": f"×{vs:g}", "trunk": trunk, "rule": rule,

@@ -35,7 +35,7 @@ def size_table(channels=(8, 16, 32), lengths=(32, 64, 128), ranks=(8,), rounds: 
     """Rows ``C, L, mode → time [ms], memory [MB], read-out / variance / trunk errors`` (module docstring)."""
     import torch
 
-    from trustnav_core.bench.moments import _interleaved_times
+    from trustnav_core.bench.moments import interleaved_medians
     from trustnav_core.checks.beyond import conv_stack, moment_bytes, smooth_scan, structure_errors
 
     modes = _modes(ranks)
@@ -50,7 +50,7 @@ def size_table(channels=(8, 16, 32), lengths=(32, 64, 128), ranks=(8,), rounds: 
                 nets[mode] = conv_stack(c, cov, rank=int(rank) if rank else None, var_scale=var_scale, dtype=torch.float32)
             torch.set_num_threads(threads)
             with torch.no_grad():
-                times = _interleaved_times({m: (lambda n: lambda: n(x))(n) for m, n in nets.items()}, rounds,
+                times = interleaved_medians({m: (lambda n: lambda: n(x))(n) for m, n in nets.items()}, rounds,
                                            min_batch_s=0.01)
                 mem = {m: moment_bytes(n(x)) for m, n in nets.items()}
             for mode in modes:
@@ -67,7 +67,7 @@ def policy_table(trunks=("diag", "channel", "lowrank:32", "lowrank", "lowrank:12
     trunk's moments, action-covariance error vs MC (``ref_threads`` threads; default: current)."""
     import torch
 
-    from trustnav_core.bench.moments import _cov_error, _interleaved_times, synthetic_scans
+    from trustnav_core.bench.moments import _cov_error, interleaved_medians, synthetic_scans
     from trustnav_core.checks.beyond import moment_bytes
     from trustnav_core.moments import as_moments, build_policy, streaming_moments
     from trustnav_core.moments.architectures import N_BEAMS
@@ -87,7 +87,7 @@ def policy_table(trunks=("diag", "channel", "lowrank:32", "lowrank", "lowrank:12
         nets[t] = build_policy(trunk_cov=cov, trunk_rank=int(rank) if rank else None, dtype=f32)
         nets[t].load_state_dict(base.state_dict())
     with torch.no_grad():
-        times = _interleaved_times({k: (lambda n: lambda: n(x, extra=pose))(n) for k, n in nets.items()}, rounds,
+        times = interleaved_medians({k: (lambda n: lambda: n(x, extra=pose))(n) for k, n in nets.items()}, rounds,
                                    min_batch_s=0.01)
         rows = []
         for t, net in nets.items():
