@@ -159,13 +159,6 @@ class Agent:
         ranges, pose = self.inputs(obs)
         return self.critic(ranges, extra=pose)[:, 0]
 
-    def export(self, path):
-        """The policy as TorchScript, ``forward(obs [B, 363]) -> (mean [B, 3], cov [B, 3, 3])``;
-        see :func:`~trustnav_core.agents.export_torchscript`. Returns the path."""
-        from trustnav_core.agents.export import export_torchscript
-
-        return export_torchscript(self, path)
-
     def parameters_frozen(self) -> "Agent":
         """Set ``requires_grad=False`` on every parameter (evaluation, attacks) and eval mode."""
         for net in (self.actor, self.critic):

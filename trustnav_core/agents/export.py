@@ -53,15 +53,17 @@ class _PolicyForward(torch.nn.Module):
 
 
 class _CheckedPolicy(torch.nn.Module):
-    """Scripted shell: validates ``obs [B, 363]``, casts to float32, calls the traced forward."""
+    """Scripted shell: validates ``obs [B, OBS_DIM]``, casts to float32, calls the traced forward."""
 
     def __init__(self, inner):
         super().__init__()
         self.inner = inner
+        self.obs_dim = OBS_DIM  # an int attribute: TorchScript keeps it in the module
 
     def forward(self, obs: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
-        if obs.dim() != 2 or obs.size(1) != 363:
-            raise ValueError("obs must have shape [B, 363] (360 normalised LiDAR ranges, then the normalised pose)")
+        if obs.dim() != 2 or obs.size(1) != self.obs_dim:
+            raise ValueError("obs must have shape [B, {}] (the normalised LiDAR ranges, then the normalised pose)"
+                             .format(self.obs_dim))
         return self.inner(obs.to(torch.float32))
 
 
