@@ -77,11 +77,9 @@ class SB3Agent:
             p.requires_grad_(False)
 
     def _obs(self, obs) -> torch.Tensor:
-        t = torch.as_tensor(np.asarray(obs, dtype=np.float32) if not isinstance(obs, torch.Tensor) else obs)
-        t = t.unsqueeze(0) if t.ndim == 1 else t
-        if t.ndim != 2 or t.shape[-1] != 363:
-            raise ValueError(f"obs must have shape [363] or [B, 363], got {tuple(t.shape)}")
-        return t.to(torch.float32)
+        from trustnav_core.agents.base import Agent
+
+        return Agent.obs_tensor(obs)  # the one observation check: [363] or [B, 363], float32
 
     def _scores(self, obs: torch.Tensor) -> torch.Tensor:
         """PPO: log π(·|s) ``[B, 3]``; DQN: log softmax Q(s, ·) ``[B, 3]`` (differentiable)."""
