@@ -100,3 +100,35 @@ def competence_strip(table, criterion: float, ax=None):
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
     ax.set_title("one point per training seed")
     return ax
+
+
+def drive_animation(game_map, path, every: int = 15, trail: int = 60, dpi: int = 60) -> str:
+    """An animation of one greedy episode: the robot's true path ``[T, 2]`` [m] on the map, one frame
+    every ``every`` steps with the last ``trail`` steps drawn. Returns self-contained HTML (frames
+    embedded as images, play controls in JavaScript): it plays offline, no video codec needed."""
+    from matplotlib import animation
+
+    from trustnav_core.viz.world import plot_map
+
+    path = np.asarray(path, dtype=np.float64)
+    fig, ax = plt.subplots(figsize=(4.2, 3.9), dpi=dpi)
+    plot_map(game_map, ax=ax, title="one greedy episode")
+    line, = ax.plot([], [], color="tab:blue", lw=1.2)
+    dot, = ax.plot([], [], "o", color="tab:blue", ms=6)
+    frames = list(range(0, len(path), every)) + [len(path) - 1]
+
+    def draw(t):
+        lo = max(0, t - trail)
+        line.set_data(path[lo:t + 1, 0], path[lo:t + 1, 1])
+        dot.set_data(path[t:t + 1, 0], path[t:t + 1, 1])
+        ax.set_title(f"step {t} of {len(path) - 1}", fontsize=9)
+        return line, dot
+
+    anim = animation.FuncAnimation(fig, draw, frames=frames, interval=80, blit=False)
+    html = anim.to_jshtml(default_mode="once")
+    plt.close(fig)
+    # matplotlib links its play-button icons from a CDN; the book's theme ships Font Awesome itself,
+    # and a page must not load anything from the network
+    import re
+
+    return re.sub(r'<link[^>]+font-awesome[^>]+>', "", html)
