@@ -33,6 +33,12 @@ _DTYPES = {"obs": np.float32, "action": np.int64, "target": np.float32, "reward"
            "terminated": np.float32, "from_policy": np.float32, "episode_end": np.float32}
 
 
+def _columns(rows: list[dict]) -> dict[str, np.ndarray]:
+    """Transition rows (dicts) → one array per field of :data:`TRANSITION_FIELDS`."""
+    return {f: np.asarray(np.stack([r[f] for r in rows]) if f in ("obs", "target", "next_obs") else [r[f] for r in rows],
+                          dtype=_DTYPES[f]) for f in TRANSITION_FIELDS}
+
+
 class RolloutBuffer:
     """The on-policy steps of ``n_slots`` env slots since the last update.
 
@@ -70,19 +76,15 @@ class RolloutBuffer:
                 rows.append({**seg[-1], "episode_end": 1.0})
         if not rows:
             raise ValueError("the rollout buffer is empty")
-        return {f: np.asarray(np.stack([r[f] for r in rows]) if f in ("obs", "target", "next_obs")
-                              else [r[f] for r in rows], dtype=_DTYPES[f]) for f in TRANSITION_FIELDS}
+        return _columns(rows)
 
     def state(self) -> dict[str, np.ndarray] | None:
         """Pending steps with their slot numbers (for a checkpoint), or None when empty."""
-        rows = [(i, r) for i, seg in enumerate(self.steps) for r in seg]
+        rows = [r for seg in self.steps for r in seg]
         if not rows:
             return None
-        out = {f: np.asarray(np.stack([r[f] for _, r in rows]) if f in ("obs", "target", "next_obs")
-                             else [r[f] for _, r in rows], dtype=_DTYPES[f]) for f in TRANSITION_FIELDS}
-        out["slot"] = np.array([i for i, _ in rows], dtype=np.int64)
-        out["n_slots"] = np.array(self.n_slots, dtype=np.int64)
-        return out
+        return {**_columns(rows), "slot": np.array([i for i, seg in enumerate(self.steps) for _ in seg], dtype=np.int64),
+                "n_slots": np.array(self.n_slots, dtype=np.int64)}
 
     @classmethod
     def from_state(cls, state, n_slots: int) -> "RolloutBuffer":

@@ -174,8 +174,9 @@ class EpisodeRunner:
         actions = np.asarray(decision.actions, dtype=np.int64)
         next_obs, reward, terminated, truncated, infos = self.envs.step(slots, actions)
         frame = decision.frame or {}
-        nan = np.full(len(slots), np.nan)  # a column the decider did not compute this step
-        frame_cols = [np.asarray(frame.get(c, nan), dtype=np.float64) for c in self.columns]
+        # a column the decider did not compute this step is NaN (skipped by the episode means)
+        frame_cols = [np.asarray(frame[c], dtype=np.float64) if c in frame else np.full(len(slots), np.nan)
+                      for c in self.columns]
         ended = []
         for j, i in enumerate(slots):
             st = self.stats[i]
