@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass
 
-__all__ = ["AgentSpec", "REGISTRY", "AGENT_NAMES", "PAPER_AGENTS", "BASELINE_OF", "agent_spec", "agent_class",
+__all__ = ["AgentSpec", "REGISTRY", "AGENT_NAMES", "PAPER_AGENTS", "BASELINE_OF", "RECIPE_OF", "agent_spec", "agent_class",
            "label"]
 
 
@@ -22,7 +22,9 @@ class AgentSpec:
     values); ``cost``: how a decision is computed — ``"moments"`` (one moment-propagating forward),
     ``"point"`` (one deterministic forward) or ``"sampled"`` (``mc_samples`` forwards);
     ``sampled``: the policy's forward is random (attacks need EOT); ``variational``: Gaussian
-    weights with a KL term (Eq. 4) in the objective; ``paper``: one of the paper's two agents.
+    weights with a KL term (Eq. 4) in the objective; ``paper``: one of the paper's two agents;
+    ``recipe``: the agent whose preset values (learning rates, entropy bonus) it trains with, when
+    they are not its own (the sampling baselines take their model's, the control arm Trust-Nav's).
     """
 
     name: str
@@ -34,6 +36,7 @@ class AgentSpec:
     variational: bool = False
     samples: str | None = None
     paper: bool = False
+    recipe: str | None = None
 
 
 REGISTRY: dict[str, AgentSpec] = {s.name: s for s in (
@@ -41,14 +44,18 @@ REGISTRY: dict[str, AgentSpec] = {s.name: s for s in (
               variational=True, paper=True),
     AgentSpec("det-nav", "Det-Nav", "trustnav_core.agents.det_nav", "DetNavAgent", "point", paper=True),
     AgentSpec("bbb", "BBB", "trustnav_core.agents.bbb", "BBBAgent", "sampled", sampled=True,
-              variational=True, samples="trust-nav"),
+              variational=True, samples="trust-nav", recipe="trust-nav"),
     AgentSpec("mc-dropout", "MC dropout", "trustnav_core.agents.mc_dropout", "MCDropoutAgent", "sampled",
-              sampled=True, samples="det-nav"),
+              sampled=True, samples="det-nav", recipe="det-nav"),
+    # the control arm of chapter 9b: point weights, everything else Trust-Nav's
+    AgentSpec("det-nav-gauss", "Det-Nav, Gaussian ℓ (control)", "trustnav_core.agents.det_nav",
+              "GaussianLikelihoodDetNav", "point", recipe="trust-nav"),
 )}
 
 AGENT_NAMES: tuple[str, ...] = tuple(REGISTRY)
 PAPER_AGENTS: tuple[str, ...] = tuple(n for n, s in REGISTRY.items() if s.paper)
 BASELINE_OF: dict[str, str] = {n: s.samples for n, s in REGISTRY.items() if s.samples}
+RECIPE_OF: dict[str, str] = {n: s.recipe for n, s in REGISTRY.items() if s.recipe}
 
 
 def agent_spec(name: str) -> AgentSpec:

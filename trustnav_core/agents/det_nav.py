@@ -12,13 +12,13 @@ import numpy as np
 import torch
 
 from trustnav_core.agents.base import Agent, ExploreStep
-from trustnav_core.agents.exploration import epsilon_greedy, sample_categorical
-from trustnav_core.agents.losses import det_log_likelihood
+from trustnav_core.agents.exploration import epsilon_greedy, gaussian_policy_step, sample_categorical
+from trustnav_core.agents.losses import det_log_likelihood, trust_log_likelihood
 from trustnav_core.agents.networks import N_ACTIONS, build_actor
 from trustnav_core.agents.presets import TrainConfig
 from trustnav_core.moments import Gaussian
 
-__all__ = ["DetNavAgent"]
+__all__ = ["DetNavAgent", "GaussianLikelihoodDetNav"]
 
 
 class DetNavAgent(Agent):
@@ -64,3 +64,41 @@ class DetNavAgent(Agent):
         action = self._check_action(action, obs.shape[0])
         with torch.enable_grad():
             return det_log_likelihood(self.probs(obs.to(torch.float32)), action)
+
+
+class GaussianLikelihoodDetNav(DetNavAgent):
+    """The control arm of chapter 9b: Det-Nav's point-weight network trained with Trust-Nav's recipe.
+
+    Trust-Nav and Det-Nav differ in more than their weights: the likelihood family (Gaussian ℓ of
+    Eq. 16 with r = 0.2 against log π), the entropy bonus, the learning rates and the objective FGSM
+    differentiates. This agent keeps Det-Nav's point weights and takes everything else from
+    Trust-Nav: ℓ_t = log N(a_t; π, r² I) — Eq. 16 with Σ_a = 0, what Trust-Nav's ℓ becomes when every
+    weight variance is zero —, Trust-Nav's step 7 (:func:`~trustnav_core.agents.exploration.gaussian_policy_step`)
+    and Trust-Nav's preset values (the registry's ``recipe``). Trust-Nav against it isolates Gaussian
+    against point weights; it against Det-Nav isolates the training recipe.
+    """
+
+    name = "det-nav-gauss"
+
+    def __init__(self, config: TrainConfig, actor=None, critic=None):
+        super().__init__(config, actor, critic)
+        self.noise_std = float(config.likelihood_noise)  # r [probability units], as Trust-Nav's
+
+    def loglik_from(self, g: Gaussian, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """ℓ_t = log N(target; π, r² I) ``[B]`` (Eq. 16 with Σ_a = 0); ``action`` unused."""
+        return trust_log_likelihood(g, target, self.noise_std)
+
+    def log_likelihood(self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        return self.loglik_from(self.policy(obs), action, target)
+
+    def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
+        return gaussian_policy_step(self.config, mean, cov, epsilon, rng)
+
+    def attack_objective(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """ℓ_t = log N(onehot(action); π, r² I) ``[B]``, differentiable w.r.t. ``obs [B, 363]``."""
+        if not isinstance(obs, torch.Tensor) or not obs.is_floating_point():
+            raise TypeError("obs must be a floating-point torch tensor [B, 363]")
+        action = self._check_action(action, obs.shape[0])
+        with torch.enable_grad():
+            target = torch.nn.functional.one_hot(action, N_ACTIONS).to(torch.float32)
+            return trust_log_likelihood(self.policy(obs.to(torch.float32)), target, self.noise_std)

@@ -31,9 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from trustnav_core.agents.base import ExploreStep
+
 ACTION_RULES = ("argmax", "categorical")  # how step 7's Gaussian sample becomes a discrete action
 
-__all__ = ["EpsilonSchedule", "ACTION_RULES", "sample_gaussian_argmax", "sample_gaussian_categorical", "sample_categorical", "epsilon_greedy"]
+__all__ = ["EpsilonSchedule", "ACTION_RULES", "sample_gaussian_argmax", "sample_gaussian_categorical", "sample_categorical", "epsilon_greedy",
+           "gaussian_policy_step"]
 
 
 @dataclass(frozen=True)
@@ -117,3 +120,26 @@ def epsilon_greedy(action: int, epsilon: float, n_actions: int, rng: np.random.G
     if coin < epsilon:
         return random_action, False
     return int(action), True
+
+
+def gaussian_policy_step(config, mean: np.ndarray, cov: np.ndarray, epsilon: float,
+                         rng: np.random.Generator) -> ExploreStep:
+    """Algorithm 1 step 7 on the action moments ``mean [3]``, ``cov [3, 3]`` (float64), then ε-greedy.
+
+    ``action_rule="argmax"``: ``a ~ N(μ_a, Σ_a + r² I)``, execute ``argmax a``; ``"categorical"``:
+    ``a ~ N(μ_a, Σ_a)`` on the simplex, execute ``k ~ Cat(a)``. ``target`` is the executed one-hot
+    action (``likelihood_target="executed"``) or the sampled vector (``"sampled"``; an ε-greedy step
+    then has no matching vector and is masked out). Shared by Trust-Nav and the control arm of
+    chapter 9b (Σ_a = 0 there, so ``"categorical"`` reduces to ``k ~ Cat(π)``).
+    """
+    if config.action_rule == "categorical":
+        k, a_vec = sample_gaussian_categorical(mean, cov, rng)
+    else:
+        k, a_vec = sample_gaussian_argmax(mean, cov, float(config.likelihood_noise), rng)
+    action, from_policy = epsilon_greedy(k, epsilon, len(mean), rng)
+    if config.likelihood_target == "sampled":
+        target = a_vec.astype(np.float32)
+    else:
+        target = np.zeros(len(mean), dtype=np.float32)
+        target[action] = 1.0
+    return ExploreStep(action, target, float(np.trace(cov)), from_policy)

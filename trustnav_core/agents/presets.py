@@ -28,10 +28,11 @@ from dataclasses import dataclass, field, fields
 
 __all__ = ["TrainConfig", "PRESETS", "AGENTS", "BASELINE_OF", "MOMENT_RULES", "get_preset", "parse_overrides"]
 
-from trustnav_core.registry import AGENT_NAMES as AGENTS, BASELINE_OF  # noqa: E402  (the one list of agents)
+from trustnav_core.registry import AGENT_NAMES as AGENTS, BASELINE_OF, RECIPE_OF  # noqa: E402  (the one list of agents)
 # The sampling baselines (book chapter 10b) take their per-agent preset values from the agent they
 # are the sampled counterpart of: Bayes-by-backprop is Trust-Nav's model sampled instead of
-# propagated, MC dropout is Det-Nav's network with dropout.
+# propagated, MC dropout is Det-Nav's network with dropout. The control arm of chapter 9b
+# (det-nav-gauss) takes Trust-Nav's: the registry's ``recipe``.
 MOMENT_RULES = ("taylor", "unscented", "exact-relu")  # Trust-Nav's activation moment rule (chapter 10)
 ACTIVATIONS = ("elu", "relu")
 PRESET_NAMES = ("smoke", "teaching", "paper")
@@ -261,7 +262,7 @@ def get_preset(name: str, agent: str) -> TrainConfig:
     if agent not in AGENTS:
         raise ValueError(f"unknown agent {agent!r}; choose one of {AGENTS}")
     spec = PRESETS[name]
-    values = {**spec["shared"], **spec.get(agent, spec.get(BASELINE_OF.get(agent, agent), {}))}
+    values = {**spec["shared"], **spec.get(agent, spec.get(RECIPE_OF.get(agent, agent), {}))}
     return TrainConfig(agent=agent, preset=name, **values)
 
 

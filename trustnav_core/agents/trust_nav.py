@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from trustnav_core.agents.base import Agent, ExploreStep
-from trustnav_core.agents.exploration import epsilon_greedy, sample_gaussian_argmax, sample_gaussian_categorical
+from trustnav_core.agents.exploration import gaussian_policy_step
 from trustnav_core.agents.losses import trust_log_likelihood
 from trustnav_core.agents.networks import N_ACTIONS, build_actor
 from trustnav_core.agents.presets import TrainConfig
@@ -66,23 +66,8 @@ class TrustNavAgent(Agent):
         return self.actor.kl()
 
     def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
-        """Step 7, then ε-greedy. ``action_rule="argmax"``: ``a ~ N(μ_a, Σ_a + r² I)``, execute
-        ``argmax a``; ``"categorical"``: ``a ~ N(μ_a, Σ_a)`` on the simplex, execute ``k ~ Cat(a)``.
-
-        ``target`` is the executed one-hot action (``likelihood_target="executed"``) or the sampled
-        vector (``"sampled"``; an ε-greedy step then has no matching vector and is masked out).
-        """
-        if self.config.action_rule == "categorical":
-            k, a_vec = sample_gaussian_categorical(mean, cov, rng)
-        else:
-            k, a_vec = sample_gaussian_argmax(mean, cov, self.noise_std, rng)
-        action, from_policy = epsilon_greedy(k, epsilon, N_ACTIONS, rng)
-        if self.config.likelihood_target == "sampled":
-            target = a_vec.astype(np.float32)
-        else:
-            target = np.zeros(N_ACTIONS, dtype=np.float32)
-            target[action] = 1.0
-        return ExploreStep(action, target, float(np.trace(cov)), from_policy)
+        """Step 7, then ε-greedy (:func:`gaussian_policy_step`)."""
+        return gaussian_policy_step(self.config, mean, cov, epsilon, rng)
 
     def attack_objective(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """ℓ_t of Eq. 16 for the one-hot ``action [B]`` at ``obs [B, 363]`` → ``[B]``, differentiable
@@ -93,3 +78,4 @@ class TrustNavAgent(Agent):
         with torch.enable_grad():
             target = torch.nn.functional.one_hot(action, N_ACTIONS).to(torch.float32)
             return trust_log_likelihood(self.policy(obs.to(torch.float32)), target, self.noise_std)
+

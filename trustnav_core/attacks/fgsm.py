@@ -25,7 +25,7 @@ import torch
 
 from trustnav_core.attacks.noise import check_level, part_mask
 
-__all__ = ["FGSMResult", "fgsm", "fgsm_details", "clean_actions", "objective_gradient"]
+__all__ = ["FGSMResult", "fgsm", "fgsm_details", "clean_actions", "objective_gradient", "CommonObjective"]
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,35 @@ class FGSMResult:
     objective: np.ndarray
     eps: float | np.ndarray
     printed_sign: bool
+
+
+class CommonObjective:
+    """``agent`` attacked on one objective shared by every agent: ``log μ_a`` of the attacked action.
+
+    Eq. 19 differentiates each agent's *own* training objective — Eq. 16's Gaussian ℓ for Trust-Nav,
+    log π for Det-Nav — so two agents attacked "with the same ε" are attacked on different
+    functions (book chapter 9b). This wrapper gives every agent the same one, the log of its mean
+    action probability, ``log μ_a(s)[a]`` (μ_a: Trust-Nav's propagated mean, Det-Nav's π), to which
+    FGSM and PGD apply unchanged. Everything else is the wrapped agent's.
+    """
+
+    def __init__(self, agent):
+        self.agent = agent
+
+    def __getattr__(self, name):  # action_distribution, greedy_actions, sampled_policy, ...
+        return getattr(self.agent, name)
+
+    def policy(self, obs: torch.Tensor):
+        return self.agent.policy(obs)
+
+    def loglik_from(self, g, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """``log μ_a[action]`` ``[B]`` from the action moments ``g`` (``target`` unused)."""
+        return torch.log(g.mean.gather(-1, action.long().unsqueeze(-1)).squeeze(-1).clamp_min(1e-12))
+
+    def attack_objective(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``log μ_a(obs)[action]`` ``[B]``, differentiable w.r.t. ``obs [B, n]``."""
+        with torch.enable_grad():
+            return self.loglik_from(self.agent.policy(obs.to(torch.float32)), action, None)
 
 
 def _as_batch(obs) -> tuple[np.ndarray, bool]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from trustnav_core.attacks.fgsm import fgsm_details
+from trustnav_core.attacks.fgsm import CommonObjective, fgsm_details
 from trustnav_core.attacks.noise import PARTS, check_level, gaussian_noise
 from trustnav_core.attacks.pgd import pgd_details
 from trustnav_core.attacks.snr import snr_db, snr_db_from_noise
@@ -22,9 +22,11 @@ from trustnav_core.attacks.snr import snr_db, snr_db_from_noise
 __all__ = ["PERTURBATIONS", "Perturbation", "PerturbedFrames", "apply_perturbations", "ObsTransform", "make_transform",
            "ATTACKS", "PGD_STEPS"]
 
-PERTURBATIONS = ("none", "gaussian", "fgsm", "pgd")
+PERTURBATIONS = ("none", "gaussian", "fgsm", "pgd", "fgsm-common", "pgd-common")
 PGD_STEPS = 10  # default PGD iterations of the "pgd" perturbation (step size 2.5 ε / steps)
-ATTACKS = ("fgsm", "pgd")  # the gradient attacks (ε-levels in [0, 1], an attacked clean action)
+ATTACKS = ("fgsm", "pgd", "fgsm-common", "pgd-common")  # the gradient attacks (ε-levels in [0, 1], an attacked clean action)
+# "-common": the same attack on one objective for every agent, log μ_a of the clean greedy action
+# (:class:`~trustnav_core.attacks.fgsm.CommonObjective`; chapter 9b), instead of the agent's own ℓ
 
 
 class PerturbedFrames:
@@ -40,8 +42,10 @@ class PerturbedFrames:
 
 
 class Perturbation:
-    """A test-time perturbation of the state: ``kind`` ∈ {"none", "gaussian", "fgsm", "pgd"}, ``level``
-    (σ for Gaussian noise, ε for FGSM and PGD; Table 2), ``part`` ∈ {"all", "ranges"}.
+    """A test-time perturbation of the state: ``kind`` ∈ {"none", "gaussian", "fgsm", "pgd",
+    "fgsm-common", "pgd-common"}, ``level`` (σ for Gaussian noise, ε for the attacks; Table 2),
+    ``part`` ∈ {"all", "ranges"}. The ``-common`` attacks differentiate log μ_a instead of the
+    agent's own objective (:class:`~trustnav_core.attacks.fgsm.CommonObjective`).
 
     ``"pgd"``: :func:`~trustnav_core.attacks.pgd_details` with ``steps`` iterations (default 10,
     step 2.5 ε / steps, no random start: deterministic) and ``samples`` forwards per gradient (EOT;
@@ -65,7 +69,7 @@ class Perturbation:
         self.steps, self.samples = int(steps), int(samples)
 
     def __repr__(self) -> str:
-        extra = f", steps={self.steps}, samples={self.samples}" if self.kind == "pgd" else ""
+        extra = f", steps={self.steps}, samples={self.samples}" if self.kind.startswith("pgd") else ""
         return f"Perturbation({self.kind!r}, {self.level:g}, part={self.part!r}{extra})"
 
     def apply(self, agent, obs: np.ndarray, rngs) -> PerturbedFrames:
@@ -89,21 +93,23 @@ def apply_perturbations(agent, obs: np.ndarray, rngs, perturbations) -> Perturbe
     groups: dict[tuple, list[int]] = {}
     for i, p in enumerate(perturbations):
         if p.kind != "none":
-            key = (p.kind, p.part) + ((p.steps, p.samples) if p.kind == "pgd" else ())
+            key = (p.kind, p.part) + ((p.steps, p.samples) if p.kind.startswith("pgd") else ())
             groups.setdefault(key, []).append(i)
     for (kind, part, *pgd_args), idx in groups.items():
         if kind == "gaussian":
             for i in idx:
                 seen[i], noise = gaussian_noise(obs[i], perturbations[i].level, rngs[i], part=part, return_noise=True)
                 nominal[i] = snr_db_from_noise(obs[i], noise)
-        elif kind == "fgsm":
-            res = fgsm_details(agent, obs[idx], np.array([perturbations[i].level for i in idx]), part=part)
+        elif kind.startswith("fgsm"):
+            target = CommonObjective(agent) if kind == "fgsm-common" else agent
+            res = fgsm_details(target, obs[idx], np.array([perturbations[i].level for i in idx]), part=part)
             seen[idx] = res.adversarial
             nominal[idx] = snr_db_from_noise(obs[idx], res.step)
             clean_action[idx] = res.action
         else:
             steps, samples = pgd_args
-            res = pgd_details(agent, obs[idx], np.array([perturbations[i].level for i in idx]), steps=steps,
+            target = CommonObjective(agent) if kind == "pgd-common" else agent
+            res = pgd_details(target, obs[idx], np.array([perturbations[i].level for i in idx]), steps=steps,
                               samples=samples, part=part)
             seen[idx] = res.adversarial
             nominal[idx] = snr_db_from_noise(obs[idx], res.adversarial.astype(np.float64) - obs[idx])

@@ -82,6 +82,8 @@ class SweepConfig:
     gaussian_levels: tuple = GAUSSIAN_LEVELS
     fgsm_levels: tuple = FGSM_LEVELS
     pgd_levels: tuple = ()  # ε of the PGD audit (chapter 10b; 10 steps of 2.5 ε / 10); none by default
+    fgsm_common_levels: tuple = ()  # ε of FGSM on the objective common to every agent, log μ_a (chapter 9b)
+    pgd_common_levels: tuple = ()  # ε of PGD on that common objective (chapter 9b)
     eot_samples: int = 1  # forwards averaged per PGD gradient (EOT) for the sampled baselines (others: 1)
     clean: bool = True  # also evaluate unperturbed (the baseline of Fig. 6)
     agents: tuple = AGENTS
@@ -107,12 +109,12 @@ class SweepConfig:
         object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
         if not self.seeds or min(self.seeds) < 0 or len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"seeds must be distinct non-negative ints, got {self.seeds!r}")
-        for name in ("gaussian_levels", "fgsm_levels", "pgd_levels"):
+        for name in ("gaussian_levels", "fgsm_levels", "pgd_levels", "fgsm_common_levels", "pgd_common_levels"):
             levels = tuple(float(x) for x in getattr(self, name))
             if any(not math.isfinite(x) or x <= 0 for x in levels) or len(set(levels)) != len(levels):
                 raise ValueError(f"{name} must be distinct positive numbers, got {levels!r}")
             object.__setattr__(self, name, tuple(sorted(levels)))
-        for name in ("fgsm_levels", "pgd_levels"):
+        for name in ("fgsm_levels", "pgd_levels", "fgsm_common_levels", "pgd_common_levels"):
             if any(x > 1 for x in getattr(self, name)):
                 raise ValueError(f"{name}: ε must lie in (0, 1], got {getattr(self, name)!r}")
         unknown = [a for a in self.agents if a not in KNOWN_AGENTS]
@@ -123,11 +125,14 @@ class SweepConfig:
             raise ValueError(f"part must be one of {PARTS}, got {self.part!r}")
 
     def conditions(self) -> list[tuple[str, float]]:
-        """``[(perturbation, level), ...]``: clean (level 0), Gaussian stds, FGSM ε, PGD ε."""
+        """``[(perturbation, level), ...]``: clean (level 0), Gaussian stds, FGSM ε, PGD ε, and the
+        common-objective FGSM and PGD ε."""
         out = [("none", 0.0)] if self.clean else []
         out += [("gaussian", x) for x in self.gaussian_levels]
         out += [("fgsm", x) for x in self.fgsm_levels]
         out += [("pgd", x) for x in self.pgd_levels]
+        out += [("fgsm-common", x) for x in self.fgsm_common_levels]
+        out += [("pgd-common", x) for x in self.pgd_common_levels]
         return out
 
     def replace(self, **changes) -> "SweepConfig":
@@ -366,7 +371,8 @@ def run_unit(task: dict) -> list[dict]:
         journal.parent.mkdir(parents=True, exist_ok=True)
         _write_all(journal, [])
     eot = int(task.get("eot_samples", 1)) if sampled else 1
-    perts = [Perturbation(kind, level, task["part"], samples=eot if kind == "pgd" else 1) for kind, level, _ in runs]
+    perts = [Perturbation(kind, level, task["part"], samples=eot if kind.startswith("pgd") else 1)
+             for kind, level, _ in runs]
     res = evaluate_lockstep(agent, [k for _, _, k in runs], task["eval_seed"], perts, env_id=task["env_id"],
                             max_steps=task["max_steps"], on_episode=on_episode)
     wall = (time.perf_counter() - t0) / len(res)
@@ -375,7 +381,7 @@ def run_unit(task: dict) -> list[dict]:
 
 COST_OF_CLASS = {"moments": 2.0, "point": 1.0, "sampled": 6.0}  # relative cost per forward (registry cost class; k = 10)
 AGENT_COST = {name: COST_OF_CLASS[spec.cost] for name, spec in REGISTRY.items()}
-COST = {"pgd": 12.0, "fgsm": 2.0, "gaussian": 1.2, "none": 1.0}  # relative cost per frame (bench robustness; longest units first)
+COST = {"pgd": 12.0, "pgd-common": 12.0, "fgsm": 2.0, "fgsm-common": 2.0, "gaussian": 1.2, "none": 1.0}  # relative cost per frame (bench robustness; longest units first)
 
 
 def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=None) -> list[dict]:
@@ -383,7 +389,7 @@ def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=No
     and training seed, the missing (perturbation, level, episode) runs, FGSM first, in chunks of
     ``config.chunk`` runs (one lockstep each); the most expensive units first."""
     units = []
-    order = {"pgd": -1, "fgsm": 0, "gaussian": 1, "none": 2}
+    order = {"pgd": -1, "pgd-common": -1, "fgsm": 0, "fgsm-common": 0, "gaussian": 1, "none": 2}
     for agent in config.agents:
         for seed in config.seeds:
             runs = [(kind, float(level), k) for kind, level in config.conditions() for k in range(config.episodes)
