@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("trustnav_core.experiments.cli_evaluate", "Evaluate a checkpoint under Gaussian noise or FGSM (one row per episode)."),
     "robustness": ("trustnav_core.experiments.cli_robustness", "The robustness sweep: both agents x every Table 2 level (resumable, parallel)."),
     "export": ("trustnav_core.agents.cli_export", "Export a checkpoint's policy to TorchScript: obs -> (action mean, covariance)."),
+    "study": ("trustnav_core.experiments.study", "The decisive study: 3 arms x 20 seeds, competence gate, every level, a committed result."),
     "reproduce": ("trustnav_core.experiments.cli_reproduce", "Train, sweep, and write Tables 3-4 and Figs. 3-6 (end to end, resumable)."),
 }
 

@@ -82,7 +82,8 @@ def evaluate_competence(agent, seed: int, episodes: int = EPISODES, max_steps: i
 
 def _unit(task: tuple) -> dict:
     """Train (or load) one (agent, seed) and measure it: the best validated snapshot, and the last state."""
-    agent_name, seed, preset, out, overrides = task
+    agent_name, seed, preset, out, overrides, *gate = task  # gate: (episodes, max_steps) when not the criterion's
+    episodes_n, max_steps = gate if gate else (EPISODES, MAX_STEPS)
     from trustnav_core.agents.checkpoint import load_agent, load_checkpoint
     from trustnav_core.experiments.runs import ensure_trained
 
@@ -90,7 +91,8 @@ def _unit(task: tuple) -> dict:
     t0 = time.perf_counter()
     best = ensure_trained(agent_name, preset, seed, run, overrides=overrides, progress=False, on_mismatch="retrain")
     ckpt = load_checkpoint(run / "checkpoint.pt")
-    episodes = {"best": test_episodes(best, seed), "last": test_episodes(load_agent(run, which="last"), seed)}
+    episodes = {"best": test_episodes(best, seed, episodes_n, max_steps=max_steps),
+                "last": test_episodes(load_agent(run, which="last"), seed, episodes_n, max_steps=max_steps)}
     row = {"agent": agent_name, "seed": seed, "preset": preset, **evaluate_competence(best, seed, rows=episodes["best"]),
            "train_env_steps": int(ckpt["env_steps"]), "train_wall_s": round(float(ckpt["wall_s"]), 1),
            "best_val_reward": float(ckpt["validation"]["reward"]),
@@ -106,8 +108,9 @@ def _unit(task: tuple) -> dict:
 
 def run_competence(agents=("trust-nav", "det-nav"), seeds=range(20), out_dir="runs/competence",
                    preset: str = "teaching", overrides: dict | None = None, workers: int = 2,
-                   engine: str = "local", progress: bool = True) -> list[dict]:
-    """Every (agent, seed) trained and measured; rows of ``DIR/competence.csv`` (existing ones kept)."""
+                   engine: str = "local", progress: bool = True, gate: tuple[int, int] | None = None) -> list[dict]:
+    """Every (agent, seed) trained and measured; rows of ``DIR/competence.csv`` (existing ones kept).
+    ``gate``: ``(episodes, max_steps)`` of the test instead of the criterion's (smoke tests only)."""
     from trustnav_core.experiments.engine import get_engine
 
     out = pathlib.Path(out_dir)
@@ -115,7 +118,8 @@ def run_competence(agents=("trust-nav", "det-nav"), seeds=range(20), out_dir="ru
     path = out / "competence.csv"
     done = _read(path)
     have = {(r["agent"], int(r["seed"])) for r in done}
-    tasks = [(a, int(s), preset, str(out), overrides) for a in agents for s in seeds if (a, int(s)) not in have]
+    tasks = [(a, int(s), preset, str(out), overrides, *(gate or ())) for a in agents for s in seeds
+             if (a, int(s)) not in have]
     ep_path = out / "episodes.csv"
     for p, cols in ((path, COLUMNS), (ep_path, EPISODE_COLUMNS)):
         if not p.is_file():

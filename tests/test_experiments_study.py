@@ -1,0 +1,37 @@
+"""``trustnav study`` end to end at smoke size: gate, anchor, sweep, export, manifest."""
+
+import json
+
+import pandas as pd
+
+from trustnav_core.experiments.study import ARMS, STUDY_SWEEP, export_study, run_study
+
+
+def test_study_smoke_end_to_end(tmp_path):
+    config = STUDY_SWEEP.replace(preset="smoke", episodes=2, max_steps=15, seeds=(1,), gaussian_levels=(0.2,),
+                                 fgsm_levels=(0.05,), fgsm_common_levels=(0.05,), pgd_common_levels=(0.05,), chunk=10)
+    runs, res = tmp_path / "runs", tmp_path / "results"
+    run_study(runs, res, arms=ARMS, workers=1, engine="serial", progress=False, config=config, gate=(2, 30))
+    export_study(runs, res, ["--test"], 1.0, 1)
+    gate = pd.read_csv(res / "competence.csv")
+    assert sorted(zip(gate.agent, gate.seed)) == sorted((a, 1) for a in ARMS)
+    rows = pd.read_csv(res / "sweep" / "results.csv")
+    assert len(rows) == len(ARMS) * 1 * len(config.conditions()) * 2
+    assert set(rows.perturbation) == {"none", "gaussian", "fgsm", "fgsm-common", "pgd-common"}
+    # Det-Nav's own objective is log π = log μ_a: its FGSM and common-objective FGSM rows coincide
+    det = rows[rows.agent == "det-nav"].set_index(["train_seed", "episode", "perturbation"])["reward"]
+    assert (det.xs("fgsm", level="perturbation") == det.xs("fgsm-common", level="perturbation")).all()
+    # only Trust-Nav propagates a variance
+    var = rows.groupby("agent")["mean_action_variance"].max()
+    assert var["trust-nav"] > 0 and var["det-nav"] == 0 and var["det-nav-gauss"] == 0
+    anchors = json.loads((res / "anchors.json").read_text())
+    assert anchors["max_steps"] == 15 and anchors["reference_return"] == 15.0 and anchors["episodes"] == 2
+    manifest = json.loads((res / "manifest.json").read_text())
+    assert manifest["arms"] == sorted(ARMS) and manifest["units"] == 3 and "platform" in manifest
+    for arm in ARMS:  # the spot-check seed's snapshot is exported for every arm
+        assert {p.name for p in (res / "runs" / f"{arm}-seed1").iterdir()} >= {"config.json", "metrics.csv"}
+        assert any((res / "runs" / f"{arm}-seed1" / f).is_file() for f in ("best.pt", "checkpoint.pt"))
+    # resumable: a second call finds everything done and changes nothing
+    before = (res / "sweep" / "results.csv").read_text()
+    run_study(runs, res, arms=ARMS, workers=1, engine="serial", progress=False, config=config, gate=(2, 30))
+    assert (res / "sweep" / "results.csv").read_text() == before
