@@ -25,7 +25,7 @@ def test_holm_on_known_p_values():
     adj = st.holm([0.01, 0.04, 0.03, 0.005])
     # sorted 0.005·4 = 0.02, 0.01·3 = 0.03, 0.03·2 = 0.06, 0.04·1 = 0.04 → monotone 0.06
     np.testing.assert_allclose(adj, [0.03, 0.06, 0.06, 0.02])
-    np.testing.assert_allclose(st.holm([0.5, 0.9]), [1.0, 0.9])
+    np.testing.assert_allclose(st.holm([0.5, 0.9]), [1.0, 1.0])  # 0.5·2 = 1, then monotone
     out = st.holm([0.02, np.nan, 0.04])
     assert np.isnan(out[1]) and np.allclose(out[[0, 2]], [0.04, 0.04])
 
