@@ -134,3 +134,11 @@ def test_fd_cov_pose_versus_full_state():
     assert info_f["f_d"] == pytest.approx(d_optimality(full_env.slam.P))
     assert full_env.slam.P.shape[0] == 3 + 2 * info_f["n_landmarks"] > 3
     assert info_f["f_d"] > info_p["f_d"]  # new landmarks are less certain than the known start pose
+
+
+def test_eq10_zero_zeta_switches_the_bonus_off_even_for_a_singular_covariance():
+    assert exploration_bonus(0.0, zeta=0.0) == 0.0  # the limit tanh(ζ/f_D) → 1 needs ζ > 0
+    assert reward(False, 0, 0.0, zeta=0.0) == 1.0 and reward(False, 2, 0.0, zeta=0.0) == pytest.approx(-0.1)
+    assert reward(False, 0, 0.0, zeta=1e-9) == 2.0
+    with pytest.raises(ValueError, match="zeta"):
+        exploration_bonus(1.0, zeta=-1.0)
