@@ -35,3 +35,22 @@ def test_study_smoke_end_to_end(tmp_path):
     before = (res / "sweep" / "results.csv").read_text()
     run_study(runs, res, arms=ARMS, workers=1, engine="serial", progress=False, config=config, gate=(2, 30))
     assert (res / "sweep" / "results.csv").read_text() == before
+
+
+def test_committed_study_unit_reproduces():
+    """One committed (arm, seed, condition) unit re-run from its committed snapshot: bit for bit on the
+    platform the manifest records, else inside the unit's own spread (chapter 9b's spot check)."""
+    import pathlib
+
+    from trustnav_core.experiments import study_analysis as sa
+    from trustnav_core.experiments.study_spot import spot_check
+
+    study = sa.load_study(pathlib.Path(__file__).resolve().parents[1] / "results" / "study")
+    assert not study.synthetic
+    for agent, kind, level in (("trust-nav", "none", 0.0), ("det-nav", "gaussian", 0.2)):
+        r = spot_check(study, agent, 1, kind, level, episodes=3)
+        assert r["n"] == 3
+        if r["same_platform"]:
+            assert r["all_identical"], r
+        else:
+            assert abs(r["z"]) <= 4, r
