@@ -48,7 +48,7 @@ reward, not association.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from trustnav_core.slam.models import (
     inverse_observe,
@@ -234,9 +234,12 @@ class EKFSLAM:
         L, info = lapack.dpotrf(S, lower=1)  # S = L Lᵀ
         if info != 0:
             raise np.linalg.LinAlgError(f"innovation covariance is not positive definite (LAPACK info {info})")
-        W = lapack.dtrtrs(L, PHt.T, lower=1)[0]  # L⁻¹ (P Hᵀ)ᵀ [2k, d]; K = P Hᵀ S⁻¹ = Wᵀ L⁻¹
+        # BLAS triangular solves, not LAPACK's dtrtrs: the same kernel and bits, but OpenBLAS's dtrtrs
+        # wakes its thread pool even for 12×43, and on a busy machine the spinning threads cost
+        # 50× the solve (bench env, CPU time).
+        W = blas.dtrsm(1.0, L, PHt.T, lower=1)  # L⁻¹ (P Hᵀ)ᵀ [2k, d]; K = P Hᵀ S⁻¹ = Wᵀ L⁻¹
         y = _residual(z, hx)
-        v = lapack.dtrtrs(L, y, lower=1)[0]  # L⁻¹ y [2k]
+        v = blas.dtrsv(L, y, lower=1)  # L⁻¹ y [2k]
         x[:, 0] += W.T @ v  # K y
         self.nis = float(v @ v)  # yᵀ S⁻¹ y
         self.P = P - W.T @ W  # P − K S Kᵀ, symmetric by construction (one symmetric rank-2k product)
