@@ -56,7 +56,6 @@ from trustnav_core.slam.models import (
     motion,
     motion_jacobians,
     observe_stacked,
-    wrap_angle,
 )
 
 __all__ = ["EKFSLAM"]
@@ -65,7 +64,10 @@ __all__ = ["EKFSLAM"]
 def _residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
     """Range–bearing residual ``[2k, 1]`` (or ``[2k]``) with bearings wrapped to [−π, π)."""
     y = z - hx
-    y[1::2] = wrap_angle(y[1::2])
+    b = y[1::2]  # a view: wrapped in place, (b + π) mod 2π − π as wrap_angle computes it
+    b += np.pi
+    b %= 2 * np.pi
+    b -= np.pi
     return y
 
 
@@ -115,6 +117,7 @@ class EKFSLAM:
         self._stacked_R: dict[int, np.ndarray] = {}
         self.nis = 0.0
         self.nis_dof = 0
+        self._jacobians = (np.eye(3), np.eye(3))  # F_p and G, rewritten in place by every predict
 
     # ------------------------------------------------------------------ state access
     @property
@@ -179,7 +182,7 @@ class EKFSLAM:
         give the same matrix (a test checks it); the block form is what keeps a 50-dim state cheap.
         """
         pose = self.x[:3, 0]
-        Fp, G = motion_jacobians(pose, delta)
+        Fp, G = motion_jacobians(pose, delta, out=self._jacobians)
         Qp = G @ M @ G.T
         P = self.P
         if self.block_predict:

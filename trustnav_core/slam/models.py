@@ -26,6 +26,7 @@ with Jacobians ``H_x = ∂h/∂x`` (2×3) and ``H_m = ∂h/∂m`` (2×2); bearin
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -57,13 +58,22 @@ def motion(pose: np.ndarray, delta: np.ndarray) -> np.ndarray:
     return np.array([x + dx * c - dy * s, y + dx * s + dy * c, th + dth])
 
 
-def motion_jacobians(pose: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``F = ∂f/∂x`` ``[3, 3]`` and ``G = ∂f/∂δ`` ``[3, 3]`` at (pose, delta)."""
+def motion_jacobians(pose: np.ndarray, delta: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``F = ∂f/∂x`` ``[3, 3]`` and ``G = ∂f/∂δ`` ``[3, 3]`` at (pose, delta).
+
+    ``out``: two ``[3, 3]`` arrays that already hold the constant entries (identity outside the
+    pose-dependent ones, e.g. from an earlier call); only the six that change are written, which
+    the filter does every step instead of building two arrays."""
     th = float(pose[2])
     dx, dy = float(delta[0]), float(delta[1])
     c, s = math.cos(th), math.sin(th)
-    F = np.array([[1.0, 0.0, -dx * s - dy * c], [0.0, 1.0, dx * c - dy * s], [0.0, 0.0, 1.0]])
-    G = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    if out is None:
+        F = np.array([[1.0, 0.0, -dx * s - dy * c], [0.0, 1.0, dx * c - dy * s], [0.0, 0.0, 1.0]])
+        G = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return F, G
+    F, G = out
+    F[0, 2], F[1, 2] = -dx * s - dy * c, dx * c - dy * s
+    G[0, 0], G[0, 1], G[1, 0], G[1, 1] = c, -s, s, c
     return F, G
 
 
@@ -135,18 +145,27 @@ def observe_stacked(state: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, n
     n = state.shape[0]
     s = state.tolist()
     px, py, th = s[0], s[1], s[2]
+    slots = tuple(slots.tolist() if isinstance(slots, np.ndarray) else slots)
     hx: list[float] = []
-    index: list[int] = []
     value: list[float] = []
-    for j, m in enumerate(slots.tolist() if isinstance(slots, np.ndarray) else slots):
+    for m in slots:
         dx, dy = s[m] - px, s[m + 1] - py
         q = dx * dx + dy * dy
         r = math.sqrt(q)
         hx += (r, math.atan2(dy, dx) - th)
         cr, sr, cq, sq = dx / r, dy / r, dx / q, dy / q
-        row = 2 * j * n  # flat index of (range row, column 0); the bearing row starts n later
-        index += (row, row + 1, row + m, row + m + 1, row + n, row + n + 1, row + n + 2, row + n + m, row + n + m + 1)
         value += (-cr, -sr, cr, sr, sq, -cq, -1.0, -sq, cq)
     H = np.zeros(len(hx) * n)
-    H[index] = value
+    H[_jacobian_index(n, slots)] = value
     return np.array(hx), H.reshape(len(hx), n)
+
+
+@functools.lru_cache(maxsize=64)
+def _jacobian_index(n: int, slots: tuple[int, ...]) -> np.ndarray:
+    """Flat indices in ``H`` ``[2k, n]`` of the nine non-zeros per landmark, in the order
+    :func:`observe_stacked` lists their values; the filter's compact states repeat a few (n, slots)."""
+    index: list[int] = []
+    for j, m in enumerate(slots):
+        row = 2 * j * n  # flat index of (range row, column 0); the bearing row starts n later
+        index += (row, row + 1, row + m, row + m + 1, row + n, row + n + 1, row + n + 2, row + n + m, row + n + m + 1)
+    return np.array(index, dtype=np.intp)

@@ -9,6 +9,8 @@ the robot is not part of the static scene), plus Gaussian range noise drawn from
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from trustnav_core.world.geometry import Scene
@@ -64,17 +66,19 @@ class Lidar:
         self._cos = np.cos(self.angles)
         self._sin = np.sin(self.angles)
         self._dirs = np.empty((2, self.n_beams))  # row-major [2, N]; handed out as its [N, 2] view
+        self._tmp = np.empty(self.n_beams)  # scratch of directions() and add_noise(): no per-scan allocation
 
     def directions(self, theta: float, out: np.ndarray | None = None) -> np.ndarray:
         """World-frame unit beam directions ``[n_beams, 2]`` for heading ``theta`` [rad]: the
         transpose view of ``out`` ``[2, n_beams]`` (rows x and y; default an internal buffer: copy
         the result if you keep it)."""
-        c, s = np.cos(theta), np.sin(theta)
+        c, s = math.cos(theta), math.sin(theta)
         d = self._dirs if out is None else out
+        tmp = self._tmp
         np.multiply(self._cos, c, out=d[0])
-        d[0] -= s * self._sin
+        d[0] -= np.multiply(self._sin, s, out=tmp)
         np.multiply(self._sin, c, out=d[1])
-        d[1] += s * self._cos
+        d[1] += np.multiply(self._cos, s, out=tmp)
         return d.T
 
     def add_noise(self, r: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
@@ -82,7 +86,7 @@ class Lidar:
         place) into a reading: Gaussian noise from ``rng``, then clipped to the sensor's range, so
         that no return and hits beyond ``range_max`` read exactly ``range_max``."""
         if rng is not None and self.sigma > 0:
-            noise = rng.standard_normal(self.n_beams)
+            noise = rng.standard_normal(out=self._tmp)  # the same draws as standard_normal(n_beams)
             noise *= self.sigma
             r += noise
         np.minimum(r, self.range_max, out=r)  # inf + noise = inf: no return reads range_max

@@ -70,6 +70,7 @@ class LandmarkDetector:
         range_max: float = RANGE_MAX,
     ) -> None:
         self.landmarks = np.asarray(landmarks, dtype=np.float64).reshape(-1, 2)
+        self._lx, self._ly = self.landmarks[:, 0].copy(), self.landmarks[:, 1].copy()  # contiguous columns
         self.slack = np.asarray(slack, dtype=np.float64).reshape(-1)
         self.sigma = np.array([sigma_range, sigma_bearing])
         self.range_min, self.range_max = float(range_min), float(range_max)
@@ -83,11 +84,10 @@ class LandmarkDetector:
         """Landmarks within ``[range_min, range_max]`` of ``pose``: ids ``[k]``, offsets ``dx, dy``
         ``[k]`` [m] and distances ``[k]`` [m]. Their line of sight is tested by a cast along
         ``(dx, dy) / dist`` (:meth:`select`), which the env folds into the LiDAR's cast."""
-        lm = self.landmarks
-        dx = lm[:, 0] - pose[0]
-        dy = lm[:, 1] - pose[1]
+        dx = self._lx - pose[0]
+        dy = self._ly - pose[1]
         dist = np.sqrt(dx * dx + dy * dy)
-        cand = np.flatnonzero((dist >= self.range_min) & (dist <= self.range_max))
+        cand = ((dist >= self.range_min) & (dist <= self.range_max)).nonzero()[0]
         return cand, dx[cand], dy[cand], dist[cand]
 
     def select(self, cand, dx, dy, dist, hit, pose, rng):
@@ -99,7 +99,12 @@ class LandmarkDetector:
         ids = cand
         z = np.empty((len(ids), 2))
         z[:, 0] = dist
-        z[:, 1] = (np.arctan2(dy, dx) - pose[2] + np.pi) % (2 * np.pi) - np.pi
+        b = np.arctan2(dy, dx)  # the bearing, wrapped to [−π, π) in place
+        b -= pose[2]
+        b += np.pi
+        b %= 2 * np.pi
+        b -= np.pi
+        z[:, 1] = b
         if rng is not None and len(ids):
             z += self.sigma * rng.standard_normal((len(ids), 2))
         return ids, z
