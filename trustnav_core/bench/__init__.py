@@ -2,7 +2,9 @@
 
 Every benchmark measures its contenders side by side in one run and prints ratios (machines here
 are noisy; absolute times from different runs are not comparable). Benchmarks are never tests.
-Each module in ``BENCHMARKS`` defines ``main(argv: list[str]) -> int``.
+Each module in ``BENCHMARKS`` defines ``main(argv: list[str]) -> int`` and hands every ratio it
+prints, with its target, to :func:`report` as well: ``bench all`` (:mod:`trustnav_core.bench.all`)
+collects them into one Markdown table.
 """
 
 from __future__ import annotations
@@ -20,7 +22,17 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "baselines": ("trustnav_core.bench.baselines", "one action decision of Det-Nav, Trust-Nav (moments, TorchScript), MC dropout and BBB (k samples): ms and ratios"),
     "sb3": ("trustnav_core.bench.sb3", "PPO and DQN (stable-baselines3) trained briefly on our env and evaluated clean / noise / FGSM / PGD, for context"),
     "structures": ("trustnav_core.bench.structures", "conv-trunk covariance structures (diag, channel, low rank, full): time, memory, error vs layer size"),
+    "all": ("trustnav_core.bench.all", "every benchmark above (--quick: short settings), one Markdown table of the ratios against their targets"),
 }
+
+# What the benchmarks measured in this process, one row per quantity (``bench all`` writes them out).
+REPORTS: list[dict] = []
+
+
+def report(benchmark: str, quantity: str, values, target: str | None = None) -> None:
+    """Records one measured quantity: ``values`` per round (min/median/max are taken from them) and
+    its ``target`` (``"<= 3"``, ``">= 3000"``; None when the benchmark has none)."""
+    REPORTS.append({"benchmark": benchmark, "quantity": quantity, "values": [float(v) for v in values], "target": target})
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

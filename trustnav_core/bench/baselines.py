@@ -49,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from trustnav_core.agents import export_torchscript, load_exported
+    from trustnav_core.bench import report
     from trustnav_core.bench.moments import interleaved_medians
 
     p = argparse.ArgumentParser(prog="python -m trustnav_core.bench baselines", description=__doc__.splitlines()[0])
@@ -76,6 +77,8 @@ def main(argv: list[str] | None = None) -> int:
                 times = interleaved_medians(fns, args.rounds)
             for name, t in times.items():
                 print(f"{b:>4} {name:<24} {1e3 * t:>9.3f} {t / times['det-nav']:>10.2f}")
+                if name != "det-nav":
+                    report("baselines", f"{name} / det-nav, B={b} (median of rounds)", [t / times["det-nav"]])
     return 0
 
 

@@ -35,6 +35,8 @@ import numpy as np
 _clock = time.process_time
 DEFAULT_STEPS = 2000
 DEFAULT_REPEATS = 5
+TARGET_STEP_OVER_CAST = "<= 3"  # issue 13: a step costs at most three of its own 360-beam casts
+TARGET_STEPS_PER_S = ">= 3000"  # on one core, circuit map, EKF running
 ENV_IDS = {"circuit": "trustnav/TurtleBotCircuit-v0", "maze": "trustnav/TurtleBotMaze-v0", "room": "trustnav/TurtleBotRoom-v0"}
 
 
@@ -221,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-vector", action="store_true", help="skip the 2-env vector measurements")
     args = parser.parse_args(argv)
     import trustnav_core  # noqa: F401
+    from trustnav_core.bench import report
 
     print(f"env steps with 360 beams and the EKF: {args.repeats} repeats of {args.steps} steps per map "
           "(wall avoider, 10% random actions); min / median / max over repeats")
@@ -229,6 +232,8 @@ def main(argv: list[str] | None = None) -> int:
     print("" if args.no_vector else f" {'2 envs sync/s':>14} {'2 envs async/s':>15}")
     for name in args.maps:
         m = bench_map(name, args.steps, args.repeats)
+        report("env", f"{name}: step / 360-beam cast", m["ratio"], TARGET_STEP_OVER_CAST)
+        report("env", f"{name}: steps/s (EKF on)", 1 / m["step"], TARGET_STEPS_PER_S if name == "circuit" else None)
         med = {k: float(np.median(m[k])) * 1e6 for k in ("step", "cast", "ekf", "physics", "rest")}
         line = (
             f"{name:<8} {_stats(1 / m['step']):>22} {_stats(m['ratio']):>20} | {'':>21}"
@@ -239,9 +244,10 @@ def main(argv: list[str] | None = None) -> int:
             line += f" {_time_vector(ENV_IDS[name], args.steps, False):>14.0f} {_time_vector(ENV_IDS[name], args.steps, True):>15.0f}"
         print(line, flush=True)
     sparse, generic = _time_updates()
+    report("env", "EKF update: filterpy's / ours (best of 3)", [generic / sparse])
     print(
         f"EKF update, 6 landmarks in a 43-dim state: column-restricted Cholesky form {sparse * 1e6:.0f} us, "
         f"filterpy's generic update {generic * 1e6:.0f} us ({generic / sparse:.1f}x)"
     )
-    print("targets: >= 3000 steps/s on one core, step/cast <= 3")
+    print(f"targets: {TARGET_STEPS_PER_S} steps/s on one core (circuit), step/cast {TARGET_STEP_OVER_CAST}")
     return 0

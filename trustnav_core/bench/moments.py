@@ -127,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import torch
 
+    from trustnav_core.bench import report
     from trustnav_core.moments import build_policy, streaming_moments
     from trustnav_core.moments.architectures import N_BEAMS
 
@@ -191,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
 
     print()
     for b in args.batches:
+        report("moments", f"moment forward (diag trunk, full action cov) / deterministic, B={b}", ratio[b, "diag"],
+               f"<= {TARGET_MOMENT_OVER_DET:g}")
         worst = max(ratio[b, "diag"])
         ok = worst <= TARGET_MOMENT_OVER_DET
         print(f"target 1, batch {b}: moment forward (diag trunk, full 3×3 action cov) / deterministic = "
@@ -203,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         t_star = t_big * n_star / MC_SIZES[-1]
         r = t_star / _median(times[b0][trunk])
         ok = r >= TARGET_MC_OVER_MOMENT
+        report("moments", f"MC at the {trunk} trunk's error ({100 * e_m:.1f} %) / moment forward, B={b0}", [r],
+               f">= {TARGET_MC_OVER_MOMENT:g}")
         floor = " (moment error near the reference's own noise: N* is a lower bound)" if e_m < 3 * ref_noise else ""
         print(f"target 2 ({trunk} trunk): MC matches its {100 * e_m:.1f} % error at N* ≈ {n_star:,.0f} samples "
               f"≈ {1e3 * t_star:,.0f} ms = {r:,.0f}× the moment pass (target ≥ {TARGET_MC_OVER_MOMENT:g}×): "

@@ -65,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from trustnav_core.attacks import Perturbation
+    from trustnav_core.bench import report
     from trustnav_core.experiments.rollout import evaluate_lockstep
 
     p = argparse.ArgumentParser(prog="python -m trustnav_core.bench robustness", description=__doc__.splitlines()[0])
@@ -104,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
         seq = (key[0], key[1], "sequential")
         ratio = f"{fps / (frames[seq] / best[seq]):.2f}x" if seq in best else ""
         print(f"{key[0]:<10} {key[1]:<15} {key[2]:<12} {fps:>9.0f} {1e3 / fps:>9.2f} {ratio:>14}")
+        if ratio and key[2] != "sequential":
+            report("robustness", f"{key[0]} {key[1]}: {key[2]} / sequential frames/s (best of rounds)",
+                   [fps / (frames[seq] / best[seq])])
     return 0
 
 

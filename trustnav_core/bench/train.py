@@ -26,6 +26,7 @@ import time
 DEFAULT_STEPS = 4096
 DEFAULT_PAPER_STEPS = 512  # the paper preset updates after every step: ~50× slower per step, so fewer steps
 DEFAULT_ROUNDS = 2
+TARGET_PAPER_MIN = "<= 90"  # issue 13: the paper preset's full run, projected per agent on 2 cores [min]
 CONTENDERS = {
     "teaching": ("teaching", {}),
     "teaching 1 env": ("teaching", {"num_envs": 1, "rollout_steps": 128, "minibatch_size": 0}),
@@ -53,6 +54,7 @@ def _fmt_time(seconds: float) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     from trustnav_core.agents.presets import get_preset
+    from trustnav_core.bench import report
     from trustnav_core.registry import PAPER_AGENTS
 
     parser = argparse.ArgumentParser(prog="trustnav bench train", description=__doc__.splitlines()[0])
@@ -88,6 +90,9 @@ def main(argv: list[str] | None = None) -> int:
         val_steps = (budget // cfg.eval_every) * cfg.eval_episodes * cfg.eval_max_steps if cfg.eval_every else 0
         full = f"{_fmt_time(budget / med)} ({budget // 1000}k)" + (f" + val ≤{val_steps // 1000}k steps" if val_steps else "")
         print(f"{agent:<10} {name:<15} {min(r):11.0f} {med:7.0f} {max(r):7.0f} {ratio:>9} {full:>16}")
+        report("train", f"{agent} {name}: steps/s", r)
+        if preset == "paper":
+            report("train", f"{agent} paper preset: projected full run [min]", [budget / x / 60 for x in r], TARGET_PAPER_MIN)
     print("'vs 1 env': median steps/s of the lockstep teaching path over the single-env path, same agent, same run")
     if args.json:
         import json
