@@ -48,7 +48,7 @@ reward, not association.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from trustnav_core.slam.models import (
     inverse_observe,
@@ -56,7 +56,6 @@ from trustnav_core.slam.models import (
     motion,
     motion_jacobians,
     observe_stacked,
-    wrap_angle,
 )
 
 __all__ = ["EKFSLAM"]
@@ -65,7 +64,10 @@ __all__ = ["EKFSLAM"]
 def _residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
     """Range–bearing residual ``[2k, 1]`` (or ``[2k]``) with bearings wrapped to [−π, π)."""
     y = z - hx
-    y[1::2] = wrap_angle(y[1::2])
+    b = y[1::2]  # a view: wrapped in place, (b + π) mod 2π − π as wrap_angle computes it
+    b += np.pi
+    b %= 2 * np.pi
+    b -= np.pi
     return y
 
 
@@ -115,6 +117,7 @@ class EKFSLAM:
         self._stacked_R: dict[int, np.ndarray] = {}
         self.nis = 0.0
         self.nis_dof = 0
+        self._jacobians = (np.eye(3), np.eye(3))  # F_p and G, rewritten in place by every predict
 
     # ------------------------------------------------------------------ state access
     @property
@@ -179,7 +182,7 @@ class EKFSLAM:
         give the same matrix (a test checks it); the block form is what keeps a 50-dim state cheap.
         """
         pose = self.x[:3, 0]
-        Fp, G = motion_jacobians(pose, delta)
+        Fp, G = motion_jacobians(pose, delta, out=self._jacobians)
         Qp = G @ M @ G.T
         P = self.P
         if self.block_predict:
@@ -234,9 +237,12 @@ class EKFSLAM:
         L, info = lapack.dpotrf(S, lower=1)  # S = L Lᵀ
         if info != 0:
             raise np.linalg.LinAlgError(f"innovation covariance is not positive definite (LAPACK info {info})")
-        W = lapack.dtrtrs(L, PHt.T, lower=1)[0]  # L⁻¹ (P Hᵀ)ᵀ [2k, d]; K = P Hᵀ S⁻¹ = Wᵀ L⁻¹
+        # BLAS triangular solves, not LAPACK's dtrtrs: the same kernel and bits, but OpenBLAS's dtrtrs
+        # wakes its thread pool even for 12×43, and on a busy machine the spinning threads cost
+        # 50× the solve (bench env, CPU time).
+        W = blas.dtrsm(1.0, L, PHt.T, lower=1)  # L⁻¹ (P Hᵀ)ᵀ [2k, d]; K = P Hᵀ S⁻¹ = Wᵀ L⁻¹
         y = _residual(z, hx)
-        v = lapack.dtrtrs(L, y, lower=1)[0]  # L⁻¹ y [2k]
+        v = blas.dtrsv(L, y, lower=1)  # L⁻¹ y [2k]
         x[:, 0] += W.T @ v  # K y
         self.nis = float(v @ v)  # yᵀ S⁻¹ y
         self.P = P - W.T @ W  # P − K S Kᵀ, symmetric by construction (one symmetric rank-2k product)
