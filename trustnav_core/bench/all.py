@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         took[name] = time.perf_counter() - t0
         outputs[f"{name} {' '.join(bench_args)}".strip()] = tee.buffer.getvalue() + f"\n({took[name]:.0f} s)"
     header = (f"# Benchmarks: measured ratios against their targets\n\n"
-              f"`python -m trustnav_core.bench all{' --quick' if args.quick else ''}` on {platform.machine()} "
+              f"`python -m trustnav_core.bench all {' '.join(argv if argv is not None else sys.argv[2:])}` on {platform.machine()} "
               f"({platform.processor() or platform.system()}), Python {platform.python_version()}, torch {torch.__version__}; "
               f"{sum(took.values()) / 60:.0f} min in all. Min / median / max are over each benchmark's own rounds, "
               "measured side by side within its run; a target is met when every round meets it.")
