@@ -113,7 +113,15 @@ class Agent:
         return torch.zeros(())
 
     def attack_objective(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        raise NotImplementedError
+        """ℓ_t of the training rule for the one-hot ``action [B]`` at ``obs [B, 363]`` → ``[B]``,
+        differentiable w.r.t. ``obs`` (the FGSM objective of Eq. 19): Eq. 16 for Trust-Nav (same r as in
+        training), log π(a|s) for Det-Nav. Parameters are not touched."""
+        if not isinstance(obs, torch.Tensor) or not obs.is_floating_point():
+            raise TypeError("obs must be a floating-point torch tensor [B, 363]")
+        action = self._check_action(action, obs.shape[0])
+        with torch.enable_grad():
+            target = torch.nn.functional.one_hot(action, N_ACTIONS).to(torch.float32)
+            return self.loglik_from(self.policy(obs.to(torch.float32)), action, target)
 
     # ------------------------------------------------------------------ evaluation API
     @torch.no_grad()

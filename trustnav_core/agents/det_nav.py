@@ -57,13 +57,6 @@ class DetNavAgent(Agent):
         target[action] = 1.0
         return ExploreStep(action, target, 0.0, from_policy)
 
-    def attack_objective(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """log π(action | obs) ``[B]``, differentiable w.r.t. ``obs [B, 363]``."""
-        if not isinstance(obs, torch.Tensor) or not obs.is_floating_point():
-            raise TypeError("obs must be a floating-point torch tensor [B, 363]")
-        action = self._check_action(action, obs.shape[0])
-        with torch.enable_grad():
-            return det_log_likelihood(self.probs(obs.to(torch.float32)), action)
 
 
 class GaussianLikelihoodDetNav(DetNavAgent):
@@ -94,11 +87,3 @@ class GaussianLikelihoodDetNav(DetNavAgent):
     def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
         return gaussian_policy_step(self.config, mean, cov, epsilon, rng)
 
-    def attack_objective(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """ℓ_t = log N(onehot(action); π, r² I) ``[B]``, differentiable w.r.t. ``obs [B, 363]``."""
-        if not isinstance(obs, torch.Tensor) or not obs.is_floating_point():
-            raise TypeError("obs must be a floating-point torch tensor [B, 363]")
-        action = self._check_action(action, obs.shape[0])
-        with torch.enable_grad():
-            target = torch.nn.functional.one_hot(action, N_ACTIONS).to(torch.float32)
-            return trust_log_likelihood(self.policy(obs.to(torch.float32)), target, self.noise_std)

@@ -14,7 +14,7 @@ import torch
 from trustnav_core.agents.base import Agent, ExploreStep
 from trustnav_core.agents.exploration import gaussian_policy_step
 from trustnav_core.agents.losses import trust_log_likelihood
-from trustnav_core.agents.networks import N_ACTIONS, build_actor
+from trustnav_core.agents.networks import build_actor
 from trustnav_core.agents.presets import TrainConfig
 from trustnav_core.moments import Gaussian
 
@@ -69,13 +69,4 @@ class TrustNavAgent(Agent):
         """Step 7, then ε-greedy (:func:`gaussian_policy_step`)."""
         return gaussian_policy_step(self.config, mean, cov, epsilon, rng)
 
-    def attack_objective(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """ℓ_t of Eq. 16 for the one-hot ``action [B]`` at ``obs [B, 363]`` → ``[B]``, differentiable
-        w.r.t. ``obs`` (the FGSM objective of Eq. 19). Same r as in training."""
-        if not isinstance(obs, torch.Tensor) or not obs.is_floating_point():
-            raise TypeError("obs must be a floating-point torch tensor [B, 363]")
-        action = self._check_action(action, obs.shape[0])
-        with torch.enable_grad():
-            target = torch.nn.functional.one_hot(action, N_ACTIONS).to(torch.float32)
-            return trust_log_likelihood(self.policy(obs.to(torch.float32)), target, self.noise_std)
 
