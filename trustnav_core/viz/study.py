@@ -35,14 +35,24 @@ def iqm_curves_figure(curves):
         for agent, g in sub.groupby("agent", sort=False):
             g = g.sort_values("level")
             x = [pos[lv] for lv in g["level"]]
-            c = ARM_COLOUR.get(agent)
-            ax.plot(x, g["iqm"], "o-", color=c, lw=1.5, ms=3.5, label=f"{ARM_SHORT.get(agent, agent)} (n={g['n'].max()})")
-            ax.fill_between(x, g["lo"], g["hi"], color=c, alpha=0.18, lw=0)
+            _band(ax, x, g["iqm"], g, agent, g["n"].max(), "o-")
         ax.set_xticks(range(len(levels)), ["clean" if lv == 0 else f"{lv:g}" for lv in levels], rotation=45, fontsize=8)
         ax.set_title(KIND_LABEL.get(kind, kind), fontsize=9)
         ax.axhline(0, color="0.5", lw=0.8, ls=":")
+    return _finish(fig, axes, "IQM of normalised score\n(random 0, reference 1)")
+
+
+def _band(ax, x, y, g, agent, n, style="-"):
+    """One arm's line with its bootstrap band (columns ``lo``, ``hi`` of ``g``)."""
+    c = ARM_COLOUR.get(agent)
+    ax.plot(x, y, style, color=c, lw=1.5, ms=3.5, label=f"{ARM_SHORT.get(agent, agent)} (n={n})")
+    ax.fill_between(x, g["lo"], g["hi"], color=c, alpha=0.18, lw=0)
+
+
+def _finish(fig, axes, ylabel):
+    for ax in axes[0]:
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("IQM of normalised score\n(random 0, reference 1)")
+    axes[0][0].set_ylabel(ylabel)
     axes[0][0].legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     return fig
@@ -55,16 +65,10 @@ def profiles_figure(profiles):
     fig, axes = plt.subplots(1, len(conds), figsize=(3.2 * len(conds), 3.2), sharey=True, squeeze=False)
     for ax, cond in zip(axes[0], conds):
         for agent, g in profiles[profiles["condition"] == cond].groupby("agent", sort=False):
-            c = ARM_COLOUR.get(agent)
-            ax.plot(g["tau"], g["fraction"], color=c, lw=1.5, label=f"{ARM_SHORT.get(agent, agent)} (n={g['n'].iloc[0]})")
-            ax.fill_between(g["tau"], g["lo"], g["hi"], color=c, alpha=0.18, lw=0, step=None)
+            _band(ax, g["tau"], g["fraction"], g, agent, g["n"].iloc[0])
         ax.set_title(cond, fontsize=9)
         ax.set_xlabel("normalised score τ")
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("fraction of seeds with score > τ")
-    axes[0][0].legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
-    return fig
+    return _finish(fig, axes, "fraction of seeds with score > τ")
 
 
 def poi_forest(comparisons):
