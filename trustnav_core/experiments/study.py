@@ -40,12 +40,12 @@ __all__ = ["ARMS", "STUDY_SWEEP", "REFERENCE_RETURN", "SPOT_SEED", "random_ancho
 
 ARMS = ("trust-nav", "det-nav", "det-nav-gauss")
 EPISODE_STEPS = 300  # sweep episode length [steps] (60 s of driving; the gate uses 1,500): sized so that
-#                     3 arms × 20 seeds × 12 conditions × 10 episodes fit one session on 2 cores
+#                     3 arms × 20 seeds × 12 conditions × 20 episodes fit one session on 2 cores
 # Levels in normalised units (ranges are divided by 3.5 m, so a Gaussian σ is σ·3.5 m of range noise;
 # an ε of 0.01 moves a range by 3.5 cm). Table 2's levels plus levels between them where agents
 # still drive (0.05, 0.03); below 0.01 neither noise nor FGSM changes much (chapter 9's sweep).
 STUDY_SWEEP = SweepConfig(
-    preset="teaching", seeds=tuple(range(20)), episodes=10, max_steps=EPISODE_STEPS, agents=ARMS,
+    preset="teaching", seeds=tuple(range(20)), episodes=20, max_steps=EPISODE_STEPS, agents=ARMS,
     gaussian_levels=(0.05, 0.1, 0.2, 0.3, 0.5),
     fgsm_levels=(0.01, 0.03, 0.1),
     fgsm_common_levels=(0.03, 0.1),
