@@ -7,7 +7,7 @@ every perturbation level, one committed result.
    competence criterion of chapter 7b (:mod:`~trustnav_core.experiments.competence`: 20 greedy
    1,500-step episodes from the test starts, both the best validated snapshot and the last state);
 2. **anchor** — the uniform random policy on the sweep's clean episodes, the 0 of the normalised
-   score (the 1 is :data:`REFERENCE_RETURN` per step: forward without collision, Eq. 10);
+   score (the 1 is the return of driving forward at every step without collision, Eq. 10);
 3. **sweep** — every (arm, seed) under every condition of :data:`STUDY_SWEEP` on the same episodes
    (:func:`~trustnav_core.experiments.sweep.run_sweep`: episode k starts from the same pose under
    every condition, so conditions pair).
@@ -35,7 +35,7 @@ import time
 from trustnav_core.experiments.sweep import SweepConfig
 from trustnav_core.world.reward import FORWARD_REWARD
 
-__all__ = ["ARMS", "STUDY_SWEEP", "REFERENCE_RETURN", "SPOT_SEED", "random_anchor", "run_study", "export_study",
+__all__ = ["ARMS", "STUDY_SWEEP", "SPOT_SEED", "random_anchor", "run_study", "export_study",
            "main"]
 
 ARMS = ("trust-nav", "det-nav", "det-nav-gauss")
@@ -52,7 +52,6 @@ STUDY_SWEEP = SweepConfig(
     pgd_common_levels=(0.03,),
     chunk=120,  # every run of an (arm, seed) in one lockstep: the forwards stay batched
 )
-REFERENCE_RETURN = EPISODE_STEPS * FORWARD_REWARD  # forward at every step, no collision, no bonus (Eq. 10)
 SPOT_SEED = 1  # the seed whose best.pt is committed for every arm (chapter 9b's live spot check)
 
 

@@ -34,7 +34,7 @@ __all__ = ["ARMS", "ARM_LABEL", "COMPARISONS", "ENDPOINTS", "STUDY_DIR_ENV", "AL
            "load_study", "seed_scores", "endpoints", "compare_arms", "iqm_curves", "profiles", "profile_levels",
            "variance_test", "competence_counts", "tables_beside_paper", "paper_gap", "verdict", "headline", "attribution", "analyse"]
 
-ARMS = ("trust-nav", "det-nav", "det-nav-gauss")
+from trustnav_core.experiments.study import ARMS  # noqa: E402  (the study's arms, one list)
 ARM_LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav", "det-nav-gauss": "control (Det-Nav, Gaussian ℓ)"}
 # (better-hypothesised arm X, arm Y, what the contrast isolates)
 COMPARISONS = (("trust-nav", "det-nav", "the paper's claim"),
