@@ -56,6 +56,7 @@ class TrainConfig:
     env_id: str = "trustnav/TurtleBot-v0"
     zeta: float = 1e-6  # ζ of Eq. 10 [units of f_D]; 1e-6 keeps the bonus < 0.1 so spinning is never paid
     fd_cov: str = "pose"  # which EKF covariance feeds f_D ("pose" | "full")
+    bonus: str = "d_opt"  # the exploration bonus: Eq. 10's tanh(ζ/f_D) ("d_opt") or ζ·IG_t ("info_gain", chapter 7c)
     # --- schedule (Algorithm 1 inputs K, T)
     episodes: int = 200  # K: training episodes (upper bound when total_steps is set)
     max_steps: int = 1500  # T: steps per episode (truncation, bootstrapped)
@@ -120,6 +121,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         _check(self.agent in AGENTS, f"agent must be one of {AGENTS}, got {self.agent!r}")
         _check(self.fd_cov in ("pose", "full"), f"fd_cov must be 'pose' or 'full', got {self.fd_cov!r}")
+        _check(self.bonus in ("d_opt", "info_gain"), f"bonus must be 'd_opt' or 'info_gain', got {self.bonus!r}")
         for name in ("episodes", "max_steps", "batch_size", "rollout_steps", "checkpoint_every", "num_envs",
                      "eval_episodes", "eval_max_steps"):
             v = getattr(self, name)

@@ -54,7 +54,7 @@ def _env(preset: str, seed: int, max_steps: int | None):
     from trustnav_core.agents.presets import get_preset
 
     cfg = get_preset(preset, "det-nav")
-    env = gymnasium.make(cfg.env_id, zeta=cfg.zeta, fd_cov=cfg.fd_cov, max_episode_steps=max_steps or cfg.max_steps)
+    env = gymnasium.make(cfg.env_id, zeta=cfg.zeta, fd_cov=cfg.fd_cov, bonus=cfg.bonus, max_episode_steps=max_steps or cfg.max_steps)
     env.reset(seed=seed)
     return env, cfg
 

@@ -63,8 +63,8 @@ class TrainResult:
 
 
 def training_env(config: TrainConfig, max_steps: int | None = None):
-    """An env with the run's settings (ζ, f_D covariance, episode length)."""
-    return make_env(config.env_id, zeta=config.zeta, fd_cov=config.fd_cov,
+    """An env with the run's settings (ζ, f_D covariance, bonus, episode length)."""
+    return make_env(config.env_id, zeta=config.zeta, fd_cov=config.fd_cov, bonus=config.bonus,
                     max_episode_steps=max_steps or config.max_steps)
 
 

@@ -26,9 +26,9 @@ MAX_SLOTS = 32  # env slots of an evaluation (episodes beyond wait for a free sl
 
 
 def default_env_kwargs(agent) -> dict:
-    """The agent's training settings (ζ, f_D covariance), so rewards are in the units it was trained on."""
+    """The agent's training settings (ζ, f_D covariance, bonus), so rewards are in the units it was trained on."""
     cfg = getattr(agent, "config", None)
-    return {} if cfg is None else {"zeta": cfg.zeta, "fd_cov": cfg.fd_cov}
+    return {} if cfg is None else {"zeta": cfg.zeta, "fd_cov": cfg.fd_cov, "bonus": getattr(cfg, "bonus", "d_opt")}
 
 
 def evaluate_agent(agent, env_id: str = "trustnav/TurtleBot-v0", episodes: int = 10, seed: int = 0,

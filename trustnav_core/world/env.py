@@ -17,7 +17,8 @@ from trustnav_core.slam.optimality import d_optimality
 from trustnav_core.world.depth import DEPTH_FOV, DEPTH_MAX, DEPTH_WIDTH, DepthStrip
 from trustnav_core.world.lidar import N_BEAMS, RANGE_SIGMA, Lidar
 from trustnav_core.world.maps import MAPS, Map, make_map
-from trustnav_core.world.reward import ZETA, reward
+from trustnav_core.world.reward import (BONUSES, ZETA, exploration_bonus, information_gain, reward,
+                                        reward_information_gain)
 from trustnav_core.world.robot import ACTIONS, DT, RADIUS, Physics
 from trustnav_core.world.sensors import (
     LANDMARK_SIGMA_BEARING,
@@ -79,10 +80,14 @@ class TurtleBotEnv(gymnasium.Env):
     whenever the map grows (two new eigenvalues of about the initialisation variance) and decays
     between joins (book chapter 6, "Which covariance feeds the reward?"). With the default ζ = 0.01
     the bonus is saturated at 1 for this robot (f_D ~ 1e-5); choose ζ of the order of f_D for an
-    informative bonus. Episodes are truncated at 1500 steps by the registered ``TimeLimit``.
+    informative bonus. ``bonus="info_gain"`` replaces tanh(ζ/f_D) by ζ · IG_t, the entropy of the
+    SLAM belief the step removed, with unmapped landmarks at a uniform prior over the map's box
+    (:mod:`~trustnav_core.world.reward`; beyond the paper, book chapter 7c); ζ is then in reward
+    per nat. Episodes are truncated at 1500 steps by the registered ``TimeLimit``.
 
     **Info** (every step): ``collision`` (bool), ``pose`` (true x, y, θ), ``pose_estimate`` (EKF),
-    ``pose_cov`` (3×3), ``f_d``, ``n_landmarks`` (mapped so far), ``nis`` and ``nis_dof`` (the
+    ``pose_cov`` (3×3), ``f_d``, ``bonus`` (the exploration term of this step's reward; 0 on a
+    collision), ``info_gain`` (IG_t [nats]; only with ``bonus="info_gain"``; 0 at reset), ``n_landmarks`` (mapped so far), ``nis`` and ``nis_dof`` (the
     update's normalised innovation squared and its dof; 0 and 0 without update), and, indexed by
     landmark id so that their shapes stay fixed (vector envs stack them): ``visible`` (bool ``[L]``,
     seen this step), ``mapped`` (bool ``[L]``) and ``landmark_estimates`` (``[L, 2]``, zero where
@@ -100,6 +105,7 @@ class TurtleBotEnv(gymnasium.Env):
     n_beams : LiDAR beams (360 is the contract the agents rely on).
     observation : ``"lidar"`` or ``"depth"``; depth_width, depth_fov [rad] configure the strip.
     zeta : ζ of Eq. 10 (default 0.01, the authors' value). fd_cov : ``"pose"`` or ``"full"``.
+    bonus : ``"d_opt"`` (Eq. 10, default) or ``"info_gain"`` (ζ · IG_t, chapter 7c).
     lidar_sigma : LiDAR range noise σ [m]. odometry_scale, landmark_sigma : true noise levels
         (σ multiplier of :func:`~trustnav_core.world.sensors.odometry_cov`; (σ_r [m], σ_b [rad])).
     filter_noise_scale : (odometry, landmark) σ multipliers of the noise the *filter assumes*
@@ -120,6 +126,7 @@ class TurtleBotEnv(gymnasium.Env):
         depth_fov: float = DEPTH_FOV,
         zeta: float = ZETA,
         fd_cov: str = "pose",
+        bonus: str = "d_opt",
         lidar_sigma: float = RANGE_SIGMA,
         odometry_scale: float = 1.0,
         landmark_sigma: tuple[float, float] = (LANDMARK_SIGMA_RANGE, LANDMARK_SIGMA_BEARING),
@@ -134,6 +141,8 @@ class TurtleBotEnv(gymnasium.Env):
             raise ValueError(f"observation must be 'lidar' or 'depth', got {observation!r}")
         if fd_cov not in ("pose", "full"):
             raise ValueError(f"fd_cov must be 'pose' or 'full', got {fd_cov!r}")
+        if bonus not in BONUSES:
+            raise ValueError(f"bonus must be one of {BONUSES}, got {bonus!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         if zeta < 0 or odometry_scale < 0 or collision_margin < 0:
@@ -142,6 +151,7 @@ class TurtleBotEnv(gymnasium.Env):
         self.observation = observation
         self.zeta = float(zeta)
         self.fd_cov = fd_cov
+        self.bonus = bonus
         self.collision_margin = float(collision_margin)
         self.odometry_scale = float(odometry_scale)
         self.landmark_sigma = (float(landmark_sigma[0]), float(landmark_sigma[1]))
@@ -199,13 +209,17 @@ class TurtleBotEnv(gymnasium.Env):
         self.slam = EKFSLAM(estimate, np.diag(INITIAL_POSE_SIGMA**2), obs_cov)
         ranges, ids, z = self._sense(pose)
         self.slam.add_landmarks(ids, z)
+        xmin, ymin, xmax, ymax = m.bounds
+        # log det of a landmark's prior: uniform over the map's box, variance side²/12 per axis
+        self._prior_logdet = math.log((xmax - xmin) ** 2 / 12.0) + math.log((ymax - ymin) ** 2 / 12.0)
+        self._logdet = self._log_det() if self.bonus == "info_gain" else math.nan
         self._visible = ids
         self._mapped_ids = np.zeros(0, dtype=np.intp)
         self._steps = 0
         self._trajectory = [pose.copy()]
         self._estimates = [self.slam.pose]
         obs = self._observation(ranges)
-        info = self._info(pose, collision=False, f_d=self._f_d())
+        info = self._info(pose, collision=False, f_d=self._f_d(), bonus=0.0, info_gain=0.0)
         info["map"] = {
             "name": m.name,
             "segments": m.segments.copy(),
@@ -235,6 +249,7 @@ class TurtleBotEnv(gymnasium.Env):
             self._clear_lb = self.scene.clearance(pose[:2])
         collision = bool(self._clear_lb < limit)
         ranges, ids, z = self._sense(pose)
+        n_before = self.slam.n_landmarks
         self.slam.step(delta, self._odom_cov_filter[a], ids, z)
         obs = self._observation(ranges)  # after the update: the obs carries this step's estimate
         self._visible = ids
@@ -242,8 +257,17 @@ class TurtleBotEnv(gymnasium.Env):
         self._trajectory.append(pose)
         self._estimates.append(self.slam.x[:3, 0].copy())
         f_d = self._f_d()
-        r = reward(collision, a, f_d, self.zeta)
-        return obs, r, collision, False, self._info(pose, collision, f_d)
+        ig = math.nan
+        if self.bonus == "info_gain":
+            logdet, before = self._log_det(), self._logdet
+            self._logdet = logdet
+            ig = information_gain(before, logdet, self.slam.n_landmarks - n_before, self._prior_logdet)
+            r = reward_information_gain(collision, a, ig, self.zeta)
+            bonus = 0.0 if collision else self.zeta * ig
+        else:
+            r = reward(collision, a, f_d, self.zeta)
+            bonus = 0.0 if collision else exploration_bonus(f_d, self.zeta)
+        return obs, r, collision, False, self._info(pose, collision, f_d, bonus, ig)
 
     def render(self):
         if self.render_mode is None:
@@ -310,7 +334,12 @@ class TurtleBotEnv(gymnasium.Env):
     def _f_d(self) -> float:
         return d_optimality(self.slam.covariance(self.fd_cov))
 
-    def _info(self, pose: np.ndarray, collision: bool, f_d: float) -> dict[str, Any]:
+    def _log_det(self) -> float:
+        """log det Σ_s of the full EKF covariance, as d · log f_D(Σ_s) (Eq. 1: f_D = det^{1/d})."""
+        P = self.slam.P
+        return P.shape[0] * math.log(d_optimality(P))
+
+    def _info(self, pose: np.ndarray, collision: bool, f_d: float, bonus: float, info_gain: float) -> dict[str, Any]:
         slam = self.slam
         n_lm = len(self.map.landmarks)
         visible = np.zeros(n_lm, dtype=bool)
@@ -326,12 +355,13 @@ class TurtleBotEnv(gymnasium.Env):
         est = np.array([x, y, (th + math.pi) % (2 * math.pi) - math.pi])
         x, y, th = pose.tolist()
         true = np.array([x, y, (th + math.pi) % (2 * math.pi) - math.pi])
-        return {
+        out = {
             "collision": collision,
             "pose": true,
             "pose_estimate": est,
             "pose_cov": slam.P[:3, :3].copy(),
             "f_d": f_d,
+            "bonus": bonus,
             "n_landmarks": slam.n_landmarks,
             "nis": slam.nis,
             "nis_dof": slam.nis_dof,
@@ -339,3 +369,6 @@ class TurtleBotEnv(gymnasium.Env):
             "mapped": mapped,
             "landmark_estimates": estimates,
         }
+        if self.bonus == "info_gain":
+            out["info_gain"] = info_gain
+        return out
