@@ -142,3 +142,89 @@ def test_eq10_zero_zeta_switches_the_bonus_off_even_for_a_singular_covariance():
     assert reward(False, 0, 0.0, zeta=1e-9) == 2.0
     with pytest.raises(ValueError, match="zeta"):
         exploration_bonus(1.0, zeta=-1.0)
+
+
+# ------------------------------------------------------------------ the information-gain bonus (chapter 7c)
+def _belief_cov(P: np.ndarray, n_landmarks: int, n_mapped: int, prior_var: np.ndarray) -> np.ndarray:
+    """Σ̃: the EKF covariance, then the prior blocks of the landmarks not mapped yet (fixed size 3 + 2L)."""
+    d = 3 + 2 * n_landmarks
+    out = np.zeros((d, d))
+    out[: P.shape[0], : P.shape[0]] = P
+    for i in range(n_mapped, n_landmarks):
+        out[3 + 2 * i, 3 + 2 * i], out[4 + 2 * i, 4 + 2 * i] = prior_var
+    return out
+
+
+def _gaussian_entropy(cov: np.ndarray) -> float:
+    from scipy.stats import multivariate_normal
+
+    return float(multivariate_normal(mean=np.zeros(len(cov)), cov=cov).entropy())
+
+
+def test_information_gain_is_the_entropy_drop_of_the_belief():
+    """IG_t of the env equals H(Σ̃_{t−1}) − H(Σ̃_t) computed by scipy on the fixed-dimension belief, on
+    steps that map landmarks and on steps that do not; the negated formula and one that forgets the
+    prior of new landmarks both fail by far more than round-off."""
+    env = TurtleBotEnv(map="room", fd_cov="full", bonus="info_gain", zeta=0.5)
+    obs, info = env.reset(seed=4)
+    L = len(info["map"]["landmarks"])
+    xmin, ymin, xmax, ymax = info["map"]["bounds"]
+    prior_var = np.array([(xmax - xmin) ** 2 / 12, (ymax - ymin) ** 2 / 12])
+    policy = WallAvoider()
+    prev = _belief_cov(env.slam.P, L, env.slam.n_landmarks, prior_var)
+    prev_n = env.slam.n_landmarks
+    joins = errors = wrong_sign = no_prior = 0
+    for t in range(120):
+        a = policy(obs)
+        obs, r, term, trunc, info = env.step(a)
+        now = _belief_cov(env.slam.P, L, env.slam.n_landmarks, prior_var)
+        expected = _gaussian_entropy(prev) - _gaussian_entropy(now)
+        k = env.slam.n_landmarks - prev_n
+        joins += k > 0
+        scale = max(1.0, abs(expected))
+        errors = max(errors, abs(info["info_gain"] - expected) / scale)
+        wrong_sign = max(wrong_sign, abs(-info["info_gain"] - expected) / scale)
+        if k:  # forgetting the prior of the new landmarks: ½ (log det before − log det after) alone
+            logdet = lambda m: np.linalg.slogdet(m)[1]  # noqa: E731
+            P_before = prev[: 3 + 2 * prev_n, : 3 + 2 * prev_n]
+            no_prior = max(no_prior, abs(0.5 * (logdet(P_before) - logdet(env.slam.P)) - expected))  # [nats]
+        if not info["collision"]:
+            assert r == pytest.approx((1.0 if a == 0 else -0.1) + 0.5 * info["info_gain"], abs=1e-12)
+            assert info["bonus"] == pytest.approx(0.5 * info["info_gain"], abs=1e-12)
+        prev, prev_n = now, env.slam.n_landmarks
+        if term:
+            break
+    assert joins >= 2, "the episode must map landmarks to test the prior term"
+    assert errors < 1e-9, errors
+    # the prior term is ½ log(3 m² · 3 m²) ≈ 1.1 nats per new landmark
+    assert wrong_sign > 1e-3 and no_prior > 1.0, (wrong_sign, no_prior)
+
+
+def test_information_gain_pays_for_mapping_and_telescopes():
+    from trustnav_core.world.reward import information_gain, reward_information_gain
+
+    # one landmark mapped with a 3 cm σ against a 1 m² prior per axis: log(1 / 0.03²) ≈ 7.0 nats
+    assert information_gain(-20.0, -20.0 + 2 * math.log(0.03**2), 1, 0.0) == pytest.approx(-2 * math.log(0.03))
+    assert information_gain(-20.0, -19.9, 0, 0.0) < 0  # uncertainty grew: a negative gain
+    assert reward_information_gain(True, 0, 50.0, 1.0) == -100.0
+    assert reward_information_gain(False, 1, 2.0, 0.5) == pytest.approx(-0.1 + 1.0)
+    with pytest.raises(ValueError, match="new_landmarks"):
+        information_gain(0.0, 0.0, -1, 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        information_gain(-math.inf, 0.0, 0, 0.0)
+    # over an episode the bonus telescopes to ζ (H_0 − H_T)
+    env = TurtleBotEnv(map="room", fd_cov="full", bonus="info_gain", zeta=1.0)
+    obs, info = env.reset(seed=1)
+    L = len(info["map"]["landmarks"])
+    prior_var = np.array([36 / 12, 36 / 12])
+    h0 = _gaussian_entropy(_belief_cov(env.slam.P, L, env.slam.n_landmarks, prior_var))
+    total, policy = 0.0, WallAvoider()
+    for _ in range(80):
+        obs, r, term, _, info = env.step(policy(obs))
+        total += info["bonus"]
+        if term:
+            break
+    hT = _gaussian_entropy(_belief_cov(env.slam.P, L, env.slam.n_landmarks, prior_var))
+    assert total == pytest.approx(h0 - hT, rel=1e-9)
+    with pytest.raises(ValueError, match="bonus"):
+        TurtleBotEnv(bonus="entropy")
