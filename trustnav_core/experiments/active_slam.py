@@ -22,7 +22,8 @@ results/active-slam`` trains (or loads, or resumes) every (arm, seed), appends o
 units already there), keeps the trajectory of episode 0 of :data:`SPOT_SEED` for each arm (the figure
 of chapter 7c), and writes ``manifest.json`` (commit, configs, command, platform, wall time) with the
 run logs and the spot seed's ``best.pt`` of each arm. :func:`spot_check` re-evaluates a committed
-snapshot live and compares it with the committed rows.
+snapshot live and compares it with the committed rows; :func:`spot_retrain` (``--spot ARM:SEED``)
+re-runs a whole unit, training included, and compares its row.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from trustnav_core.world.reward import motion_reward
 __all__ = ["ARMS", "ARM_SETTINGS", "ZETA_EQ10", "ZETA_IG", "ENV_ID", "FD_COV", "AGENT", "PRESET", "TRAIN_OVERRIDES",
            "EVAL_EPISODES", "EVAL_STEPS", "SPOT_SEED", "MEASURES", "ActiveSlamConfig", "FULL", "arm_config",
            "evaluate_slam", "run_active_slam", "load_results", "seed_scores", "arm_summary", "arm_differences",
-           "spot_check", "main"]
+           "spot_check", "spot_retrain", "main"]
 
 ENV_ID = "trustnav/TurtleBotRoom-v0"  # a random 6 m room per episode: 25 landmarks to map
 FD_COV = "full"  # Σ_s of Eq. 10 read as the whole pose + map covariance (chapter 6)
@@ -441,7 +442,39 @@ def spot_check(results_dir, arm: str, seed: int | None = None, episodes: int | N
             "max_abs_diff": diff, "same_platform": same_platform(data["manifest"]) if data["manifest"] else False}
 
 
+def spot_retrain(results_dir, arm: str, seed: int, runs_dir) -> dict:
+    """Re-run one whole unit live — train (arm, seed) afresh into ``runs_dir`` and evaluate it — and
+    compare its seed row with the committed one. Returns ``{"stored", "live", "max_abs_diff",
+    "same_platform"}`` (Series over :data:`MEASURES`): identical on the platform of the manifest (training
+    is deterministic there), otherwise a different policy within the arm's spread across seeds."""
+    import pandas as pd
+
+    from trustnav_core.experiments.manifest import same_platform
+
+    data = load_results(results_dir)
+    exp = data["manifest"].get("experiment") or FULL.to_dict()
+    stored = data["seeds"][(data["seeds"]["arm"] == arm) & (data["seeds"]["seed"] == int(seed))]
+    if stored.empty:
+        raise FileNotFoundError(f"no committed unit ({arm}, seed {seed}) in {results_dir}")
+    run = pathlib.Path(runs_dir) / f"{arm}-seed{seed}"
+    if run.exists():
+        raise FileExistsError(f"{run} exists: the spot check trains afresh into an empty folder")
+    live = _unit((arm, int(seed), exp, str(runs_dir)))
+    cols = list(MEASURES)
+    live_s = pd.Series({m: float(live[m]) for m in cols})
+    stored_s = stored.iloc[0][cols].astype(float)
+    return {"stored": stored_s, "live": live_s, "max_abs_diff": (live_s - stored_s).abs(),
+            "same_platform": same_platform(data["manifest"]) if data["manifest"] else False}
+
+
 # ------------------------------------------------------------------------------ command line
+def pd_frame(spot: dict) -> "pandas.DataFrame":
+    """A spot check's stored, live and |difference| side by side (one row per measure)."""
+    import pandas as pd
+
+    return pd.DataFrame({"committed": spot["stored"], "live": spot["live"], "|diff|": spot["max_abs_diff"]})
+
+
 def _seeds(text: str) -> list[int]:
     from trustnav_core.experiments.competence import _seeds as parse
 
@@ -463,7 +496,17 @@ def main(argv: list[str] | None = None) -> int:
                         help="training env steps per unit (the pilot shortens it)")
     parser.add_argument("--pilot", action="store_true", help="label the results a pilot (a shortened run)")
     parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--spot", metavar="ARM:SEED", default=None,
+                        help="instead of running: re-train one committed unit live into --runs and compare it with "
+                             "the committed row of --results (e.g. eq10:0)")
     args = parser.parse_args(argv)
+    if args.spot:
+        arm, seed = args.spot.split(":")
+        r = spot_retrain(args.results, arm, int(seed), args.runs)
+        print(pd_frame(r).to_string(float_format=lambda v: f"{v:.6g}"))
+        print(f"same platform as the results: {r['same_platform']}; largest |live - committed| "
+              f"{float(r['max_abs_diff'].max()):.3g}")
+        return 0
     config = FULL.replace(agent=args.agent, seeds=tuple(_seeds(args.seeds)), arms=tuple(args.arms),
                           episodes=args.episodes, pilot=args.pilot,
                           train_overrides={**TRAIN_OVERRIDES, "total_steps": args.total_steps})
