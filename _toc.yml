@@ -16,6 +16,7 @@ parts:
     chapters:
       - file: book/07_variational_actor_critic
       - file: book/07b_making_it_learn
+      - file: book/07c_active_slam
   - caption: Robustness
     chapters:
       - file: book/08_noise_fgsm_snr

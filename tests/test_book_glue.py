@@ -36,10 +36,11 @@ TYPED_PERCENT = re.compile(r"[≈~]?[−+-]?\d+(?:[.,]\d+)?(?:\s?[–-]\s?\d+(?:
 NOT_PROSE = re.compile(r"\$\$.*?\$\$|\$[^$\n]+\$|```.*?```|`[^`\n]*`", re.S)
 
 # Chapters whose measured numbers are all glued (the others are being converted).
-CONVERTED = ("05_world", "10_beyond_the_paper", "appendix_errata")
+CONVERTED = ("05_world", "07c_active_slam", "10_beyond_the_paper", "appendix_errata")
 # Typed percentages that are inputs or quotations, per chapter (exact text as matched).
 STATED = {
     "05_world": {"2 %"},  # the odometry noise model: 2 % of the distance, 2 % of the angle
+    "07c_active_slam": {"95 %"},  # the confidence level of the intervals (an input)
     "appendix_errata": {"≈8 %", "≈18 %", "−8 %", "−18 %", "≈0.5 %", "≈14 %", "−14 %"},  # the paper's text
 }
 
