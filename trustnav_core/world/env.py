@@ -87,8 +87,9 @@ class TurtleBotEnv(gymnasium.Env):
 
     **Info** (every step): ``collision`` (bool), ``pose`` (true x, y, θ), ``pose_estimate`` (EKF),
     ``pose_cov`` (3×3), ``f_d``, ``bonus`` (the exploration term of this step's reward; 0 on a
-    collision), ``info_gain`` (IG_t [nats]; only with ``bonus="info_gain"``; 0 at reset), ``n_landmarks`` (mapped so far), ``nis`` and ``nis_dof`` (the
-    update's normalised innovation squared and its dof; 0 and 0 without update), and, indexed by
+    collision), ``info_gain`` (IG_t [nats]; only with ``bonus="info_gain"``; 0 at reset),
+    ``n_landmarks`` (mapped so far), ``nis`` and ``nis_dof`` (the update's normalised innovation
+    squared and its dof; 0 and 0 without update), and, indexed by
     landmark id so that their shapes stay fixed (vector envs stack them): ``visible`` (bool ``[L]``,
     seen this step), ``mapped`` (bool ``[L]``) and ``landmark_estimates`` (``[L, 2]``, zero where
     not mapped). ``reset`` adds ``map`` (the true segments, poles and landmarks).
