@@ -80,6 +80,15 @@ def test_active_slam_smoke_end_to_end(tmp_path):
     assert len(summary) == 6 and (summary["lo"] <= summary["iqm"]).all() and (summary["iqm"] <= summary["hi"]).all()
     diffs = asl.arm_differences(data["seeds"], measures=("landmarks",), reps=100)
     assert list(diffs["arm"]) == ["eq10", "info-gain"]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from trustnav_core.viz import active_slam as viz
+
+    fig = viz.plot_arm_trajectories(data["trajectories"], labels=asl.ARM_LABEL)
+    assert len(fig.axes) == 3
+    fig = viz.plot_arm_measures(summary, ["landmarks", "collision"], asl.MEASURE_LABEL, asl.ARM_LABEL, data["seeds"])
+    assert len(fig.axes) == 2
     # the spot check re-runs a committed snapshot: identical here (same machine, same code)
     spot = asl.spot_check(res, "eq10", 0)
     assert spot["same_platform"] and float(spot["max_abs_diff"].max()) == 0.0

@@ -92,7 +92,7 @@ def plot_arm_trajectories(trajectories: dict, labels: dict | None = None, every:
         ax.set_yticks([])
     axes[0][0].legend(fontsize=7, loc="lower left")
     fig.suptitle(f"greedy test episode 0 of one seed per arm (ellipses: 3σ, ×{exaggerate:g})", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     return fig
 
 
