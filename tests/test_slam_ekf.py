@@ -160,6 +160,28 @@ def test_state_augmentation_matches_monte_carlo(rng):
     assert not CheckResult("no cross-covariance", wrong, m["cov"], m["cov_se"]).passed
 
 
+def test_augmentation_multiplies_det_by_the_reading_covariance():
+    """det Σ' = det Σ · det(G_z R G_zᵀ) (the Schur complement of Σ in the augmented matrix), so the
+    full-state f_D after mapping one landmark is exp((d log f_D + log det G_z R G_zᵀ) / (d + 2)) —
+    book chapter 7c; using the new block Σ_mm itself in place of the complement is off by far more."""
+    from trustnav_core.slam import d_optimality
+
+    f = EKFSLAM(POSE, np.diag([4e-4, 2e-4, 1e-4]), R)
+    f.add_landmarks(np.array([0, 1]), observe(POSE, LANDMARKS[:2]))
+    f.predict(DELTA, np.diag([1e-4, 1e-5, 1e-4]))
+    f.update_landmarks(np.array([0]), observe(motion(POSE, DELTA), LANDMARKS[:1]))
+    d, fd = f.dim_x, d_optimality(f.P)
+    z = observe(f.pose, LANDMARKS[2:3])
+    Gx, Gz = inverse_observe_jacobians(f.pose, z)
+    schur = Gz[0] @ R @ Gz[0].T
+    block = Gx[0] @ f.P[:3, :3] @ Gx[0].T + schur
+    f.add_landmarks(np.array([2]), z)
+    after = np.log(d_optimality(f.P))
+    assert after == pytest.approx((d * np.log(fd) + np.linalg.slogdet(schur)[1]) / (d + 2), abs=1e-10)
+    assert abs(after - (d * np.log(fd) + np.linalg.slogdet(block)[1]) / (d + 2)) > 1e-3
+    assert np.sqrt(np.linalg.det(schur)) > fd  # a one-reading landmark is less certain: f_D rises
+
+
 def test_state_grows_with_ids_and_refuses_duplicates():
     f = _filter_with_landmarks()
     assert f.dim_x == 9 and f.landmark_ids == [4, 7, 1] and f.P.shape == (9, 9) and f.x.shape == (9, 1)

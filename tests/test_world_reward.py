@@ -218,6 +218,7 @@ def test_information_gain_pays_for_mapping_and_telescopes():
     L = len(info["map"]["landmarks"])
     prior_var = np.array([36 / 12, 36 / 12])
     h0 = _gaussian_entropy(_belief_cov(env.slam.P, L, env.slam.n_landmarks, prior_var))
+    e0 = env.belief_entropy()
     total, policy = 0.0, WallAvoider()
     for _ in range(80):
         obs, r, term, _, info = env.step(policy(obs))
@@ -226,5 +227,6 @@ def test_information_gain_pays_for_mapping_and_telescopes():
             break
     hT = _gaussian_entropy(_belief_cov(env.slam.P, L, env.slam.n_landmarks, prior_var))
     assert total == pytest.approx(h0 - hT, rel=1e-9)
+    assert e0 - env.belief_entropy() == pytest.approx(h0 - hT, rel=1e-9)  # the env's own H, up to its constant
     with pytest.raises(ValueError, match="bonus"):
         TurtleBotEnv(bonus="entropy")

@@ -119,7 +119,7 @@ class _EpisodeLog:
     def __init__(self, env, info, keep: bool):
         self.n0 = int(info["n_landmarks"])
         self.n_total = len(info["map"]["landmarks"])
-        self.h0 = _belief_entropy(env)
+        self.h0 = env.belief_entropy()
         self.cells = {_cell(info["pose"])}
         self.err2 = []
         self.nees = []
@@ -162,7 +162,7 @@ class _EpisodeLog:
         n = max(self.steps, 1)
         row = {"episode": spec.k, "env_seed": spec.env_seed, "landmarks": slam.n_landmarks,
                "new_landmarks": slam.n_landmarks - self.n0, "area_m2": len(self.cells) * CELL_M ** 2,
-               "info_gain": self.h0 - _belief_entropy(env), "pose_rmse_m": math.sqrt(float(np.mean(self.err2))),
+               "info_gain": self.h0 - env.belief_entropy(), "pose_rmse_m": math.sqrt(float(np.mean(self.err2))),
                "nees": float(np.mean(self.nees)), "collision": self.collision, "return": self.ret,
                "motion_return": self.motion, "steps": self.steps, "mean_bonus": self.bonus / n, "mean_f_d": self.fd / n}
         if self.keep:
@@ -174,18 +174,6 @@ class _EpisodeLog:
 
 def _cell(pose) -> tuple[int, int]:
     return (int(math.floor(pose[0] / CELL_M)), int(math.floor(pose[1] / CELL_M)))
-
-
-def _belief_entropy(env) -> float:
-    """½ log det Σ̃ of the fixed-dimension belief (EKF state + unmapped landmarks at their prior), up to
-    the constant ½ (3 + 2L) log 2πe: differences of it are the information gained [nats]."""
-    from trustnav_core.slam import d_optimality
-
-    P = env.slam.P
-    unmapped = len(env.map.landmarks) - env.slam.n_landmarks
-    xmin, ymin, xmax, ymax = env.map.bounds
-    prior = math.log((xmax - xmin) ** 2 / 12.0) + math.log((ymax - ymin) ** 2 / 12.0)
-    return 0.5 * (P.shape[0] * math.log(d_optimality(P)) + unmapped * prior)
 
 
 def evaluate_slam(agent, env_kwargs: dict, seed: int, episodes: int = EVAL_EPISODES, max_steps: int = EVAL_STEPS,

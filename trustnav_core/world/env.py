@@ -335,6 +335,13 @@ class TurtleBotEnv(gymnasium.Env):
     def _f_d(self) -> float:
         return d_optimality(self.slam.covariance(self.fd_cov))
 
+    def belief_entropy(self) -> float:
+        """½ log det Σ̃ [nats] of the SLAM belief over the pose and *every* landmark of the map — the
+        EKF's Σ_s for the mapped ones, the uniform prior over the map's box for the others — up to the
+        constant ½ (3 + 2L) log 2πe: H_{t−1} − H_t is the IG_t of ``bonus="info_gain"`` (chapter 7c)."""
+        unmapped = len(self.map.landmarks) - self.slam.n_landmarks
+        return 0.5 * (self._log_det() + unmapped * self._prior_logdet)
+
     def _log_det(self) -> float:
         """log det Σ_s of the full EKF covariance, as d · log f_D(Σ_s) (Eq. 1: f_D = det^{1/d})."""
         P = self.slam.P
