@@ -35,7 +35,7 @@ import time
 from trustnav_core.experiments.sweep import SweepConfig
 from trustnav_core.world.reward import FORWARD_REWARD
 
-__all__ = ["ARMS", "STUDY_SWEEP", "SPOT_SEED", "random_anchor", "run_study", "export_study",
+__all__ = ["ARMS", "STUDY_SWEEP", "SPOT_SEED", "TRAIN_OVERRIDES", "random_anchor", "run_study", "export_study",
            "main"]
 
 ARMS = ("trust-nav", "det-nav", "det-nav-gauss")
@@ -53,6 +53,10 @@ STUDY_SWEEP = SweepConfig(
     chunk=120,  # every run of an (arm, seed) in one lockstep: the forwards stay batched
 )
 SPOT_SEED = 1  # the seed whose best.pt is committed for every arm (chapter 9b's live spot check)
+# The study trained under the teaching preset as it stood then (chapter 7b's previous preset, commits
+# 11ad870 and b840f77): η_actor = 3e-4 and 500-step validation episodes. Spelled out, so that the
+# command still reproduces — and a resume still finds — the committed runs after the preset moved on.
+TRAIN_OVERRIDES = {"lr_actor": 3e-4, "eval_max_steps": 500}
 
 
 def random_anchor(config: SweepConfig = STUDY_SWEEP) -> dict:
@@ -76,10 +80,11 @@ def random_anchor(config: SweepConfig = STUDY_SWEEP) -> dict:
 
 def run_study(runs_dir, results_dir, *, seeds=None, arms=ARMS, workers: int = 2, engine: str = "local",
               progress: bool = True, phases=("train", "anchor", "sweep"), config: SweepConfig = STUDY_SWEEP,
-              gate: tuple[int, int] | None = None) -> None:
+              gate: tuple[int, int] | None = None, train_overrides: dict | None = TRAIN_OVERRIDES) -> None:
     """Run (or finish) the phases of the study; every phase skips what is already done.
-    ``config``: the sweep (default :data:`STUDY_SWEEP`; its ``preset`` is the training preset);
-    ``gate``: ``(episodes, max_steps)`` of the competence test instead of the criterion's (tests)."""
+    ``config``: the sweep (default :data:`STUDY_SWEEP`; its ``preset`` is the training preset, with
+    ``train_overrides`` on top); ``gate``: ``(episodes, max_steps)`` of the competence test instead of
+    the criterion's (tests)."""
     from trustnav_core.experiments.competence import run_competence
     from trustnav_core.experiments.engine import get_engine
     from trustnav_core.experiments.sweep import checkpoint_paths, run_sweep
@@ -88,7 +93,7 @@ def run_study(runs_dir, results_dir, *, seeds=None, arms=ARMS, workers: int = 2,
     res.mkdir(parents=True, exist_ok=True)
     config = config.replace(seeds=tuple(seeds) if seeds is not None else config.seeds, agents=tuple(arms))
     if "train" in phases:
-        run_competence(config.agents, config.seeds, runs, config.preset, None, workers, engine, progress, gate)
+        run_competence(config.agents, config.seeds, runs, config.preset, train_overrides, workers, engine, progress, gate)
     if "anchor" in phases and not (res / "anchors.json").is_file():
         (res / "anchors.json").write_text(json.dumps(random_anchor(config), indent=2) + "\n")
     if "sweep" in phases:
@@ -99,7 +104,7 @@ def run_study(runs_dir, results_dir, *, seeds=None, arms=ARMS, workers: int = 2,
 def export_study(runs_dir, results_dir, argv, wall_s: float, workers: int) -> None:
     """Copy the gate's results and run logs into ``results_dir`` and write its ``manifest.json``."""
     from trustnav_core.agents.checkpoint import checkpoint_file
-    from trustnav_core.agents.presets import get_preset
+    from trustnav_core.agents.presets import TrainConfig
     from trustnav_core.experiments.competence import CRITERION, EPISODES, MAX_STEPS, MIN_DISTANCE_M, _read
     from trustnav_core.experiments.manifest import write_manifest
 
@@ -115,9 +120,15 @@ def export_study(runs_dir, results_dir, argv, wall_s: float, workers: int) -> No
             if (runs / name / f).is_file():
                 shutil.copy2(runs / name / f, res / "runs" / name / f)
     arms = sorted({r["agent"] for r in rows})
+    # each arm's config as its runs trained (config.json of its first run), not today's preset
+    configs = {}
+    for a in arms:
+        first = min(int(r["seed"]) for r in rows if r["agent"] == a)
+        d = json.loads((runs / f"{a}-seed{first}" / "config.json").read_text())
+        configs[a] = TrainConfig.from_dict({k: v for k, v in d.items() if k != "seed"}).to_dict()
     sweep = json.loads((res / "sweep" / "sweep.json").read_text()) if (res / "sweep" / "sweep.json").is_file() else {}
     write_manifest(res / "manifest.json", command="trustnav study " + " ".join(argv),
-                   configs={a: get_preset(STUDY_SWEEP.preset, a).to_dict() for a in arms}, wall_s=wall_s,
+                   configs=configs, wall_s=wall_s,
                    extra={"arms": arms, "units": len(rows), "workers": workers,
                           "gate": {"driving_fraction": CRITERION, "min_distance_m": MIN_DISTANCE_M,
                                    "episodes": EPISODES, "max_steps": MAX_STEPS, "stream": "test"},
