@@ -243,3 +243,29 @@ def test_validation_snapshots_survive_resume(tmp_path):
     best = torch.load(tmp_path / "full" / "best.pt", weights_only=True)["validation"]
     last_best = len(scores) - 1 - scores[::-1].index(max(scores))  # a tie replaces the snapshot (score >= best)
     assert best["reward"] == max(scores) and best["env_steps"] == int(full_val[last_best]["env_steps"])
+
+
+def test_a_finished_run_extended_to_a_larger_budget_equals_the_longer_run(tmp_path):
+    """runfiles.is_extension: a finished run resumed with only total_steps raised goes on from its
+    saved state, and ends number for number where a run given the larger budget from the start
+    ends (metrics, validations, networks); ensure_trained continues it instead of retraining."""
+    from trustnav_core.agents import get_preset, read_validation
+    from trustnav_core.agents.runfiles import is_extension
+    from trustnav_core.experiments.runs import ensure_trained
+
+    ov = {**VECTOR, "episodes": 1000, "max_steps": 10, "eval_every": 24, "eval_episodes": 2, "eval_max_steps": 20}
+    short, long = {**ov, "total_steps": 48}, {**ov, "total_steps": 96}
+    train("det-nav", "smoke", 4, tmp_path / "long", progress=False, overrides=long)
+    first = train("det-nav", "smoke", 4, tmp_path / "ext", progress=False, overrides=short)
+    assert first.finished and len(rows(tmp_path / "ext")) < len(rows(tmp_path / "long"))
+    ckpt = torch.load(tmp_path / "ext" / "checkpoint.pt", weights_only=True)
+    cfg_long = get_preset("smoke", "det-nav").replace(**long)
+    assert is_extension(ckpt["config"], cfg_long, int(ckpt["env_steps"]))
+    assert not is_extension(ckpt["config"], cfg_long.replace(lr_actor=1e-2), int(ckpt["env_steps"]))  # not only the budget
+    assert not is_extension(ckpt["config"], cfg_long.replace(total_steps=24), int(ckpt["env_steps"]))  # not larger
+    ensure_trained("det-nav", "smoke", 4, tmp_path / "ext", overrides=long, on_mismatch="error")
+    assert strip(rows(tmp_path / "ext")) == strip(rows(tmp_path / "long"))
+    assert read_validation(tmp_path / "ext").equals(read_validation(tmp_path / "long"))
+    a, b = load_agent(tmp_path / "long", which="last"), load_agent(tmp_path / "ext", which="last")
+    for (name, p), q in zip(a.actor.state_dict().items(), b.actor.state_dict().values()):
+        assert torch.equal(p, q), name

@@ -99,6 +99,17 @@ def config_diff(a: dict, b: dict) -> list[str]:
     return [f"{k}: {a.get(k)!r} vs {b.get(k)!r}" for k in keys if a.get(k) != b.get(k)]
 
 
+def is_extension(saved: dict, cfg: TrainConfig, env_steps: int) -> bool:
+    """Whether a run saved with config ``saved`` after ``env_steps`` steps can be *continued* under
+    ``cfg`` as if ``cfg`` had been its config from the start: the configs differ in ``total_steps``
+    alone, the new budget is larger than the steps already taken, and no schedule reads the budget
+    (``lr_anneal``, ``entropy_anneal``). Then ``train(..., resume=True)`` goes on from the saved
+    state — a finished 40,960-step run extended to 81,920 equals an 81,920-step run."""
+    diff = config_diff(saved, cfg.to_dict())
+    return (len(diff) == 1 and diff[0].startswith("total_steps:") and cfg.total_steps > env_steps
+            and TrainConfig.from_dict(saved).total_steps > 0 and not (cfg.lr_anneal or cfg.entropy_anneal))
+
+
 def resolve_config(agent: str, preset: "str | TrainConfig", overrides: dict | None) -> TrainConfig:
     """The config of (agent, preset name or config, ``--set`` overrides)."""
     if isinstance(preset, TrainConfig):

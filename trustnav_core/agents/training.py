@@ -42,8 +42,8 @@ from trustnav_core.agents.exploration import EpsilonSchedule
 from trustnav_core.agents.learner import Batch, Learner
 from trustnav_core.agents.networks import OBS_DIM
 from trustnav_core.agents.presets import TrainConfig
-from trustnav_core.agents.runfiles import (METRIC_COLUMNS, VALIDATION_COLUMNS, append_csv, config_diff, load_replay,
-                                           require_tensorboard, resolve_config, save_best, save_checkpoint,
+from trustnav_core.agents.runfiles import (METRIC_COLUMNS, VALIDATION_COLUMNS, append_csv, config_diff, is_extension,
+                                           load_replay, require_tensorboard, resolve_config, save_best, save_checkpoint,
                                            tensorboard_writer, write_csv)
 from trustnav_core.registry import AGENT_NAMES
 from trustnav_core.runtime import Decision, EpisodeRunner, LockstepEnvs, episode_specs, greedy_decider, run_episodes
@@ -119,6 +119,7 @@ class _Run:
         self.losses: dict[int, list] = {}  # running episode k -> [Σ actor loss, Σ critic loss, n] over its updates
         self.wall_before = 0.0
         self.epsilon = cfg.epsilon_start
+        self.extending = False  # resuming a run under a larger step budget (runfiles.is_extension)
 
     # ------------------------------------------------------------------ Algorithm 1
     def go(self, resume_from, stop_after: int | None) -> TrainResult:
@@ -128,7 +129,7 @@ class _Run:
             (out / "config.json").write_text(json.dumps({"seed": self.seed, **cfg.to_dict()}, indent=2, sort_keys=True) + "\n")
             write_csv(out / "metrics.csv", METRIC_COLUMNS, [])
             write_csv(out / "validation.csv", VALIDATION_COLUMNS, [])
-        elif ckpt.get("finished"):
+        elif ckpt.get("finished") and not self.extending:
             return TrainResult(self.agent.parameters_frozen(), self.metrics, out, True, cfg, self.validations)
         envs = LockstepEnvs(lambda: training_env(cfg), cfg.num_envs)
         runner = EpisodeRunner(envs, self._episode_queue(), columns=("mean_action_variance",))
@@ -282,7 +283,8 @@ class _Run:
         if ckpt.get("seed") != self.seed:
             raise CheckpointError(f"{path} was trained with --seed {ckpt.get('seed')}, not {self.seed}")
         diff = config_diff(ckpt["config"], cfg.to_dict())
-        if diff:
+        self.extending = bool(diff) and is_extension(ckpt["config"], cfg, int(ckpt["env_steps"]))
+        if diff and not self.extending:
             raise CheckpointError(f"{path} was trained with another config ({'; '.join(diff[:6])}); "
                                   "resume with the same --preset/--set or choose another --out")
         if "runner" not in ckpt:

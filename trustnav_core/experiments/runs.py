@@ -1,6 +1,7 @@
 """Trained agents the book and the experiments share: where they live, and train-if-missing.
 
-:func:`ensure_trained` loads a finished run, resumes an interrupted one, or trains it — so a
+:func:`ensure_trained` loads a finished run, resumes an interrupted one (or continues a finished one
+under a larger step budget), or trains it — so a
 chapter that needs the teaching agents trains them once per checkout and reads them afterwards
 (book chapters 7–10b).
 """
@@ -11,7 +12,7 @@ import os
 import pathlib
 
 from trustnav_core.agents.checkpoint import CheckpointError, load_agent, load_checkpoint
-from trustnav_core.agents.runfiles import config_diff, resolve_config
+from trustnav_core.agents.runfiles import config_diff, is_extension, resolve_config
 from trustnav_core.agents.training import train
 
 __all__ = ["default_runs_dir", "run_dir", "ensure_trained"]
@@ -49,8 +50,10 @@ def ensure_trained(agent: str, preset, seed: int, out_dir, *, overrides: dict | 
     if ckpt_path.exists():
         try:
             ckpt = load_checkpoint(ckpt_path)
-            same = (ckpt["agent"] == agent and ckpt.get("seed") == seed and "runner" in ckpt
-                    and not config_diff(ckpt["config"], cfg.to_dict()))
+            ours = ckpt["agent"] == agent and ckpt.get("seed") == seed and "runner" in ckpt
+            # the same config, or the same run under a larger step budget (it is continued, not retrained)
+            same = ours and (not config_diff(ckpt["config"], cfg.to_dict())
+                             or is_extension(ckpt["config"], cfg, int(ckpt["env_steps"])))
         except CheckpointError:
             if on_mismatch == "error":
                 raise
@@ -61,7 +64,7 @@ def ensure_trained(agent: str, preset, seed: int, out_dir, *, overrides: dict | 
                                       "delete it or pass on_mismatch='retrain'")
             for name in RUN_FILES:
                 (out / name).unlink(missing_ok=True)
-        elif ckpt.get("finished"):
+        elif ckpt.get("finished") and not config_diff(ckpt["config"], cfg.to_dict()):
             return load_agent(out)
     train(agent, cfg, seed, out, resume=True, progress=progress)
     return load_agent(out)
