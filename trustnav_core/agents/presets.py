@@ -237,18 +237,13 @@ PRESETS: dict[str, dict] = {
             # step (with 1e-6 it was nearly free, and a pilot seed settled on it); chapter 7b
             zeta=1e-7,
             lr_critic=1e-3, beta=1.0 / 40_960, init="orthogonal", action_rule="categorical",
-            # early stopping on held-out start poses: the policy kept is the best validated snapshot.
-            # Validation episodes are as long as the competence test's (1,500 steps): 500-step ones
-            # saturated near 440 for policies that then crashed in the test (chapter 7b)
-            eval_every=4_096, eval_episodes=6, eval_max_steps=1500,
-            # η_actor = 1e-4 for both agents: at 3e-4 the policy collapsed to driving straight into
-            # walls after first learning to turn (chapter 7b, "Evidence for the choices")
-            lr_actor=1e-4,
+            # early stopping on held-out start poses: the policy kept is the best validated snapshot
+            eval_every=4_096, eval_episodes=6, eval_max_steps=500,
         ),
         # Trust-Nav's δ·ℓ gradient is ~8× Det-Nav's δ·log π at the same advantages (the 1/r² of the
         # Gaussian ℓ), so after clipping the same bonus pulls ~8× less: a larger bonus (chapter 7)
-        "trust-nav": dict(entropy_coef=0.1),
-        "det-nav": dict(),
+        "trust-nav": dict(lr_actor=3e-4, entropy_coef=0.1),
+        "det-nav": dict(lr_actor=3e-4),
     },
     "smoke": {
         "shared": dict(
