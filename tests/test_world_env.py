@@ -1,4 +1,4 @@
-"""The gymnasium contract of trustnav/TurtleBot-v0 (GUIDE §3, issue 3)."""
+"""The gymnasium contract of trustnav/TurtleBot-v0 (book chapter 5, "The world"; issue 3)."""
 
 from __future__ import annotations
 

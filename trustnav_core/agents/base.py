@@ -132,6 +132,13 @@ class Agent:
         g = self.policy(self.obs_tensor(obs))
         return Gaussian(g.mean[0], g.cov[0]) if single else Gaussian(g.mean, g.cov)
 
+    @classmethod
+    def one_obs_tensor(cls, obs, caller: str) -> torch.Tensor:
+        """One observation ``[363]`` → ``[1, 363]`` (:meth:`obs_tensor`); a batch is refused, naming ``caller``."""
+        if np.ndim(obs) != 1:
+            raise ValueError(f"{caller} takes one observation [{OBS_DIM}], got shape {np.shape(obs)}")
+        return cls.obs_tensor(obs)
+
     @torch.no_grad()
     def greedy_actions(self, obs: torch.Tensor) -> torch.Tensor:
         """``argmax μ_a`` ``[B]`` (LongTensor) for ``obs [B, 363]``: :meth:`act` for a batch."""
@@ -140,16 +147,12 @@ class Agent:
     @torch.no_grad()
     def act(self, obs) -> int:
         """Greedy action ``argmax μ_a`` for one observation ``[363]`` (evaluation)."""
-        if np.ndim(obs) != 1:
-            raise ValueError(f"act takes one observation [{OBS_DIM}], got shape {np.shape(obs)}")
-        return int(self.greedy_actions(self.obs_tensor(obs))[0])
+        return int(self.greedy_actions(self.one_obs_tensor(obs, "act"))[0])
 
     @torch.no_grad()
     def action_variance(self, obs) -> float:
         """``tr Σ_a`` at one observation [probability²] (0 for Det-Nav)."""
-        if np.ndim(obs) != 1:
-            raise ValueError(f"action_variance takes one observation [{OBS_DIM}], got shape {np.shape(obs)}")
-        return float(torch.diagonal(self.policy(self.obs_tensor(obs)).cov[0]).sum())
+        return float(torch.diagonal(self.policy(self.one_obs_tensor(obs, "action_variance")).cov[0]).sum())
 
     @torch.no_grad()
     def act_and_variance(self, obs) -> tuple[int, float]:

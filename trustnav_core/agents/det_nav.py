@@ -46,10 +46,6 @@ class DetNavAgent(Agent):
         """ℓ_t = log π(a_t | s_t) ``[B]`` from the policy output ``g`` (its mean is π); ``target`` unused."""
         return det_log_likelihood(g.mean, action)
 
-    def log_likelihood(self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """ℓ_t = log π(a_t | s_t) ``[B]`` at ``obs [B, 363]``."""
-        return det_log_likelihood(self.probs(obs), action)
-
     def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
         """``k ~ π(·|s)`` (``mean`` is π), then ε-greedy; target = the executed one-hot action."""
         action, from_policy = epsilon_greedy(sample_categorical(mean, rng), epsilon, N_ACTIONS, rng)
@@ -80,9 +76,6 @@ class GaussianLikelihoodDetNav(DetNavAgent):
     def loglik_from(self, g: Gaussian, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """ℓ_t = log N(target; π, r² I) ``[B]`` (Eq. 16 with Σ_a = 0); ``action`` unused."""
         return trust_log_likelihood(g, target, self.noise_std)
-
-    def log_likelihood(self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        return self.loglik_from(self.policy(obs), action, target)
 
     def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
         return gaussian_policy_step(self.config, mean, cov, epsilon, rng)

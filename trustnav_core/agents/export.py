@@ -26,6 +26,7 @@ from typing import Tuple
 
 import torch
 
+from trustnav_core.agents.base import Agent
 from trustnav_core.agents.networks import N_ACTIONS, OBS_DIM
 
 __all__ = ["export_torchscript", "load_exported", "exported_metadata", "ExportError", "EXTRA_FILE"]
@@ -99,8 +100,6 @@ def export_torchscript(agent, path, *, verify: bool = True) -> pathlib.Path:
     :class:`ExportError` otherwise). Works for every agent of
     :data:`~trustnav_core.agents.AGENTS`; the agent is put in eval mode, parameters frozen.
     """
-    from trustnav_core.agents.base import Agent
-
     if not isinstance(agent, Agent):
         raise TypeError(f"agent must be a trustnav Agent (from make_agent / load_agent), got {type(agent).__name__}")
     path = pathlib.Path(path)

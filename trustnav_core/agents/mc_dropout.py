@@ -22,7 +22,6 @@ import torch
 
 from trustnav_core.agents.base import ExploreStep
 from trustnav_core.agents.det_nav import DetNavAgent
-from trustnav_core.agents.losses import det_log_likelihood
 
 from trustnav_core.agents.sampling import SampledPolicyMixin, sample_moments_torch
 from trustnav_core.moments import Gaussian
@@ -70,10 +69,6 @@ class MCDropoutAgent(SampledPolicyMixin, DetNavAgent):
         """k-mask estimate of the action moments, ``Gaussian([B, 3], [B, 3, 3])`` (differentiable)."""
         ranges, pose = self.inputs(obs)
         return sample_moments_torch(dropout_forward(self.actor, ranges, pose, self.k, self.config.dropout, self.generator))
-
-    def log_likelihood(self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """ℓ_t = log π̄(a_t | s_t) ``[B]`` at ``obs [B, 363]``."""
-        return det_log_likelihood(self.probs(obs), action)
 
     def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
         """``a ~ π̄(·|s)`` (``mean``), then ε-greedy; reports tr Σ̂_a."""

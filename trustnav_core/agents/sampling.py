@@ -14,8 +14,8 @@ it is random per call, so an attack on it should average gradients over draws (E
 
 Randomness comes from ``agent.generator`` when set (:meth:`reseed`; the sweep reseeds per work unit
 so its rows are reproducible) and from torch's global generator otherwise (training: seeded by
-``train``; a resumed training run is *not* bit-identical to an uninterrupted one, unlike
-Trust-Nav and Det-Nav, because torch's generator state is not checkpointed).
+``train``, whose checkpoint stores that generator's state, so a resumed run of either baseline is
+bit-identical to an uninterrupted one, as for Trust-Nav and Det-Nav).
 """
 
 from __future__ import annotations

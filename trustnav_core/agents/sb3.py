@@ -100,9 +100,9 @@ class SB3Agent:
     @torch.no_grad()
     def act(self, obs) -> int:
         """Greedy action for one observation ``[363]``."""
-        if np.ndim(obs) != 1:
-            raise ValueError(f"act takes one observation [363], got shape {np.shape(obs)}")
-        return int(self._scores(self._obs(obs))[0].argmax())
+        from trustnav_core.agents.base import Agent
+
+        return int(self._scores(Agent.one_obs_tensor(obs, "act"))[0].argmax())
 
     def action_variance(self, obs) -> float:
         return 0.0
