@@ -112,3 +112,39 @@ def test_eq01_volume_check_fails_for_a_optimality(rng):
     cov = np.array([[0.04, 0.018, 0.004], [0.018, 0.025, -0.003], [0.004, -0.003, 0.01]])
     wrong = ellipsoid_volume_check(cov, rng, f_d=lambda c: np.trace(c) / len(c))
     assert not wrong.passed, wrong.summary()
+
+
+def test_eq01_symmetry_is_checked_per_matrix_of_a_batch(rng):
+    """A batch is refused when any one matrix is asymmetric relative to its *own* scale — also when
+    another matrix of the batch is much larger — and the error says why."""
+    big, _ = _spd(rng, 3, scale=1e6)
+    small, _ = _spd(rng, 3, scale=1e-3)
+    small[0, 1] += 1e-5  # 1 % of its scale: asymmetric; 1e-11 of the big one's
+    with pytest.raises(ValueError, match="symmetric matrix"):
+        d_optimality(np.stack([big, small]))
+    with pytest.raises(ValueError, match="symmetric matrix"):
+        d_optimality(small[None])
+
+
+def test_eq01_batches_of_any_rank_and_batches_on_the_eigenvalue_path(rng):
+    covs = np.stack([_spd(rng, 3)[0] for _ in range(4)]).reshape(2, 2, 3, 3)  # two batch axes
+    out = d_optimality(covs)
+    assert out.shape == (2, 2)
+    np.testing.assert_allclose(out, [[d_optimality(c) for c in row] for row in covs], rtol=1e-12)
+    singular = np.stack([np.diag([1.0, 0.0, 2.0]), np.diag([2.0, 0.0, 0.5])])  # Cholesky fails: eigenvalues decide
+    for batch in (singular, singular[:1]):
+        res = d_optimality(batch)
+        assert isinstance(res, np.ndarray) and res.shape == (len(batch),)
+        np.testing.assert_array_equal(res, 0.0)
+
+
+@pytest.mark.parametrize("d", [2, 4])
+def test_eq01_scalar_cholesky_takes_small_pivots(rng, d):
+    """The scalar path of small matrices factorises pivots below 1 itself (it defers to numpy only
+    for a non-positive pivot) and agrees with the eigenvalues."""
+    from trustnav_core.slam.optimality import _small_cholesky_fd
+
+    cov, lam = _spd(rng, d, cond=3.0, scale=1e-3)  # every pivot well below 1
+    out = _small_cholesky_fd(cov.tolist(), d)
+    assert out is not None
+    assert out == pytest.approx(float(np.exp(np.mean(np.log(lam)))), rel=1e-12)

@@ -59,3 +59,35 @@ def test_stacked_readings_are_the_rows_of_observe_and_its_jacobians():
     np.testing.assert_allclose(H, expected, atol=1e-14)
     hx_list, _ = observe_stacked(state, [5])  # slots as a list
     np.testing.assert_allclose(hx_list, hx[:2])
+
+
+def test_motion_jacobians_written_into_reused_buffers_equal_fresh_ones():
+    """The filter's in-place predict (``out=``: identity buffers rewritten every step) gives the same
+    F and G as fresh arrays, step after step: every pose-dependent entry is rewritten."""
+    from trustnav_core.slam.models import motion_jacobians
+
+    buffers = (np.eye(3), np.eye(3))
+    for pose, delta in ((np.array([0.0, 0.0, 0.3]), np.array([0.1, 0.02, 0.1])),
+                        (np.array([1.0, -1.0, 2.5]), np.array([0.05, -0.01, -0.2]))):
+        F, G = motion_jacobians(pose, delta, out=buffers)
+        F0, G0 = motion_jacobians(pose, delta)
+        assert F is buffers[0] and G is buffers[1]
+        np.testing.assert_array_equal(F, F0)
+        np.testing.assert_array_equal(G, G0)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        np.testing.assert_allclose(G, [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], atol=1e-15)
+
+
+def test_ekf_residual_wraps_bearings_exactly_as_wrap_angle_does():
+    """The update's in-place residual: ranges subtracted, bearings (odd entries) wrapped to [−π, π)
+    by the same arithmetic as ``wrap_angle`` — bit for bit (a rewrite such as (b − π) mod 2π − π is
+    equal in exact arithmetic but not in floating point)."""
+    from trustnav_core.slam.ekf import _residual
+
+    rng = np.random.default_rng(3)
+    z = rng.uniform(-7.0, 7.0, (400, 1))
+    hx = rng.uniform(-7.0, 7.0, (400, 1))
+    y = _residual(z.copy(), hx)
+    np.testing.assert_array_equal(y[0::2], z[0::2] - hx[0::2])
+    np.testing.assert_array_equal(y[1::2], wrap_angle(z[1::2] - hx[1::2]))
+    assert np.all((-math.pi <= y[1::2]) & (y[1::2] < math.pi))
