@@ -10,6 +10,7 @@ import torch
 
 from trustnav_core.agents import losses
 from trustnav_core.moments import Gaussian, gaussian_log_likelihood
+from trustnav_core.moments.likelihood import DEFAULT_JITTER
 
 F64 = torch.float64
 
@@ -77,3 +78,50 @@ def test_eq16_trust_log_likelihood_at_zero_noise_is_the_printed_plane_density():
     assert torch.equal(losses.trust_log_likelihood(g, target, 0.0), gaussian_log_likelihood(target, g))
     with pytest.raises(ValueError, match="noise_std"):
         losses.trust_log_likelihood(g, target, -0.1)
+
+
+def test_eq09_td_error_is_in_the_value_dtype_for_any_reward_and_flag_dtype():
+    r64 = torch.tensor([1.0 / 3.0], dtype=F64)  # not a float32 number
+    v, nv = torch.tensor([0.5]), torch.tensor([2.0])
+    for term in (torch.tensor([False]), torch.tensor([0.0]), torch.tensor([0], dtype=torch.int64)):
+        delta = losses.td_error(r64, v, nv, term, 0.5)
+        assert delta.dtype == torch.float32
+        assert delta.item() == pytest.approx(float(torch.tensor(1.0 / 3.0)) + 1.0 - 0.5, abs=1e-7)
+
+
+def test_lambda_advantages_take_bool_episode_ends():
+    delta = torch.tensor([1.0, 2.0, 4.0], dtype=F64)
+    ends = torch.tensor([False, True, False])
+    adv = losses.lambda_advantages(delta, ends, 0.5, 1.0)
+    assert adv.tolist() == pytest.approx([1.0 + 0.5 * 2.0, 2.0, 4.0])  # the sum stops at the episode's end
+    assert torch.equal(adv, losses.lambda_advantages(delta, ends.to(F64), 0.5, 1.0))
+
+
+def test_standardise_a_pair():
+    z = losses.standardise(torch.tensor([0.0, 2.0], dtype=F64), eps=0.0)  # two values: std √2 (unbiased)
+    assert z.tolist() == pytest.approx([-1 / math.sqrt(2), 1 / math.sqrt(2)], rel=1e-12)
+
+
+@pytest.mark.parametrize("r", [0.2, 1e-6])
+def test_eq16_trust_log_likelihood_with_noise_is_the_density_in_r3(r):
+    """r > 0: log N(a; μ_a, Σ_a + r² I) in R³ — in float64 to round-off, and for a tiny r too (where
+    Σ_a + r² I is nearly singular along 1 and the plane density would be a different number)."""
+    mean = torch.tensor([[0.5, 0.3, 0.2]], dtype=F64)
+    cov = torch.tensor([[[0.02, -0.01, -0.01], [-0.01, 0.015, -0.005], [-0.01, -0.005, 0.015]]], dtype=F64)
+    target = torch.tensor([[1.0, 0.0, 0.0]], dtype=F64)
+    ell = losses.trust_log_likelihood(Gaussian(mean, cov), target, r)
+    s = cov + (r**2 + DEFAULT_JITTER) * torch.eye(3, dtype=F64)  # the library's jitter on the factorised matrix
+    d = (target - mean)[0]
+    # by hand: −½ (dᵀ S⁻¹ d + log det S + 3 log 2π)
+    ref = -0.5 * (d @ torch.linalg.solve(s[0], d) + torch.logdet(s[0]) + 3 * math.log(2 * math.pi))
+    assert ell.dtype == F64
+    assert ell.item() == pytest.approx(ref.item(), rel=1e-12)
+
+
+def test_eq14_actor_objective_keeps_the_loglik_dtype_for_any_mask_dtype():
+    delta = torch.tensor([1.0, -1.0, 2.0])
+    ell = torch.tensor([2.0, 3.0, -1.0])
+    for mask in (torch.tensor([False, True, True]), torch.tensor([0.0, 1.0, 1.0], dtype=F64),
+                 torch.tensor([0, 1, 1])):
+        out = losses.actor_objective(delta, ell, 0.0, 0.0, mask=mask)
+        assert out.dtype == torch.float32 and out.item() == pytest.approx((-3 - 2) / 2)
