@@ -82,3 +82,146 @@ def test_obs_transform_records_the_snr_of_each_frame_and_resets(agents, frames):
     assert len(t.snr_db_nominal) == 2 and all(n <= s + 1e-4 for n, s in zip(t.snr_db_nominal, t.snr_db))
     t.reset()
     assert t.snr_db == [] and t.snr_db_nominal == []
+
+
+# ----------------------------------------------------------------------------- FGSM and PGD details
+class _Counting:
+    """``agent`` behind :class:`CommonObjective`, counting every forward (policy or objective)."""
+
+    def __init__(self, agent):
+        from trustnav_core.attacks.fgsm import CommonObjective
+
+        self.inner, self.calls = CommonObjective(agent), 0
+
+    def policy(self, obs):
+        self.calls += 1
+        return self.inner.policy(obs)
+
+    def loglik_from(self, g, action, target):
+        return self.inner.loglik_from(g, action, target)
+
+    def attack_objective(self, obs, action):
+        self.calls += 1
+        return self.inner.attack_objective(obs, action)
+
+
+def test_common_objective_is_log_mu_of_the_action_and_forwards_the_rest(agents, frames):
+    import torch
+
+    from trustnav_core.attacks.fgsm import CommonObjective
+
+    agent = agents["trust-nav"]
+    common = CommonObjective(agent)
+    assert common.agent is agent and common.config is agent.config and common.name == agent.name
+    s, a = torch.tensor(frames[:3]), torch.tensor([0, 1, 2])
+    with torch.no_grad():
+        expected = torch.log(agent.policy(s).mean[torch.arange(3), a])
+        np.testing.assert_allclose(common.attack_objective(s, a).numpy(), expected.numpy(), rtol=1e-6)
+
+
+def test_fgsm_attacks_the_action_it_is_given(agents, frames):
+    from trustnav_core.attacks.fgsm import objective_gradient
+
+    agent = agents["trust-nav"]
+    x = frames[:3]
+    greedy = fgsm_details(agent, x, 0.02).action
+    other = (greedy + 1) % 3
+    res = fgsm_details(agent, x, 0.02, action=other)
+    ell, grad, _ = objective_gradient(agent, x, other)
+    np.testing.assert_array_equal(res.action, other)
+    np.testing.assert_array_equal(res.objective, ell)
+    np.testing.assert_array_equal(res.step, -0.02 * np.sign(grad))
+    assert not np.array_equal(res.step, fgsm_details(agent, x, 0.02).step)  # another action, another step
+
+
+def test_fgsm_result_records_eps_and_sign_and_takes_a_tensor_with_gradients(agents, frames):
+    import torch
+
+    agent = agents["det-nav"]
+    x = frames[:2]
+    res = fgsm_details(agent, x, 0.02)
+    assert isinstance(res.eps, float) and res.eps == 0.02 and res.printed_sign is False
+    assert fgsm_details(agent, x[:1], 0.02).eps == 0.02  # a batch of one: still one number
+    assert fgsm_details(agent, x, np.array([0.03, 0.03])).eps == 0.03
+    per_frame = fgsm_details(agent, x, np.array([0, 1]))  # integers: ε as float64 per frame
+    assert per_frame.eps.dtype == np.float64 and per_frame.eps.tolist() == [0.0, 1.0]
+    assert fgsm_details(agent, x, 0.02, printed_sign=True).printed_sign is True
+    t = torch.tensor(x, requires_grad=True)  # a tensor from someone's graph: read, not differentiated
+    np.testing.assert_array_equal(fgsm_details(agent, t, 0.02).adversarial, res.adversarial)
+
+
+def test_part_mask_is_boolean():
+    from trustnav_core.attacks.noise import part_mask
+
+    for part in ("all", "ranges"):
+        m = part_mask(363, part)
+        assert m.dtype == np.bool_ and m.sum() == (363 if part == "all" else 360)
+
+
+def test_snr_of_an_all_zero_frame_without_noise_is_inf_without_a_warning():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # 0/0 is handled, not warned about
+        out = snr_db_from_noise(np.zeros((2, 4)), np.zeros((2, 4)))
+    np.testing.assert_array_equal(out, np.inf)
+
+
+def test_forwards_per_call_follow_steps_and_samples(agents, frames):
+    """The documented defaults (PGD 10 steps, EOT 10 samples) and EOT's samples at every gradient,
+    the random start's included, counted as forwards: clean + per-step gradients + the final value."""
+    from trustnav_core.attacks import eot_fgsm
+
+    x = frames[:2]
+    c = _Counting(agents["det-nav"])
+    res = pgd_details(c, x, 0.02)
+    assert res.steps == 10 and res.trajectory.shape == (11, 2) and c.calls == 1 + 9 + 1
+    c = _Counting(agents["det-nav"])
+    eot_fgsm(c, x, 0.02)
+    assert c.calls == 10 + 10  # the clean gradient and the final objective, each over 10 forwards
+    c = _Counting(agents["det-nav"])
+    res = pgd_details(c, x, 0.02, steps=2, samples=3, rng=np.random.default_rng(0))
+    assert res.random_start and c.calls == 3 * (1 + 1 + 1 + 1)  # clean, start, step 1, final
+
+
+def test_eot_fgsm_and_pgd_attack_the_action_they_are_given(agents, frames):
+    from trustnav_core.attacks import eot_fgsm, pgd
+
+    agent = agents["det-nav"]
+    x = frames[:3]
+    other = (fgsm_details(agent, x, 0.02).action + 2) % 3
+    # deterministic forward: EOT's mean gradient is the gradient, and one PGD step cut to ε is FGSM
+    np.testing.assert_array_equal(eot_fgsm(agent, x, 0.02, samples=2, action=other),
+                                  fgsm_details(agent, x, 0.02, action=other).adversarial)
+    np.testing.assert_array_equal(pgd(agent, x, 0.02, steps=1, action=other),
+                                  fgsm_details(agent, x, 0.02, action=other).adversarial)
+
+
+def test_pgd_random_start_is_uniform_in_the_ball_and_can_be_switched_off(agents):
+    agent = agents["det-nav"]
+    x = np.random.default_rng(1).uniform(0.3, 0.7, (4, 363))  # interior: the box never clips the start
+    eps = 0.01
+    res = pgd_details(agent, x, eps, steps=1, step_size=1e-12, rng=np.random.default_rng(2))  # α ≈ 0: s_1 ≈ s_0
+    u = ((res.adversarial - x) / eps).ravel()  # U(−1, 1) offsets
+    n = u.size
+    z_mean = u.mean() / np.sqrt(1 / 3 / n)
+    z_sq = (np.mean(u**2) - 1 / 3) / np.sqrt((1 / 5 - 1 / 9) / n)  # Var(U²) = E U⁴ − (E U²)² = 1/5 − 1/9
+    assert abs(z_mean) < 5 and abs(z_sq) < 5, (z_mean, z_sq)
+    assert np.abs(u).max() <= 1.0 + 1e-9
+    from trustnav_core.attacks import pgd
+
+    f = x[:2].astype(np.float32)
+    np.testing.assert_array_equal(pgd(agent, f, eps, steps=2, rng=np.random.default_rng(2), random_start=False),
+                                  pgd(agent, f, eps, steps=2))
+
+
+def test_fgsm_perturbation_uses_the_agents_own_objective_and_common_the_shared_one(agents, frames):
+    from trustnav_core.attacks.fgsm import CommonObjective
+
+    agent = agents["trust-nav"]
+    f = frames[:3]
+    own = Perturbation("fgsm", 0.02).apply(agent, f, _rngs(3))
+    common = Perturbation("fgsm-common", 0.02).apply(agent, f, _rngs(3))
+    np.testing.assert_array_equal(own.seen, fgsm_details(agent, f, np.full(3, 0.02)).adversarial)
+    np.testing.assert_array_equal(common.seen, fgsm_details(CommonObjective(agent), f, np.full(3, 0.02)).adversarial)
+    assert not np.array_equal(own.seen, common.seen)  # Trust-Nav's Gaussian ℓ is not log μ_a
