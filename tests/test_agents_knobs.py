@@ -39,7 +39,7 @@ def test_lr_and_entropy_anneal_linearly_to_zero_at_the_budget():
     assert still.opt_actor.param_groups[0]["lr"] == 3e-4 and still.entropy_coef == 0.2
 
 
-def test_the_teaching_run_ends_with_its_learning_rates_near_zero(tmp_path):
+def test_an_annealed_run_ends_with_its_learning_rates_at_zero(tmp_path):
     from trustnav_core.agents import train
 
     cfg = {"total_steps": 96, "lr_anneal": True, "num_envs": 2, "rollout_steps": 16, "episodes": 100, "max_steps": 30}
@@ -82,3 +82,23 @@ def test_minibatches_use_every_transition_once_per_update():
     L._actor_loss = spy
     L.update(batch(), np.random.default_rng(0))
     assert len(seen) == 3 and sorted(torch.cat(seen).tolist()) == list(range(12))
+    assert _adam_steps(L.opt_actor) == 3 and _adam_steps(L.opt_critic) == 3  # one step of each per minibatch
+
+
+def _adam_steps(opt) -> int:
+    (steps,) = {int(state["step"]) for state in opt.state.values()}
+    return steps
+
+
+def test_the_teaching_preset_updates_its_rollout_in_minibatches():
+    """The teaching preset's rollout (num_envs × rollout_steps transitions) is cut into
+    minibatch_size parts, one actor and one critic step each; without minibatches, one step each."""
+    cfg = get_preset("teaching", "det-nav")
+    n = cfg.num_envs * cfg.rollout_steps
+    assert cfg.minibatch_size and n % cfg.minibatch_size == 0 and n > cfg.minibatch_size
+    for changes, steps in (({}, n // cfg.minibatch_size), ({"minibatch_size": 0}, 1)):
+        c = cfg.replace(**changes)
+        torch.manual_seed(0)
+        L = Learner(make_agent("det-nav", c), c)
+        L.update(batch(n), np.random.default_rng(0))
+        assert _adam_steps(L.opt_actor) == steps and _adam_steps(L.opt_critic) == steps, changes
