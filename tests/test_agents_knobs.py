@@ -102,3 +102,15 @@ def test_the_teaching_preset_updates_its_rollout_in_minibatches():
         L = Learner(make_agent("det-nav", c), c)
         L.update(batch(n), np.random.default_rng(0))
         assert _adam_steps(L.opt_actor) == steps and _adam_steps(L.opt_critic) == steps, changes
+
+
+def test_the_agents_activation_names_are_moment_activations():
+    """presets lists the agents' activations by name without importing torch; each is a moment
+    activation of that name, and building the actor with it uses it."""
+    from trustnav_core.agents.presets import ACTIVATIONS
+    from trustnav_core.moments.activations import ACTIVATIONS as MOMENT_ACTIVATIONS
+
+    for name in ACTIVATIONS:
+        cfg = get_preset("smoke", "trust-nav").replace(activation=name)
+        hidden = {type(m) for m in make_agent("trust-nav", cfg).actor.modules() if type(m) in MOMENT_ACTIVATIONS.values()}
+        assert hidden == {MOMENT_ACTIVATIONS[name]}, (name, hidden)

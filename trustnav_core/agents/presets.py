@@ -34,7 +34,7 @@ from trustnav_core.registry import AGENT_NAMES as AGENTS, BASELINE_OF, RECIPE_OF
 # propagated, MC dropout is Det-Nav's network with dropout. The control arm of chapter 9b
 # (det-nav-gauss) takes Trust-Nav's: the registry's ``recipe``.
 MOMENT_RULES = ("taylor", "unscented", "exact-relu")  # Trust-Nav's activation moment rule (chapter 10)
-ACTIVATIONS = ("elu", "relu")
+ACTIVATIONS = ("elu", "relu")  # the agents' hidden activations, names in moments.activations.ACTIVATIONS (not imported: it needs torch)
 PRESET_NAMES = ("smoke", "teaching", "paper")
 EPSILON_SCHEDULES = ("step", "episode")
 LIKELIHOOD_TARGETS = ("executed", "sampled")
