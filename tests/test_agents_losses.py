@@ -125,3 +125,14 @@ def test_eq14_actor_objective_keeps_the_loglik_dtype_for_any_mask_dtype():
                  torch.tensor([0, 1, 1])):
         out = losses.actor_objective(delta, ell, 0.0, 0.0, mask=mask)
         assert out.dtype == torch.float32 and out.item() == pytest.approx((-3 - 2) / 2)
+
+
+def test_log_pi_and_entropy_over_any_batch_shape():
+    """[T, B, 3] (e.g. time × env slots): each entry's own log π and entropy, not another axis's."""
+    probs = torch.tensor([[[0.5, 0.3, 0.2], [0.1, 0.1, 0.8]], [[0.25, 0.25, 0.5], [0.6, 0.2, 0.2]]], dtype=F64)
+    action = torch.tensor([[0, 2], [1, 0]])
+    ell = losses.det_log_likelihood(probs, action)
+    assert ell.shape == (2, 2)
+    assert ell.flatten().tolist() == pytest.approx([math.log(p) for p in (0.5, 0.8, 0.25, 0.6)])
+    h = [-sum(p * math.log(p) for p in row) for row in probs.reshape(4, 3).tolist()]
+    assert losses.mean_entropy(probs).item() == pytest.approx(sum(h) / 4)

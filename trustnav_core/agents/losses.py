@@ -80,12 +80,12 @@ def trust_log_likelihood(g: Gaussian, target: torch.Tensor, noise_std: float) ->
 
 
 def det_log_likelihood(probs: torch.Tensor, action: torch.Tensor, floor: float = 1e-12) -> torch.Tensor:
-    """Det-Nav's ℓ_t: ``log π(a_t | s_t)`` of its softmax output ``probs [B, 3]``, ``action [B]`` (long)."""
+    """Det-Nav's ℓ_t: ``log π(a_t | s_t)`` of its softmax output ``probs [..., 3]``, ``action [...]`` (long) → ``[...]``."""
     return torch.log(probs.gather(-1, action.long().unsqueeze(-1)).squeeze(-1).clamp_min(floor))
 
 
 def mean_entropy(probs: torch.Tensor, floor: float = 1e-12) -> torch.Tensor:
-    """Entropy of the categorical ``probs [B, 3]`` (for Trust-Nav: of the mean μ_a), averaged [nats]."""
+    """Entropy of the categorical ``probs [..., 3]`` (for Trust-Nav: of the mean μ_a), averaged over every batch entry [nats]."""
     return -(probs * torch.log(probs.clamp_min(floor))).sum(-1).mean()
 
 
