@@ -11,6 +11,15 @@ survivors, and the score killed+timeout over the non-equivalent mutants.
     python tools/mutation.py --groups slam moments
     python tools/mutation.py --rerun-survivors    # after adding tests: re-test the survivors only
     python tools/mutation.py --report-only        # rebuild the report from the scratch copies
+    python tools/mutation.py --sample 80 --jobs 1 # a fixed random sample of 80 mutants per group
+
+``--sample N`` tests a seeded random sample of N of each group's candidate mutants (all of them when
+a group has fewer): the candidates are generated and named by mutmut, sorted, and drawn with
+``random.Random(f"{seed}:{group}")``; the draw (seed, candidate count, names) is written to
+``results/mutation/sample.json`` and reused by later runs while the candidate list is unchanged, so
+``--rerun-survivors`` re-tests the sample's survivors only. A sampled score estimates the group's
+kill rate; the report gives it with a Wilson 95 % interval and says how many candidates it was
+drawn from.
 
 Scope: mutmut mutates function bodies; lines that only build an error message (``raise X(...)``)
 are left unmutated (the message text is not a value the paper or the book defines; the condition
@@ -25,7 +34,9 @@ import datetime as dt
 import json
 import os
 import pathlib
+import math
 import platform
+import random
 import re
 import resource
 import shutil
@@ -124,13 +135,76 @@ def _exit_codes(d: pathlib.Path) -> dict[str, int | None]:
     return codes
 
 
-def run_group(group: str, workdir: pathlib.Path, jobs: int, fresh: bool, rerun_survivors: bool) -> dict:
+# mutmut's own first step of ``mutmut run`` (copy the sources, write every mutant), without running tests
+_GENERATE = """
+import os
+from mutmut.__main__ import create_mutants
+from mutmut.mutation.trampoline import set_mutant_under_test
+from mutmut.utils.file_utils import copy_also_copy_files, copy_src_dir, setup_source_paths
+set_mutant_under_test("mutant_generation")
+os.makedirs("mutants", exist_ok=True)
+copy_src_dir(); copy_also_copy_files(); setup_source_paths(); create_mutants(1)
+"""
+SAMPLE_FILE = RESULTS / "sample.json"
+DEFAULT_SEED = 20261217
+
+
+def candidates(d: pathlib.Path) -> list[str]:
+    """Every mutant mutmut writes for the scratch copy ``d``, by name, sorted."""
+    p = subprocess.run([sys.executable, "-c", _GENERATE], cwd=d, env=_env(), text=True, capture_output=True)
+    if p.returncode != 0:
+        sys.exit(f"mutant generation failed in {d}:\n{p.stderr[-4000:]}")
+    return sorted(_exit_codes(d))
+
+
+def _samples() -> dict:
+    return json.loads(SAMPLE_FILE.read_text()) if SAMPLE_FILE.exists() else {}
+
+
+def draw_sample(group: str, names: list[str], n: int, seed: int) -> list[str]:
+    """A fixed random sample of ``n`` of ``names`` (all of them when ``n >= len(names)``), sorted."""
+    if n >= len(names):
+        return sorted(names)
+    return sorted(random.Random(f"{seed}:{group}").sample(sorted(names), n))
+
+
+def sample_for(group: str, d: pathlib.Path, n: int, seed: int) -> list[str]:
+    """The group's recorded sample when it was drawn from the same candidates with the same n and
+    seed; otherwise a new draw, recorded in ``sample.json``."""
+    names = candidates(d)
+    samples = _samples()
+    old = samples.get(group)
+    if old and old["seed"] == seed and old["requested"] == n and old["candidates"] == len(names) \
+            and set(old["names"]) <= set(names):
+        return old["names"]
+    chosen = draw_sample(group, names, n, seed)
+    samples[group] = {"seed": seed, "requested": n, "candidates": len(names), "sampled": len(chosen),
+                      "draw": f"sorted(random.Random('{seed}:{group}').sample(sorted(candidates), {n}))",
+                      "names": chosen}
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    SAMPLE_FILE.write_text(json.dumps(samples, indent=1) + "\n")
+    return chosen
+
+
+def run_group(group: str, workdir: pathlib.Path, jobs: int, fresh: bool, rerun_survivors: bool,
+              sample: int | None = None, seed: int = DEFAULT_SEED) -> dict:
     d = _scratch(workdir, group, fresh)
     cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    names: list[str] = []
+    if sample:
+        names = sample_for(group, d, sample, seed)
+    elif rerun_survivors:
+        names = _samples().get(group, {}).get("names", [])  # a sampled group re-tests its sample's survivors
+    else:  # a full run: the group is no longer sampled
+        names, samples = [], _samples()
+        if samples.pop(group, None) is not None:
+            SAMPLE_FILE.write_text(json.dumps(samples, indent=1) + "\n")
     if rerun_survivors:
-        names = [k for k, v in _exit_codes(d).items() if STATUS.get(v, "suspicious") in ("survived", "no_tests", "suspicious", "not_checked")]
+        codes = _exit_codes(d)
+        pool = names or list(codes)
+        names = [k for k in pool if STATUS.get(codes.get(k), "suspicious") in ("survived", "no_tests", "suspicious", "not_checked")]
+        if not names:
+            return {"wall_s": 0.0, "cpu_s": 0.0, "jobs": jobs, "rerun_survivors": True, "note": "no survivors"}
     p = _mutmut(d, "run", "--max-children", str(jobs), *names)
     wall = time.perf_counter() - t0
     cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -139,8 +213,11 @@ def run_group(group: str, workdir: pathlib.Path, jobs: int, fresh: bool, rerun_s
         sys.exit(f"mutmut failed for {group} (exit {p.returncode}); see {d / 'mutmut-run.log'}")
     cpu = (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
     timing = {"wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "jobs": jobs, "rerun_survivors": rerun_survivors,
+              "mutants_run": len(names) if names else None,
               "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")}
-    (d / "timing.json").write_text(json.dumps(timing))
+    runs = json.loads((d / "timing.json").read_text()) if (d / "timing.json").exists() else []
+    runs = runs if isinstance(runs, list) else [runs]
+    (d / "timing.json").write_text(json.dumps(([] if fresh else runs) + [timing]))
     return timing
 
 
@@ -167,9 +244,12 @@ def _file_of(name: str) -> str:
     return module.replace(".", "/") + ".py"
 
 
-def tally(group: str, workdir: pathlib.Path) -> tuple[dict, list[dict]]:
+def tally(group: str, workdir: pathlib.Path, sampled: bool = False) -> tuple[dict, list[dict]]:
     d = workdir / group
     codes = _exit_codes(d)
+    candidates_n = len(codes)
+    if sampled:
+        codes = {k: codes.get(k) for k in _samples()[group]["names"]}
     equivalents = _equivalents()
     per_file: dict[str, dict[str, int]] = {}
     survivors, stale = [], []
@@ -186,14 +266,39 @@ def tally(group: str, workdir: pathlib.Path) -> tuple[dict, list[dict]]:
         row = per_file.setdefault(_file_of(name), dict.fromkeys(COLUMNS, 0))
         row["mutants"] += 1
         row[status] += 1
-    timing = json.loads((d / "timing.json").read_text()) if (d / "timing.json").exists() else {}
+    runs = json.loads((d / "timing.json").read_text()) if (d / "timing.json").exists() else []
+    runs = runs if isinstance(runs, list) else [runs]
+    timing = {"wall_s": round(sum(r["wall_s"] for r in runs), 1), "cpu_s": round(sum(r["cpu_s"] for r in runs), 1),
+              "jobs": max((r["jobs"] for r in runs), default=""), "runs": runs,
+              "date": runs[-1]["date"] if runs else ""}
     total = {c: sum(r[c] for r in per_file.values()) for c in COLUMNS}
-    return {"group": group, "files": per_file, "total": total, "timing": timing, "stale_equivalents": stale}, survivors
+    return {"group": group, "files": per_file, "total": total, "timing": timing, "stale_equivalents": stale,
+            "candidates": candidates_n, "sampled": sampled}, survivors
 
 
 def score(row: dict[str, int]) -> float | None:
     live = row["mutants"] - row["equivalent"] - row["skipped"]
     return None if live == 0 else (row["killed"] + row["timeout"]) / live
+
+
+def wilson(row: dict[str, int], z: float = 1.959964) -> tuple[float, float] | None:
+    """Wilson score interval (95 %) of the kill rate from ``row``'s killed + timeout of its live mutants."""
+    n = row["mutants"] - row["equivalent"] - row["skipped"]
+    if n == 0:
+        return None
+    p = (row["killed"] + row["timeout"]) / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None else f"{100 * x:.1f} %"
+
+
+def _interval(row: dict[str, int]) -> str:
+    ci = wilson(row)
+    return "—" if ci is None else f"{100 * ci[0]:.1f}–{100 * ci[1]:.1f} %"
 
 
 def _commit() -> str:
@@ -206,24 +311,30 @@ def _commit() -> str:
 def write_report(groups: list[str], workdir: pathlib.Path, command: str) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     tallies, survivors = [], []
+    samples = _samples()
     for g in groups:
         if (workdir / g / "mutants").exists():
-            t, s = tally(g, workdir)
+            t, s = tally(g, workdir, sampled=g in samples)
             tallies.append(t)
             survivors += s
     with open(RESULTS / "scores.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["group", "file", *COLUMNS, "score", "wall_s", "cpu_s"])
+        w.writerow(["group", "file", "candidates", *COLUMNS, "score", "wilson95_low", "wilson95_high", "wall_s", "cpu_s"])
         for t in tallies:
             for file, row in sorted(t["files"].items()):
-                s = score(row)
-                w.writerow([t["group"], file, *(row[c] for c in COLUMNS), "" if s is None else f"{s:.4f}", "", ""])
-            s = score(t["total"])
-            w.writerow([t["group"], "(all)", *(t["total"][c] for c in COLUMNS), "" if s is None else f"{s:.4f}",
+                s, ci = score(row), wilson(row)
+                w.writerow([t["group"], file, "", *(row[c] for c in COLUMNS), "" if s is None else f"{s:.4f}",
+                            *(("", "") if ci is None else (f"{ci[0]:.4f}", f"{ci[1]:.4f}")), "", ""])
+            s, ci = score(t["total"]), wilson(t["total"])
+            w.writerow([t["group"], "(all)", t["candidates"], *(t["total"][c] for c in COLUMNS),
+                        "" if s is None else f"{s:.4f}", *(("", "") if ci is None else (f"{ci[0]:.4f}", f"{ci[1]:.4f}")),
                         t["timing"].get("wall_s", ""), t["timing"].get("cpu_s", "")])
     manifest = {"tool": TOOL, "commit": _commit(), "command": command, "python": platform.python_version(),
                 "platform": platform.platform(), "cpus": os.cpu_count(),
                 "groups": {t["group"]: {"timing": t["timing"], "total": t["total"], "score": score(t["total"]),
+                                        "wilson95": wilson(t["total"]), "candidates": t["candidates"],
+                                        "sampled": t["sampled"],
+                                        "sample_seed": samples[t["group"]]["seed"] if t["sampled"] else None,
                                         "stale_equivalents": t["stale_equivalents"],
                                         "tests": GROUPS[t["group"]][1], "deselected": GROUPS[t["group"]][2]}
                            for t in tallies}}
@@ -233,22 +344,33 @@ def write_report(groups: list[str], workdir: pathlib.Path, command: str) -> None
              f"Tool `{TOOL}`, commit `{manifest['commit']}`, {manifest['platform']}, {manifest['cpus']} CPUs. "
              f"Command: `{command}`. Equivalent mutants and their reasons: `equivalents.md`; survivors: "
              "`survivors.json`; machine-readable counts: `scores.csv`, `manifest.json`.", "",
-             "Score = (killed + timeout) / (mutants − equivalent − skipped).", "",
-             "| group | file | " + " | ".join(COLUMNS) + " | score |",
-             "|---|---|" + "---:|" * (len(COLUMNS) + 1)]
+             "Score = (killed + timeout) / (mutants − equivalent − skipped), with its Wilson 95 % interval. "
+             "Where a group was sampled (`sample.json`: seed, candidate count and the names drawn), *mutants* "
+             "counts the sampled mutants only and the score estimates the kill rate of all the group's "
+             "candidates; the candidates that were not drawn were not run.", "",
+             "| group | candidates | sampled | killed | timeout | equivalent | survived | other | score | Wilson 95 % |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    other = ("no_tests", "suspicious", "skipped", "not_checked")
+    for t in tallies:
+        r = t["total"]
+        n = str(r["mutants"]) if t["sampled"] else f"{r['mutants']} (all)"
+        lines.append(f"| **{t['group']}** | {t['candidates']} | {n} | "
+                     f"{r['killed']} | {r['timeout']} | {r['equivalent']} | {r['survived']} | {sum(r[c] for c in other)} | "
+                     f"**{_pct(score(r))}** | {_interval(r)} |")
+    lines += ["", "Per file (the sampled mutants of each file):", "",
+              "| group | file | " + " | ".join(COLUMNS) + " | score |",
+              "|---|---|" + "---:|" * (len(COLUMNS) + 1)]
     for t in tallies:
         for file, row in sorted(t["files"].items()):
-            s = score(row)
             lines.append(f"| {t['group']} | `{file}` | " + " | ".join(str(row[c]) for c in COLUMNS)
-                         + f" | {'—' if s is None else f'{100 * s:.1f} %'} |")
-        s = score(t["total"])
-        lines.append(f"| **{t['group']}** | all | " + " | ".join(f"**{t['total'][c]}**" for c in COLUMNS)
-                     + f" | **{'—' if s is None else f'{100 * s:.1f} %'}** |")
-    lines += ["", "| group | wall [s] | CPU [s] | workers | last run |", "|---|---:|---:|---:|---|"]
+                         + f" | {_pct(score(row))} |")
+    lines += ["", "| group | wall [s] | CPU [s] | workers | runs (mutants run each: all = every candidate) |",
+              "|---|---:|---:|---:|---|"]
     for t in tallies:
         tm = t["timing"]
-        lines.append(f"| {t['group']} | {tm.get('wall_s', '')} | {tm.get('cpu_s', '')} | {tm.get('jobs', '')} | "
-                     f"{tm.get('date', '')}{' (survivors re-run)' if tm.get('rerun_survivors') else ''} |")
+        runs = "; ".join(f"{r['date']}: {r.get('mutants_run') or 'all'}{' survivors re-run' if r.get('rerun_survivors') else ''}"
+                         for r in tm.get("runs", []))
+        lines.append(f"| {t['group']} | {tm.get('wall_s', '')} | {tm.get('cpu_s', '')} | {tm.get('jobs', '')} | {runs} |")
     stale = [n for t in tallies for n in t["stale_equivalents"]]
     if stale:
         lines += ["", "Equivalents whose mutated line no longer matches (counted as survivors): "
@@ -265,13 +387,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--fresh", action="store_true", help="drop the scratch copies' cache first")
     ap.add_argument("--rerun-survivors", action="store_true", help="re-test only the survivors (new tests)")
     ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--sample", type=int, default=None, metavar="N",
+                    help="test a fixed random sample of N mutants per group (recorded in results/mutation/sample.json)")
+    ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"seed of the sample (default {DEFAULT_SEED})")
     a = ap.parse_args(argv)
     if not a.report_only:
         import mutmut  # noqa: F401  (fail early when the tool is missing)
 
         for g in a.groups:
             print(f"== {g}", flush=True)
-            print(run_group(g, a.workdir, a.jobs, a.fresh, a.rerun_survivors), flush=True)
+            print(run_group(g, a.workdir, a.jobs, a.fresh, a.rerun_survivors, a.sample, a.seed), flush=True)
     write_report(list(GROUPS), a.workdir, "python tools/mutation.py" + "".join(f" {x}" for x in (argv or sys.argv[1:])))
 
 
