@@ -138,3 +138,18 @@ def test_unscented_rule_on_entries_without_variance():
     assert torch.count_nonzero(out.cov[1]) == 0 and torch.count_nonzero(out.cov[:, 1]) == 0
     _, _, slope = rule._marginal(act, g.mean, g.var)
     assert slope[1] == act.derivative(torch.tensor(-0.5, dtype=F64))
+
+
+def test_argument_errors_name_the_offending_argument():
+    from trustnav_core.moments.product import product_moments
+
+    mx, cx = torch.zeros(2, 3, dtype=F64), torch.eye(6, dtype=F64)
+    mw, vw = torch.zeros(3, 2, dtype=F64), torch.ones(2, dtype=F64)
+    for k, name in enumerate(("mean_x", "cov_x", "mean_w", "var_w")):
+        args = [mx, cx, mw, vw]
+        args[k] = args[k].long()
+        with pytest.raises(TypeError, match=f"^{name} must be a floating-point"):
+            product_moments(*args)
+    for kwargs, name in (({"alpha": float("nan")}, "alpha"), ({"beta": float("inf")}, "beta")):
+        with pytest.raises(ValueError, match=f"^{name} must be a finite number"):
+            UnscentedRule(**kwargs)
