@@ -48,8 +48,9 @@ def test_act_and_action_distribution_shapes(agents, obs, name):
     else:
         evals = torch.linalg.eigvalsh(g.cov.double())
         assert v > 0 and evals.min() > -1e-9 and g.cov.sum(-1).abs().max() < 1e-6  # PSD, rows sum to 0
-    with pytest.raises(ValueError, match="one observation"):
-        agent.act(np.stack([obs, obs]))
+    for method in ("act", "action_variance"):  # one observation each; a batch is refused by name
+        with pytest.raises(ValueError, match=f"^{method} takes one observation"):
+            getattr(agent, method)(np.stack([obs, obs]))
     with pytest.raises(ValueError, match="shape"):
         agent.action_distribution(obs[:100])
 

@@ -12,6 +12,8 @@ survivors, and the score killed+timeout over the non-equivalent mutants.
     python tools/mutation.py --rerun-survivors    # after adding tests: re-test the survivors only
     python tools/mutation.py --report-only        # rebuild the report from the scratch copies
     python tools/mutation.py --sample 80 --jobs 1 # a fixed random sample of 80 mutants per group
+    python tools/mutation.py --sample 60 --seed 2 --workdir .mutation/holdout --results results/mutation/holdout
+                                                  # a second, independent sample: a held-out estimate
 
 ``--sample N`` tests a seeded random sample of N of each group's candidate mutants (all of them when
 a group has fewer): the candidates are generated and named by mutmut, sorted, and drawn with
@@ -19,7 +21,9 @@ a group has fewer): the candidates are generated and named by mutmut, sorted, an
 ``results/mutation/sample.json`` and reused by later runs while the candidate list is unchanged, so
 ``--rerun-survivors`` re-tests the sample's survivors only. A sampled score estimates the group's
 kill rate; the report gives it with a Wilson 95 % interval and says how many candidates it was
-drawn from.
+drawn from. Tests written to kill a sample's survivors make that sample's final score optimistic;
+a second draw with another seed, run after those tests, estimates the suite's kill rate without
+that bias (``--results`` keeps its report apart).
 
 Scope: mutmut mutates function bodies; lines that only build an error message (``raise X(...)``)
 are left unmutated (the message text is not a value the paper or the book defines; the condition
@@ -45,7 +49,8 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "results" / "mutation"
+RESULTS = ROOT / "results" / "mutation"  # --results DIR replaces it (a held-out sample's report)
+EQUIVALENTS = ROOT / "results" / "mutation" / "equivalents.md"  # one list, whatever the report folder
 TOOL = "mutmut==3.8.1"
 
 # group -> (files mutated, test files that cover them, slow tests left out: each kept test's cost is
@@ -145,7 +150,6 @@ set_mutant_under_test("mutant_generation")
 os.makedirs("mutants", exist_ok=True)
 copy_src_dir(); copy_also_copy_files(); setup_source_paths(); create_mutants(1)
 """
-SAMPLE_FILE = RESULTS / "sample.json"
 DEFAULT_SEED = 20261217
 
 
@@ -157,8 +161,12 @@ def candidates(d: pathlib.Path) -> list[str]:
     return sorted(_exit_codes(d))
 
 
+def _sample_file() -> pathlib.Path:
+    return RESULTS / "sample.json"
+
+
 def _samples() -> dict:
-    return json.loads(SAMPLE_FILE.read_text()) if SAMPLE_FILE.exists() else {}
+    return json.loads(_sample_file().read_text()) if _sample_file().exists() else {}
 
 
 def draw_sample(group: str, names: list[str], n: int, seed: int) -> list[str]:
@@ -182,7 +190,7 @@ def sample_for(group: str, d: pathlib.Path, n: int, seed: int) -> list[str]:
                       "draw": f"sorted(random.Random('{seed}:{group}').sample(sorted(candidates), {n}))",
                       "names": chosen}
     RESULTS.mkdir(parents=True, exist_ok=True)
-    SAMPLE_FILE.write_text(json.dumps(samples, indent=1) + "\n")
+    _sample_file().write_text(json.dumps(samples, indent=1) + "\n")
     return chosen
 
 
@@ -198,7 +206,7 @@ def run_group(group: str, workdir: pathlib.Path, jobs: int, fresh: bool, rerun_s
     else:  # a full run: the group is no longer sampled
         names, samples = [], _samples()
         if samples.pop(group, None) is not None:
-            SAMPLE_FILE.write_text(json.dumps(samples, indent=1) + "\n")
+            _sample_file().write_text(json.dumps(samples, indent=1) + "\n")
     if rerun_survivors:
         codes = _exit_codes(d)
         pool = names or list(codes)
@@ -223,7 +231,7 @@ def run_group(group: str, workdir: pathlib.Path, jobs: int, fresh: bool, rerun_s
 
 def _equivalents() -> dict[str, tuple[str, str]]:
     """``equivalents.md`` rows ``| `name` | `mutated line` | reason |`` → name: (line, reason)."""
-    path = RESULTS / "equivalents.md"
+    path = EQUIVALENTS
     rows = {}
     if path.exists():
         for line in path.read_text().splitlines():
@@ -342,7 +350,7 @@ def write_report(groups: list[str], workdir: pathlib.Path, command: str) -> None
     (RESULTS / "survivors.json").write_text(json.dumps(survivors, indent=1, ensure_ascii=False) + "\n")
     lines = ["# Mutation testing of the core", "",
              f"Tool `{TOOL}`, commit `{manifest['commit']}`, {manifest['platform']}, {manifest['cpus']} CPUs. "
-             f"Command: `{command}`. Equivalent mutants and their reasons: `equivalents.md`; survivors: "
+             f"Command: `{command}`. Equivalent mutants and their reasons: `results/mutation/equivalents.md`; survivors: "
              "`survivors.json`; machine-readable counts: `scores.csv`, `manifest.json`.", "",
              "Score = (killed + timeout) / (mutants − equivalent − skipped), with its Wilson 95 % interval. "
              "Where a group was sampled (`sample.json`: seed, candidate count and the names drawn), *mutants* "
@@ -390,7 +398,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--sample", type=int, default=None, metavar="N",
                     help="test a fixed random sample of N mutants per group (recorded in results/mutation/sample.json)")
     ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"seed of the sample (default {DEFAULT_SEED})")
+    ap.add_argument("--results", type=pathlib.Path, default=RESULTS,
+                    help="report folder (default results/mutation; equivalents.md is always read from there)")
     a = ap.parse_args(argv)
+    globals()["RESULTS"] = a.results.resolve()
     if not a.report_only:
         import mutmut  # noqa: F401  (fail early when the tool is missing)
 
