@@ -225,3 +225,57 @@ def test_fgsm_perturbation_uses_the_agents_own_objective_and_common_the_shared_o
     np.testing.assert_array_equal(own.seen, fgsm_details(agent, f, np.full(3, 0.02)).adversarial)
     np.testing.assert_array_equal(common.seen, fgsm_details(CommonObjective(agent), f, np.full(3, 0.02)).adversarial)
     assert not np.array_equal(own.seen, common.seen)  # Trust-Nav's Gaussian ℓ is not log μ_a
+
+
+def test_clean_actions_from_the_mean_or_from_act(agents, frames):
+    from trustnav_core.attacks.fgsm import clean_actions
+
+    agent = agents["trust-nav"]
+    x = frames[:4]
+    expected = agent.action_distribution(x).mean.argmax(-1).numpy()
+    a = clean_actions(agent, x)
+    assert a.dtype == np.int64 and a.tolist() == expected.tolist()
+
+    class ActOnly:  # an agent with act() alone (no action moments)
+        act = staticmethod(agent.act)
+
+    assert clean_actions(ActOnly(), x).tolist() == expected.tolist()
+
+
+def test_argument_errors_name_eps_and_refuse_integer_frames(frames):
+    from trustnav_core.attacks.fgsm import _check_eps
+
+    with pytest.raises(ValueError, match="^eps must be a finite number"):
+        _check_eps(np.array([0.1, -0.1]), 2)
+    with pytest.raises(TypeError, match="floating"):
+        gaussian_noise(np.zeros(363, dtype=np.int64), 0.1, np.random.default_rng(0))
+
+
+def test_attack_objective_values_take_any_integer_action_dtype(agents, frames):
+    from trustnav_core.attacks.pgd import attack_objective_values
+
+    agent, x = agents["det-nav"], frames[:3]
+    ref = attack_objective_values(agent, x, np.array([0, 1, 2]))
+    for dtype in (np.uint8, np.int32, np.int16):
+        np.testing.assert_array_equal(attack_objective_values(agent, x, np.array([0, 1, 2], dtype=dtype)), ref)
+
+
+def test_eot_pgd_and_pgd_pass_their_arguments_on(agents, frames):
+    """eot_pgd with one sample is PGD (random start included); one frame in, one frame out; the
+    documented defaults (PGD 10 steps, one forward per expected gradient) counted as forwards."""
+    from trustnav_core.attacks.pgd import eot_pgd, expected_gradient, pgd
+
+    agent = agents["det-nav"]
+    x = frames[:2]
+    started = eot_pgd(agent, x, 0.02, samples=1, steps=2, rng=np.random.default_rng(5))
+    np.testing.assert_array_equal(started, pgd(agent, x, 0.02, steps=2, rng=np.random.default_rng(5)))
+    assert not np.array_equal(started, pgd(agent, x, 0.02, steps=2))  # the random start moved it
+    one = eot_pgd(agent, x[0], 0.02, samples=1, steps=2)
+    assert one.shape == x[0].shape
+    np.testing.assert_array_equal(one, pgd(agent, x[:1], 0.02, steps=2)[0])
+    c = _Counting(agent)
+    pgd(c, x, 0.02)
+    assert c.calls == 1 + 9 + 1
+    c = _Counting(agent)
+    expected_gradient(c, x.astype(np.float64), None)
+    assert c.calls == 1

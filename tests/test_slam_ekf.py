@@ -193,3 +193,23 @@ def test_nees_fails_for_a_filter_that_assumes_half_the_odometry_noise():
 def test_nis_fails_for_a_filter_that_assumes_half_the_landmark_noise():
     runs = run_consistency(n_runs=30, n_steps=40, seed=100, map="room", filter_noise_scale=(1.0, 0.5))
     assert not nis_check(runs).passed
+
+
+def test_state_accessors_read_the_filter_state():
+    """covariance('pose' | 'full'), landmark_estimates and slots are views of x and P, entry for entry."""
+    f = _filter_with_landmarks()
+    assert f.covariance("full") is f.P
+    np.testing.assert_array_equal(f.covariance("pose"), f.P[:3, :3])
+    with pytest.raises(ValueError, match="'pose' or 'full'"):
+        f.covariance("landmarks")
+    ids, pos, cov = f.landmark_estimates()
+    assert ids.tolist() == [4, 7, 1]
+    for j in range(3):
+        s = 3 + 2 * j
+        np.testing.assert_array_equal(pos[j], f.x[s:s + 2, 0])
+        block = f.P[s:s + 2, s:s + 2].copy()
+        block[1, 0] = block[0, 1]  # a symmetric block (P is symmetric only to round-off)
+        np.testing.assert_array_equal(cov[j], block)
+    assert f.slots(7).shape == (1,) and f.slots(7)[0] == 5  # a scalar id: one slot
+    np.testing.assert_array_equal(f.slots(np.array([[1, 4]])), [7, 3])  # any shape: flattened
+    np.testing.assert_array_equal(f.slots([9]), [-1])  # not mapped yet

@@ -124,6 +124,11 @@ def test_eq01_symmetry_is_checked_per_matrix_of_a_batch(rng):
         d_optimality(np.stack([big, small]))
     with pytest.raises(ValueError, match="symmetric matrix"):
         d_optimality(small[None])
+    # the message gives the worst matrix's own ratio max |Σ − Σᵀ| / max |Σ|; an all-zero matrix
+    # (symmetric, scale 0) beside it is no 0/0
+    ratio = np.abs(small - small.T).max() / np.abs(small).max()
+    with pytest.raises(ValueError, match=rf"= {ratio:.3g} > "):
+        d_optimality(np.stack([np.zeros((3, 3)), small, big]))
 
 
 def test_eq01_batches_of_any_rank_and_batches_on_the_eigenvalue_path(rng):
