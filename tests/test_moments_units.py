@@ -153,3 +153,15 @@ def test_argument_errors_name_the_offending_argument():
     for kwargs, name in (({"alpha": float("nan")}, "alpha"), ({"beta": float("inf")}, "beta")):
         with pytest.raises(ValueError, match=f"^{name} must be a finite number"):
             UnscentedRule(**kwargs)
+
+
+def test_sample_forward_draws_a_moment_input_from_the_generator_too():
+    """A Gaussian-type input is sampled from the same generator as the weights: equal seeds give
+    equal samples, whatever torch's global generator has done in between."""
+    net = MomentSequential(VariationalLinear(3, 4), ELU(), VariationalLinear(4, 2)).double()
+    x = DiagGaussian(torch.tensor([[0.5, -1.0, 2.0]], dtype=F64), torch.tensor([[0.2, 0.1, 0.3]], dtype=F64))
+    a = net.sample_forward(x, 6, generator=_gen(3))
+    torch.randn(100)  # moves the global generator
+    b = net.sample_forward(x, 6, generator=_gen(3))
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert not torch.equal(a, net.sample_forward(x, 6, generator=_gen(4)))
