@@ -165,3 +165,15 @@ def test_sample_forward_draws_a_moment_input_from_the_generator_too():
     b = net.sample_forward(x, 6, generator=_gen(3))
     torch.testing.assert_close(a, b, rtol=0, atol=0)
     assert not torch.equal(a, net.sample_forward(x, 6, generator=_gen(4)))
+
+
+def test_conv_padding_same_keeps_the_length_and_needs_stride_one_and_an_odd_kernel():
+    from trustnav_core.moments import VariationalConv1d
+
+    for k in (1, 3, 5):
+        conv = VariationalConv1d(2, 3, k, padding="same")
+        assert conv.padding == (k - 1) // 2 and conv.output_length(11) == 11
+        assert conv(torch.zeros(1, 2, 11)).shape == (1, 3, 11)
+    for kwargs in ({"kernel_size": 3, "stride": 2}, {"kernel_size": 4}):
+        with pytest.raises(ValueError, match="padding='same' needs stride 1 and an odd kernel_size"):
+            VariationalConv1d(2, 3, padding="same", **kwargs)
