@@ -242,7 +242,7 @@ def test_clean_actions_from_the_mean_or_from_act(agents, frames):
     assert clean_actions(ActOnly(), x).tolist() == expected.tolist()
 
 
-def test_argument_errors_name_eps_and_refuse_integer_frames(frames):
+def test_argument_errors_name_eps_and_refuse_integer_frames():
     from trustnav_core.attacks.fgsm import _check_eps
 
     with pytest.raises(ValueError, match="^eps must be a finite number"):
