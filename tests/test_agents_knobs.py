@@ -95,8 +95,8 @@ def test_the_teaching_preset_updates_its_rollout_in_minibatches():
     minibatch_size parts, one actor and one critic step each; without minibatches, one step each."""
     cfg = get_preset("teaching", "det-nav")
     n = cfg.num_envs * cfg.rollout_steps
-    assert cfg.minibatch_size and n % cfg.minibatch_size == 0 and n > cfg.minibatch_size
-    for changes, steps in (({}, n // cfg.minibatch_size), ({"minibatch_size": 0}, 1)):
+    assert cfg.minibatch_size and n > cfg.minibatch_size
+    for changes, steps in (({}, -(-n // cfg.minibatch_size)), ({"minibatch_size": 0}, 1)):  # ⌈n / size⌉ parts
         c = cfg.replace(**changes)
         torch.manual_seed(0)
         L = Learner(make_agent("det-nav", c), c)
