@@ -53,6 +53,11 @@ SAMPLE = [
      [("test_attacks_eq20", "test_eq20_gaussian_noise_power", {})]),
     ("trustnav_core.attacks.fgsm", "fgsm_details", "1.0 if printed_sign else -1.0", "-1.0 if printed_sign else 1.0",
      [("test_attacks_eq19", "test_eq19_first_order_drop", {"name": "trust-nav", "eps": 1e-3})]),
+    # issue 14's planted bug: the input-covariance term of the dense layer on a diagonal input halved
+    ("trustnav_core.moments.linear", "VariationalLinear._forward_diag", "self._assemble(mean, mixed, noise)",
+     "self._assemble(mean, 0.5 * mixed, noise)",
+     [("test_moments_paths", "test_eq07_dense_layer_on_every_input_type_matches_monte_carlo",
+       {"kind": "diag", "output_cov": "full"})]),
 ]
 
 
@@ -82,7 +87,9 @@ def _call(request, test_module: str, test_name: str, explicit: dict) -> None:
 @pytest.mark.parametrize("module,function,fragment,replacement,killers", SAMPLE,
                          ids=[f"{m.rsplit('.', 1)[1]}.{f}" for m, f, *_ in SAMPLE])
 def test_sampled_mutant_is_killed(request, module, function, fragment, replacement, killers):
-    func = getattr(importlib.import_module(module), function)
+    func = importlib.import_module(module)
+    for name in function.split("."):  # a function or a class's method
+        func = getattr(func, name)
     mutated = _mutated_code(func, fragment, replacement)
     original = func.__code__
     for killer in killers:
