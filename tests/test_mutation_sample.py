@@ -22,7 +22,7 @@ from attack_fixtures import agents, frames  # noqa: F401 (pytest fixtures for th
 
 # (module, function, exact line fragment, its mutant, killers: (test module, test name, explicit args))
 SAMPLE = [
-    ("trustnav_core.world.reward", "reward", "FORWARD_REWARD if action == 0", "FORWARD_REWARD if action == 1",
+    ("trustnav_core.world.reward", "motion_reward", "FORWARD_REWARD if action == 0", "FORWARD_REWARD if action == 1",
      [("test_world_reward", "test_eq10_cases", {})]),
     ("trustnav_core.world.reward", "exploration_bonus", "math.tanh(zeta / f_d)", "math.tanh(f_d / zeta)",
      [("test_world_reward", "test_eq10_bonus_limits_and_refusals", {})]),
