@@ -230,3 +230,18 @@ def test_information_gain_pays_for_mapping_and_telescopes():
     assert e0 - env.belief_entropy() == pytest.approx(h0 - hT, rel=1e-9)  # the env's own H, up to its constant
     with pytest.raises(ValueError, match="bonus"):
         TurtleBotEnv(bonus="entropy")
+
+
+def test_information_gain_refusals_name_the_argument_and_zero_zeta_is_allowed():
+    """Each non-finite log-determinant is refused by its own name (a message that names the wrong
+    argument misleads), and ζ = 0 is a valid weight that switches the bonus off (not an error)."""
+    from trustnav_core.world.reward import information_gain, reward_information_gain
+
+    for bad, name in (((math.nan, 0.0, 0.0), "logdet_before"), ((0.0, math.inf, 0.0), "logdet_after"),
+                      ((0.0, 0.0, -math.inf), "prior_logdet")):
+        with pytest.raises(ValueError, match=rf"^{name} must be finite"):
+            information_gain(bad[0], bad[1], 0, bad[2])
+    assert reward_information_gain(False, 0, 5.0, 0.0) == 1.0
+    assert reward_information_gain(False, 2, 5.0, 0.0) == pytest.approx(-0.1)
+    with pytest.raises(ValueError, match="zeta"):
+        reward_information_gain(False, 0, 5.0, -1e-9)
