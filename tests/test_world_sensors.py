@@ -109,3 +109,14 @@ def test_landmark_detector_respects_occlusion_and_range():
     # 0 behind the wall, 2 closer than 0.12 m, 3 beyond 3.5 m; 4 is the wall's own end point (visible).
     assert ids.tolist() == [1, 4]
     np.testing.assert_allclose(z, observe(pose, lms[ids]), atol=1e-12)
+
+
+def test_the_networks_and_the_sensor_agree_on_the_scan():
+    """The moment library's §4.1 shapes (which cannot import the world) and the LiDAR that produces
+    the scan describe the same sensor: one beam per degree, and the range the networks normalise by."""
+    from trustnav_core.agents import networks
+    from trustnav_core.moments import architectures
+    from trustnav_core.world import lidar
+
+    assert architectures.N_BEAMS == lidar.N_BEAMS == networks.N_BEAMS
+    assert networks.RANGE_MAX == lidar.RANGE_MAX

@@ -28,6 +28,7 @@ import torch
 from trustnav_core.moments import MomentSequential, build_policy
 from trustnav_core.moments.architectures import N_ACTIONS, N_BEAMS, POSE_DIM  # the §4.1 shapes, defined once
 from trustnav_core.moments.base import VariationalLayer
+from trustnav_core.world.lidar import RANGE_MAX  # the sensor's range: the observation is range / RANGE_MAX [m]
 
 __all__ = ["N_BEAMS", "POSE_DIM", "OBS_DIM", "N_ACTIONS", "SCAN_SHIFT", "SCAN_TRANSFORMS", "scan_features", "split_obs", "build_actor", "build_critic",
            "orthogonal_init", "signal_spread"]
@@ -37,7 +38,6 @@ HIDDEN_GAIN = math.sqrt(2.0)  # orthogonal gain of conv layers (ELU ≈ ReLU for
 
 
 SCAN_SHIFT = N_BEAMS // 2  # beams the scan is rotated by before the trunk: the heading lands at index 180
-RANGE_MAX = 3.5  # LiDAR range the observation is normalised by [m]
 NEAR_RANGE = 0.12  # range that maps to 1 in the "inverse" scan transform [m] (≈ the collision distance)
 SCAN_TRANSFORMS = ("linear", "inverse")
 
