@@ -279,3 +279,18 @@ def test_eot_pgd_and_pgd_pass_their_arguments_on(agents, frames):
     c = _Counting(agent)
     expected_gradient(c, x.astype(np.float64), None)
     assert c.calls == 1
+
+
+def test_gaussian_noise_on_the_ranges_part_is_sigma_times_the_generators_draws():
+    """part='ranges': the noise is σ times the generator's own standard normal draws on the 360 LiDAR
+    entries and exactly 0 on the pose — not the mask itself, not unscaled draws."""
+    import numpy as np
+
+    from trustnav_core.attacks.noise import gaussian_noise
+
+    x = np.full((2, 363), 0.5, dtype=np.float32)
+    out, noise = gaussian_noise(x, 0.1, np.random.default_rng(11), part="ranges", clip=False, return_noise=True)
+    want = 0.1 * np.random.default_rng(11).standard_normal(x.shape)
+    want[:, 360:] = 0.0
+    np.testing.assert_array_equal(noise, want)
+    np.testing.assert_array_equal(out, (x.astype(np.float64) + want).astype(np.float32))
