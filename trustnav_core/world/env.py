@@ -260,7 +260,7 @@ class TurtleBotEnv(gymnasium.Env):
         f_d = self._f_d()
         ig = math.nan
         if self.bonus == "info_gain":
-            logdet, before = self._log_det(), self._logdet
+            logdet, before = self._log_det(f_d if self.fd_cov == "full" else None), self._logdet
             self._logdet = logdet
             ig = information_gain(before, logdet, self.slam.n_landmarks - n_before, self._prior_logdet)
             r = reward_information_gain(collision, a, ig, self.zeta)
@@ -342,10 +342,11 @@ class TurtleBotEnv(gymnasium.Env):
         unmapped = len(self.map.landmarks) - self.slam.n_landmarks
         return 0.5 * (self._log_det() + unmapped * self._prior_logdet)
 
-    def _log_det(self) -> float:
-        """log det Σ_s of the full EKF covariance, as d · log f_D(Σ_s) (Eq. 1: f_D = det^{1/d})."""
+    def _log_det(self, f_d_full: float | None = None) -> float:
+        """log det Σ_s of the full EKF covariance, as d · log f_D(Σ_s) (Eq. 1: f_D = det^{1/d});
+        ``f_d_full``: that f_D when the step has already computed it (``fd_cov="full"``)."""
         P = self.slam.P
-        return P.shape[0] * math.log(d_optimality(P))
+        return P.shape[0] * math.log(d_optimality(P) if f_d_full is None else f_d_full)
 
     def _info(self, pose: np.ndarray, collision: bool, f_d: float, bonus: float, info_gain: float) -> dict[str, Any]:
         slam = self.slam
