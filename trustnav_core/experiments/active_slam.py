@@ -29,7 +29,6 @@ re-runs a whole unit, training included, and compares its row.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import pathlib
@@ -39,6 +38,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from trustnav_core.experiments.engine import read_rows as _read  # a results CSV, or [] before the first row
 from trustnav_core.world.reward import motion_reward
 
 __all__ = ["ARMS", "ARM_SETTINGS", "ZETA_EQ10", "ZETA_IG", "ENV_ID", "FD_COV", "AGENT", "PRESET", "TRAIN_OVERRIDES",
@@ -249,18 +249,11 @@ def _unit(task: tuple) -> dict:
     return row
 
 
-def _read(path: pathlib.Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
 def run_active_slam(runs_dir, results_dir, config: ActiveSlamConfig = FULL, *, workers: int = 2,
                     engine: str = "local", progress: bool = True) -> list[dict]:
     """Every (arm, seed) of ``config`` trained in ``runs_dir`` and measured into ``results_dir``
     (``seeds.csv``, ``episodes.csv``, ``trajectories/``); units already in ``seeds.csv`` are skipped."""
-    from trustnav_core.experiments.engine import get_engine
+    from trustnav_core.experiments.engine import run_units
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
     res.mkdir(parents=True, exist_ok=True)
@@ -268,30 +261,16 @@ def run_active_slam(runs_dir, results_dir, config: ActiveSlamConfig = FULL, *, w
     done = _read(seeds_path)
     have = {(r["arm"], int(r["seed"])) for r in done}
     tasks = [(a, int(s), config.to_dict(), str(runs)) for s in config.seeds for a in config.arms if (a, int(s)) not in have]
-    for p, cols in ((seeds_path, SEED_COLUMNS), (ep_path, EPISODE_COLUMNS)):
-        if not p.is_file():
-            with open(p, "w", newline="") as f:
-                csv.DictWriter(f, fieldnames=cols).writeheader()
-    bar = None
-    if progress:
-        from tqdm import tqdm
 
-        bar = tqdm(total=len(tasks), desc="active-slam (arm, seed) units", dynamic_ncols=True)
-    for _, row in get_engine(engine, workers).map(_unit, tasks):
+    def keep_trajectory(row: dict) -> None:
         traj = row.pop("_trajectory", None)
         if traj is not None:
             (res / "trajectories").mkdir(exist_ok=True)
             (res / "trajectories" / f"{row['arm']}-seed{row['seed']}.json").write_text(json.dumps(_rounded(traj)) + "\n")
-        with open(ep_path, "a", newline="") as f:  # episodes first: a row in seeds.csv has its episodes
-            csv.DictWriter(f, fieldnames=EPISODE_COLUMNS, extrasaction="ignore").writerows(row.pop("_episodes"))
-        with open(seeds_path, "a", newline="") as f:
-            csv.DictWriter(f, fieldnames=SEED_COLUMNS, extrasaction="ignore").writerow(row)
-        done.append(row)
-        if bar is not None:
-            bar.update()
-            bar.set_postfix(last=f"{row['arm']} s{row['seed']} landmarks={float(row['landmarks']):.1f}")
-    if bar is not None:
-        bar.close()
+
+    done.extend(run_units(_unit, tasks, engine, workers, rows=(seeds_path, SEED_COLUMNS), episodes=(ep_path, EPISODE_COLUMNS),
+                          desc="active-slam (arm, seed) units", progress=progress, on_row=keep_trajectory,
+                          postfix=lambda row: f"{row['arm']} s{row['seed']} landmarks={float(row['landmarks']):.1f}"))
     return done
 
 

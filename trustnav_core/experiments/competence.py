@@ -20,13 +20,14 @@ the rows already there). Workers run in parallel processes, one torch thread eac
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import pathlib
 import sys
 import time
 
 import numpy as np
+
+from trustnav_core.experiments.engine import read_rows as _read  # a results CSV, or [] before the first row
 
 __all__ = ["CRITERION", "MIN_DISTANCE_M", "EPISODES", "test_episodes", "MAX_STEPS", "evaluate_competence", "run_competence", "wilson_interval",
            "competence_summary", "main"]
@@ -111,7 +112,7 @@ def run_competence(agents=("trust-nav", "det-nav"), seeds=range(20), out_dir="ru
                    engine: str = "local", progress: bool = True, gate: tuple[int, int] | None = None) -> list[dict]:
     """Every (agent, seed) trained and measured; rows of ``DIR/competence.csv`` (existing ones kept).
     ``gate``: ``(episodes, max_steps)`` of the test instead of the criterion's (smoke tests only)."""
-    from trustnav_core.experiments.engine import get_engine
+    from trustnav_core.experiments.engine import run_units
 
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -120,35 +121,10 @@ def run_competence(agents=("trust-nav", "det-nav"), seeds=range(20), out_dir="ru
     have = {(r["agent"], int(r["seed"])) for r in done}
     tasks = [(a, int(s), preset, str(out), overrides, *(gate or ())) for a in agents for s in seeds
              if (a, int(s)) not in have]
-    ep_path = out / "episodes.csv"
-    for p, cols in ((path, COLUMNS), (ep_path, EPISODE_COLUMNS)):
-        if not p.is_file():
-            with open(p, "w", newline="") as f:
-                csv.DictWriter(f, fieldnames=cols).writeheader()
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(tasks), desc="competence (agent, seed) units", dynamic_ncols=True)
-    for _, row in get_engine(engine, workers).map(_unit, tasks):
-        with open(ep_path, "a", newline="") as f:  # episodes first: a row in competence.csv has its episodes
-            csv.DictWriter(f, fieldnames=EPISODE_COLUMNS, extrasaction="ignore").writerows(row.pop("_episodes"))
-        with open(path, "a", newline="") as f:
-            csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore").writerow(row)
-        done.append(row)
-        if bar is not None:
-            bar.update()
-            bar.set_postfix(last=f"{row['agent']} s{row['seed']} driving={row['driving']:.2f}")
-    if bar is not None:
-        bar.close()
+    done.extend(run_units(_unit, tasks, engine, workers, rows=(path, COLUMNS), episodes=(out / "episodes.csv", EPISODE_COLUMNS),
+                          desc="competence (agent, seed) units", progress=progress,
+                          postfix=lambda row: f"{row['agent']} s{row['seed']} driving={row['driving']:.2f}"))
     return done
-
-
-def _read(path: pathlib.Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 def competence_summary(rows) -> "pandas.DataFrame":

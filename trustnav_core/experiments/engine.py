@@ -19,7 +19,8 @@ from __future__ import annotations
 import os
 from typing import Callable, Iterable, Iterator
 
-__all__ = ["ENGINES", "Engine", "SerialEngine", "LocalEngine", "RayEngine", "get_engine", "default_workers"]
+__all__ = ["ENGINES", "Engine", "SerialEngine", "LocalEngine", "RayEngine", "get_engine", "default_workers", "read_rows",
+           "run_units"]
 
 
 def default_workers() -> int:
@@ -194,3 +195,52 @@ def get_engine(engine: str | Engine = "local", workers: int | None = None, addre
     if address is not None:
         raise ValueError(f"--address is for the ray engine, not {engine!r}")
     return ENGINES[engine](workers)
+
+
+def read_rows(path) -> list[dict]:
+    """The rows of a results CSV (strings, as written), or ``[]`` when it does not exist yet."""
+    import csv
+    import pathlib
+
+    path = pathlib.Path(path)
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def run_units(unit: Callable, tasks: list, engine: str | Engine, workers: int | None, *, rows: tuple, episodes: tuple,
+              desc: str, postfix: Callable[[dict], str], progress: bool = True,
+              on_row: Callable[[dict], None] | None = None) -> Iterator[dict]:
+    """Map ``unit`` over ``tasks`` on an engine and append each result as it finishes: its
+    ``"_episodes"`` rows to ``episodes = (path, columns)`` first, then the row to ``rows = (path,
+    columns)`` — so a row on disk always has its episodes, and a re-run that skips the rows already
+    there (a resumable experiment) never duplicates episodes. Headers are written when a file is new;
+    ``on_row(row)`` sees each row before it is written (e.g. to move a large field elsewhere); a tqdm
+    bar ``desc`` shows ``postfix(row)``. Yields the rows in finishing order."""
+    import csv
+
+    for path, cols in (rows, episodes):
+        if not path.is_file():
+            with open(path, "w", newline="") as f:
+                csv.DictWriter(f, fieldnames=cols).writeheader()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), desc=desc, dynamic_ncols=True)
+    try:
+        for _, row in get_engine(engine, workers).map(unit, tasks):
+            if on_row is not None:
+                on_row(row)
+            with open(episodes[0], "a", newline="") as f:
+                csv.DictWriter(f, fieldnames=episodes[1], extrasaction="ignore").writerows(row.pop("_episodes"))
+            with open(rows[0], "a", newline="") as f:
+                csv.DictWriter(f, fieldnames=rows[1], extrasaction="ignore").writerow(row)
+            if bar is not None:
+                bar.update()
+                bar.set_postfix(last=postfix(row))
+            yield row
+    finally:
+        if bar is not None:
+            bar.close()
