@@ -51,20 +51,20 @@ def ensure_trained(agent: str, preset, seed: int, out_dir, *, overrides: dict | 
         try:
             ckpt = load_checkpoint(ckpt_path)
             ours = ckpt["agent"] == agent and ckpt.get("seed") == seed and "runner" in ckpt
+            identical = ours and not config_diff(ckpt["config"], cfg.to_dict())
             # the same config, or the same run under a larger step budget (it is continued, not retrained)
-            same = ours and (not config_diff(ckpt["config"], cfg.to_dict())
-                             or is_extension(ckpt["config"], cfg, int(ckpt["env_steps"])))
+            same = identical or (ours and is_extension(ckpt["config"], cfg, int(ckpt["env_steps"])))
         except CheckpointError:
             if on_mismatch == "error":
                 raise
-            same, ckpt = False, None
+            same = identical = False
         if not same:
             if on_mismatch == "error":
                 raise CheckpointError(f"{out} holds another run than ({agent}, {cfg.preset}, seed {seed}); "
                                       "delete it or pass on_mismatch='retrain'")
             for name in RUN_FILES:
                 (out / name).unlink(missing_ok=True)
-        elif ckpt.get("finished") and not config_diff(ckpt["config"], cfg.to_dict()):
+        elif identical and ckpt.get("finished"):
             return load_agent(out)
     train(agent, cfg, seed, out, resume=True, progress=progress)
     return load_agent(out)
