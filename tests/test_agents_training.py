@@ -208,6 +208,30 @@ def test_ensure_trained_trains_once_then_loads(tmp_path, monkeypatch):
         runs.ensure_trained("det-nav", "smoke", 2, tmp_path / "r")
 
 
+def test_ensure_trained_waits_for_a_run_another_caller_is_training(tmp_path, monkeypatch):
+    """Two chapters executed side by side (tools/build_book.py) may ask for the same agent: the
+    second waits on the run directory's lock and loads what the first trained, instead of training
+    the same run into the same files at the same time."""
+    import threading
+
+    from trustnav_core.agents.runfiles import resolve_config
+    from trustnav_core.experiments import runs
+
+    trained = []
+    real_train = runs.train
+    monkeypatch.setattr(runs, "train", lambda agent, *a, **kw: (trained.append(agent), real_train(agent, *a, **kw)))
+    out, loaded = tmp_path / "r", []
+    waiter = threading.Thread(target=lambda: loaded.append(runs.ensure_trained("det-nav", "smoke", 3, out)))
+    with runs._locked(out):  # the first caller, mid-training
+        waiter.start()
+        waiter.join(1.0)
+        assert waiter.is_alive() and not (out / "checkpoint.pt").exists()  # blocked, not training
+        runs._load_or_train("det-nav", resolve_config("det-nav", "smoke", None), 3, out, False, "error")
+    waiter.join(120)
+    assert not waiter.is_alive() and trained == ["det-nav"]  # trained once; the waiter loaded it
+    assert loaded[0].name == "det-nav"
+
+
 def test_validation_lockstep_equals_one_episode_at_a_time_with_act(tmp_path):
     """validate() runs its episodes in lockstep with one batched forward; the score must equal the
     same episodes (stream "validation": its seeds and its start split) driven one at a time by Agent.act."""

@@ -8,6 +8,7 @@ chapter that needs the teaching agents trains them once per checkout and reads t
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pathlib
 
@@ -46,6 +47,29 @@ def ensure_trained(agent: str, preset, seed: int, out_dir, *, overrides: dict | 
         raise ValueError(f"on_mismatch must be 'error' or 'retrain', got {on_mismatch!r}")
     out = pathlib.Path(out_dir)
     cfg = resolve_config(agent, preset, overrides)
+    with _locked(out):  # two chapters executed side by side may ask for the same agent
+        return _load_or_train(agent, cfg, seed, out, progress, on_mismatch)
+
+
+@contextlib.contextmanager
+def _locked(out: pathlib.Path):
+    """Hold an exclusive lock on ``out/.lock`` (POSIX ``flock``; no lock where there is none): a
+    second process asking for the same run waits, then finds it finished and loads it."""
+    try:
+        import fcntl
+    except ImportError:  # Windows: no lock
+        yield
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".lock", "w") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _load_or_train(agent, cfg, seed, out, progress, on_mismatch):
     ckpt_path = out / "checkpoint.pt"
     if ckpt_path.exists():
         try:

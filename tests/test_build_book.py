@@ -1,0 +1,72 @@
+"""tools/build_book.py: chapters executed side by side into the cache that `jupyter-book build`
+reads — the build must then find every page cached (nothing executed twice), and a failing cell
+must fail the build."""
+
+from __future__ import annotations
+
+import importlib.util
+import pathlib
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("build_book", ROOT / "tools" / "build_book.py")
+build_book = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(build_book)
+
+HEADER = """---
+jupytext:
+  text_representation:
+    extension: .md
+    format_name: myst
+kernelspec:
+  display_name: Python 3
+  language: python
+  name: python3
+---
+
+"""
+
+
+def page(title: str, code: str) -> str:
+    return HEADER + f"# {title}\n\nProse.\n\n```{{code-cell}} ipython3\n:tags: [hide-input]\n{code}\n```\n"
+
+
+@pytest.fixture
+def tiny_book(tmp_path) -> pathlib.Path:
+    """Two notebook pages and the repository's _config.yml and _ext."""
+    shutil.copy(ROOT / "_config.yml", tmp_path / "_config.yml")
+    shutil.copytree(ROOT / "_ext", tmp_path / "_ext")
+    (tmp_path / "_toc.yml").write_text("format: jb-book\nroot: intro\nchapters:\n  - file: book/one\n")
+    (tmp_path / "intro.md").write_text(page("Intro", "print('marker-intro', 1 + 1)"))
+    (tmp_path / "book").mkdir()
+    (tmp_path / "book" / "one.md").write_text(page("One", "import os\nprint('marker-one', os.path.basename(os.getcwd()))"))
+    return tmp_path
+
+
+def test_toc_files_lists_the_books_pages_in_order():
+    files = build_book.toc_files()
+    assert files[0] == ROOT / "book" / "intro.md" and all(f.exists() for f in files)
+    assert [f.stem for f in files].index("07_variational_actor_critic") < [f.stem for f in files].index("10b_baselines_attacks_deployment")
+
+
+@pytest.mark.slow
+def test_pages_executed_side_by_side_are_what_jupyter_book_finds_cached(tiny_book):
+    cache = tiny_book / "_build" / ".jupyter_cache"
+    files = build_book.toc_files(tiny_book)
+    assert build_book.fill_cache(files, cache, jobs=2) == []
+    jupyter_book = pathlib.Path(sys.executable).with_name("jupyter-book")
+    out = subprocess.run([str(jupyter_book), "build", str(tiny_book), "-W", "--keep-going", "-v"],
+                         capture_output=True, text=True, timeout=600)
+    log = out.stdout + out.stderr
+    assert out.returncode == 0, log[-3000:]
+    assert log.count("Using cached notebook") == 2 and "Executing notebook" not in log, log[-3000:]
+    html = (tiny_book / "_build" / "html" / "book" / "one.html").read_text()
+    assert "marker-one book" in html  # the cached output, run with the page's folder as cwd
+    # a second fill finds both pages cached and executes nothing
+    assert build_book.fill_cache(files, cache, jobs=2) == []
+    (tiny_book / "book" / "one.md").write_text(page("One", "raise RuntimeError('check failed')"))
+    assert build_book.fill_cache(files, cache, jobs=2) == [tiny_book / "book" / "one.md"]

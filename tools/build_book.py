@@ -1,0 +1,145 @@
+"""Build the executed book, executing its chapters side by side.
+
+Jupyter Book 1 executes a book's notebooks one after another, and every chapter kernel here pins
+torch to one thread (``torch.set_num_threads(1)``), so a build on two cores leaves one idle. This
+tool fills the book's execution cache first — each chapter that the cache does not already hold
+(changed, or never run) is executed in its own kernel, ``--jobs`` at a time, longest first — and
+then runs ``jupyter-book build``, which finds every chapter in the cache. The cache is the one
+``execute_notebooks: cache`` reads (``_build/.jupyter_cache``), filled the way myst-nb fills it:
+the notebook read by myst-nb's own reader, executed by jupyter-cache, stored with its execution
+time. A rebuild after editing one chapter therefore re-runs only that chapter, here or under a
+plain ``jupyter-book build``.
+
+A chapter whose cell raises fails the build: its traceback is printed and the tool exits 1 after
+the other chapters finished (as ``--keep-going`` does), without calling ``jupyter-book``.
+
+Chapters that share trained agents (7b, 8, 9) may run at the same time:
+:func:`trustnav_core.experiments.runs.ensure_trained` locks a run directory while it trains, so the
+second chapter waits for the agent and then loads it instead of training it twice.
+
+Usage::
+
+    python tools/build_book.py            # fill the cache with 2 kernels, then jupyter-book build . -W --keep-going
+    python tools/build_book.py --jobs 1   # one kernel at a time (what a plain jupyter-book build does)
+    python tools/build_book.py --execute-only
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import yaml
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+CACHE = ROOT / "_build" / ".jupyter_cache"  # Jupyter Book 1's default execution cache
+TIMEOUT_S = 1800  # per chapter, as _config.yml's execute.timeout
+READ_FMT = {"type": "plugin", "name": "myst_nb_md"}  # how myst-nb records a MyST-markdown notebook
+
+
+def toc_files(root: pathlib.Path = ROOT) -> list[pathlib.Path]:
+    """The book's pages in ``_toc.yml`` order, as absolute paths of their ``.md`` sources."""
+    toc = yaml.safe_load((root / "_toc.yml").read_text())
+    names = [toc["root"]]
+
+    def walk(node):
+        for key in ("chapters", "sections", "parts"):
+            for child in node.get(key, []) or []:
+                if "file" in child:
+                    names.append(child["file"])
+                walk(child)
+
+    walk(toc)
+    return [(root / name).with_suffix(".md") for name in names]
+
+
+def read_notebook(path: pathlib.Path):
+    """The notebook of a page exactly as myst-nb reads it (None for a page that is not a notebook)."""
+    from myst_nb.core.read import is_myst_markdown_notebook, read_myst_markdown_notebook
+    from myst_parser.config.main import MdParserConfig
+
+    text = path.read_text()
+    if not is_myst_markdown_notebook(text):
+        return None
+    return read_myst_markdown_notebook(text, config=MdParserConfig(), add_source_map=True, path=str(path))
+
+
+def _execute(path: str):
+    """Execute one chapter in a fresh kernel (its own process), cwd its folder; (notebook, seconds, error text)."""
+    from jupyter_cache.executors.utils import single_nb_execution
+
+    nb = read_notebook(pathlib.Path(path))
+    result = single_nb_execution(nb, cwd=str(pathlib.Path(path).parent), timeout=TIMEOUT_S, allow_errors=False,
+                                 meta_override=True)
+    return nb, result.time, result.exc_string
+
+
+def fill_cache(files: list[pathlib.Path], cache_path: pathlib.Path = CACHE, jobs: int = 2) -> list[pathlib.Path]:
+    """Execute every notebook in ``files`` that the cache at ``cache_path`` does not hold, ``jobs``
+    kernels at a time, and cache the executed notebooks. Returns the pages that failed."""
+    from jupyter_cache import get_cache
+    from jupyter_cache.base import CacheBundleIn
+
+    cache = get_cache(str(cache_path))
+    # what each page took the last time it ran: the longest start first, so two kernels finish together
+    last_s = {}
+    for record in cache.list_cache_records():
+        last_s[record.uri] = record.data.get("execution_seconds", 0.0)
+    todo = []
+    for path in files:
+        nb = read_notebook(path)
+        if nb is None:
+            continue
+        try:
+            cache.match_cache_notebook(nb)
+        except KeyError:
+            todo.append(path)
+    todo.sort(key=lambda p: -last_s.get(str(p), float("inf")))  # unknown ones first: they may be long
+    print(f"book: {len(todo)} of {len(files)} pages to execute ({jobs} at a time), the rest are cached", flush=True)
+    failed = []
+    t0 = time.perf_counter()
+    with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        futures = {pool.submit(_execute, str(path)): path for path in todo}
+        for future in concurrent.futures.as_completed(futures):
+            path = futures[future]
+            nb, seconds, error = future.result()
+            name = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+            if error is not None:
+                failed.append(path)
+                print(f"book: {name} FAILED after {seconds:.0f} s\n{error}", flush=True)
+                continue
+            record = cache.add_nb_to_project(str(path), read_data=READ_FMT)
+            cache.cache_notebook_bundle(CacheBundleIn(nb, record.uri, data={"execution_seconds": seconds}),
+                                        check_validity=False, overwrite=True)
+            print(f"book: {name} executed in {seconds:.0f} s ({time.perf_counter() - t0:.0f} s so far)", flush=True)
+    return failed
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    default_jobs = min(2, len(os.sched_getaffinity(0)))
+    parser.add_argument("--jobs", type=int, default=default_jobs,
+                        help=f"chapter kernels at a time (default {default_jobs}: each kernel uses one core)")
+    parser.add_argument("--execute-only", action="store_true", help="fill the cache, do not build the HTML")
+    args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error("--jobs must be at least 1")
+    t0 = time.perf_counter()
+    failed = fill_cache(toc_files(), jobs=args.jobs)
+    if failed:
+        print(f"book: {len(failed)} page(s) failed: {', '.join(p.name for p in failed)}", file=sys.stderr)
+        return 1
+    print(f"book: every page executed or cached in {time.perf_counter() - t0:.0f} s", flush=True)
+    if args.execute_only:
+        return 0
+    jupyter_book = pathlib.Path(sys.executable).with_name("jupyter-book")
+    return subprocess.call([str(jupyter_book), "build", str(ROOT), "-W", "--keep-going"], cwd=ROOT)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
