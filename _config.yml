@@ -1,4 +1,5 @@
-# Jupyter Book 1 configuration (jupyter-book<2). Build: jupyter-book build . -W --keep-going
+# Jupyter Book 1 configuration (jupyter-book<2). Build: python tools/build_book.py (two chapter kernels
+# at a time into the execution cache, then jupyter-book build . -W --keep-going; that alone works too)
 title: "Trust-Nav, executable"
 author: The trustnav developers
 copyright: "2026"
