@@ -114,3 +114,46 @@ def test_the_agents_activation_names_are_moment_activations():
         cfg = get_preset("smoke", "trust-nav").replace(activation=name)
         hidden = {type(m) for m in make_agent("trust-nav", cfg).actor.modules() if type(m) in MOMENT_ACTIVATIONS.values()}
         assert hidden == {MOMENT_ACTIVATIONS[name]}, (name, hidden)
+
+
+@pytest.mark.parametrize("agent", ["trust-nav", "det-nav", "bbb"])
+@pytest.mark.parametrize("advantage_norm", ["none", "running"])
+def test_the_concurrent_replay_update_equals_critic_then_actor(agent, advantage_norm):
+    """Learner.update on a replay batch runs the critic on a second thread beside the actor; its
+    networks, optimiser states and losses must equal, bit for bit, losses() followed by the critic's
+    step and then the actor's, as one thread does them (BBB: its weight draws come from torch's
+    global generator, which the critic must not touch)."""
+    cfg = get_preset("paper", agent).replace(advantage_norm=advantage_norm, lr_actor=1e-2, lr_critic=1e-2)
+    twins = []
+    for _ in range(2):
+        torch.manual_seed(0)
+        twins.append(Learner(make_agent(agent, cfg), cfg))
+    concurrent, sequential = twins
+    for k in range(3):
+        b = batch(n=16, seed=k)
+        b.consecutive = False  # a replay batch: 16 unrelated transitions
+        torch.manual_seed(100 + k)
+        got = concurrent.update(b)
+        torch.manual_seed(100 + k)
+        parts = sequential.losses(b)
+        sequential._descend(sequential.opt_critic, sequential.agent.critic, parts["critic"])
+        sequential._descend(sequential.opt_actor, sequential.agent.actor, parts["actor"])
+        assert got == {name: float(parts[key].detach()) for name, key in
+                       (("actor_loss", "actor"), ("critic_loss", "critic"), ("kl", "kl"))}
+    for net in ("actor", "critic"):
+        for p, q in zip(getattr(concurrent.agent, net).parameters(), getattr(sequential.agent, net).parameters()):
+            assert torch.equal(p, q)
+    assert torch.equal(concurrent.adv_var, sequential.adv_var)
+    torch.manual_seed(0)
+    start = make_agent(agent, cfg)
+    for net in ("actor", "critic"):  # the updates did something to both networks
+        assert any(not torch.equal(p, q) for p, q in zip(getattr(concurrent.agent, net).parameters(), getattr(start, net).parameters()))
+
+
+def test_a_critic_that_fails_fails_the_update():
+    L = learner()
+    b = batch()
+    b.consecutive = False
+    b.next_obs = b.next_obs[:, :5]  # a wrong observation width: the critic's forward raises
+    with pytest.raises(Exception):
+        L.update(b)

@@ -94,6 +94,15 @@ class Learner:
         ``actor_objective`` is Eq. 14 (:func:`~trustnav_core.agents.losses.actor_objective`); the
         checks pass a wrong one to show that :func:`~trustnav_core.checks.agents.check_delta_detached` fails.
         """
+        critic, delta, adv = self._critic_loss(b)
+        # Step 11: actor objective δ·ℓ − β KL (Eq. 14), plus the entropy bonus. δ still carries the critic's
+        # graph here: actor_objective detaches it — the one place, checked by check_delta_detached.
+        actor, ell, kl, entropy = self._actor_loss(self.normalise(adv), b, None, actor_objective)
+        return {"critic": critic, "actor": actor, "delta": delta.detach(), "advantage": adv.detach(), "loglik": ell, "kl": kl,
+                "entropy": entropy}
+
+    def _critic_loss(self, b: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Steps 9–10: the critic loss, δ (Eq. 9) and the advantages (= δ for λ = 0), with the critic's graph."""
         cfg, agent = self.config, self.agent
         n = b.obs.shape[0]
         # Step 9: value forward and δ (Eq. 9). For a rollout, V(s_{t+1}) = V(s_{t+1} as the next obs)
@@ -112,11 +121,7 @@ class Learner:
             critic = 0.5 * (adv.detach() + v.detach() - v).pow(2).mean()
         else:
             critic = losses.critic_loss(delta)
-        # Step 11: actor objective δ·ℓ − β KL (Eq. 14), plus the entropy bonus. δ still carries the critic's
-        # graph here: actor_objective detaches it — the one place, checked by check_delta_detached.
-        actor, ell, kl, entropy = self._actor_loss(self.normalise(adv), b, None, actor_objective)
-        return {"critic": critic, "actor": actor, "delta": delta.detach(), "advantage": adv.detach(), "loglik": ell, "kl": kl,
-                "entropy": entropy}
+        return critic, delta, adv
 
     def _rollout_values(self, b: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         """V(s_t), V(s_{t+1}) ``[n]`` of a consecutive batch: V(s_{t+1}) is the next step's V(s_t) except
@@ -127,14 +132,17 @@ class Learner:
         v_ends = self.agent.value(b.next_obs[ends])
         return v, torch.cat([v[1:], v.new_zeros(1)]).index_put((torch.tensor(ends),), v_ends)
 
-    def _actor_loss(self, weight: torch.Tensor, b: Batch, idx, actor_objective=None):
+    def _actor_loss(self, weight, b: Batch, idx, actor_objective=None):
         """Step 11 on the transitions ``idx`` of ``b`` (None: all): −(δ·ℓ − β KL + entropy bonus)
-        (Eq. 14) with advantage weights ``weight``. Returns ``(actor loss, ℓ_t, KL, entropy)``."""
+        (Eq. 14) with advantage weights ``weight`` (a tensor, or a function returning it, called after
+        the policy forward). Returns ``(actor loss, ℓ_t, KL, entropy)``."""
         cfg, agent = self.config, self.agent
         pick = (lambda x: x) if idx is None else (lambda x: x[idx])
         g = agent.policy(pick(b.obs))
         ell = agent.loglik_from(g, pick(b.action), pick(b.target))
         kl = agent.kl() if self.is_trust and cfg.beta > 0 else torch.zeros(())
+        if callable(weight):
+            weight = weight()
         # ε-greedy actions were drawn from the uniform distribution, not from π: an on-policy actor
         # gradient must skip them; with the sampled target they have no matching vector at all.
         on_policy_only = cfg.actor_on_policy or (self.is_trust and cfg.likelihood_target == "sampled")
@@ -168,7 +176,33 @@ class Learner:
         cfg = self.config
         if cfg.minibatch_size and b.consecutive and b.obs.shape[0] > cfg.minibatch_size:
             return self._minibatch_update(b, rng if rng is not None else np.random.default_rng(0))
-        return self._step(self.losses(b))
+        return self._concurrent_step(b)
+
+    def _concurrent_step(self, b: Batch) -> dict[str, float]:
+        """Steps 9–13 with the critic (forward, Eq. 15, its descent step) on the second thread and the
+        actor (moment forward, Eq. 14, its ascent step) here. The two graphs share no tensor — the actor
+        needs only the value of δ, handed over once the critic's forward has it — so the numbers are
+        those of :meth:`losses` followed by the critic's step and the actor's (a test holds them equal); on two cores the update
+        of Table 1's preset (one per env step) takes the longer of the two instead of their sum."""
+        from concurrent.futures import Future
+
+        handoff: Future = Future()
+
+        def critic_side() -> float:
+            try:
+                critic, _, adv = self._critic_loss(b)
+            except BaseException as exc:
+                handoff.set_exception(exc)
+                raise
+            handoff.set_result(adv.detach())
+            self._descend(self.opt_critic, self.agent.critic, critic)
+            return float(critic.detach())
+
+        critic_job = _second_thread().submit(critic_side)
+        actor, _, kl, _ = self._actor_loss(lambda: self.normalise(handoff.result()), b, None)
+        if self.actor_active:
+            self._descend(self.opt_actor, self.agent.actor, actor)
+        return {"actor_loss": float(actor.detach()), "critic_loss": critic_job.result(), "kl": float(kl.detach())}
 
     def _minibatch_update(self, b: Batch, rng: np.random.Generator) -> dict[str, float]:
         cfg, agent = self.config, self.agent
@@ -209,12 +243,6 @@ class Learner:
         if self.config.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(net.parameters(), self.config.grad_clip)
         optimizer.step()
-
-    def _step(self, parts: dict) -> dict[str, float]:
-        self._descend(self.opt_critic, self.agent.critic, parts["critic"])
-        if self.actor_active:
-            self._descend(self.opt_actor, self.agent.actor, parts["actor"])
-        return {k: float(parts[v].detach()) for k, v in (("actor_loss", "actor"), ("critic_loss", "critic"), ("kl", "kl"))}
 
     def state_dict(self) -> dict:
         return {"actor_optimizer": self.opt_actor.state_dict(), "critic_optimizer": self.opt_critic.state_dict(),
