@@ -121,3 +121,21 @@ def test_committed_pilot_or_results_are_readable():
         assert data["manifest"]["pilot"] is False
         assert (data["seeds"].groupby("arm").size() >= 10).all()
     assert np.isfinite(data["seeds"]["landmarks"]).all()
+
+
+def test_train_overrides_reproduce_the_committed_runs_configs():
+    """The experiment's command must still describe its committed runs after the teaching preset
+    moved on: preset + each arm's overrides equals every committed run's config.json, field by field."""
+    import pathlib
+
+    from trustnav_core.agents.runfiles import config_diff, resolve_config
+
+    res = pathlib.Path(__file__).resolve().parents[1] / "results" / "active-slam"
+    runs = sorted((res / "runs").glob("*-seed*"))
+    assert len(runs) == 30
+    for run in runs:
+        arm = run.name.rsplit("-seed", 1)[0]
+        want = resolve_config(asl.AGENT, asl.PRESET, asl.arm_config(arm)).to_dict()
+        d = json.loads((run / "config.json").read_text())
+        d.pop("seed")
+        assert config_diff(d, want) == [], run.name

@@ -53,10 +53,11 @@ STUDY_SWEEP = SweepConfig(
     chunk=120,  # every run of an (arm, seed) in one lockstep: the forwards stay batched
 )
 SPOT_SEED = 1  # the seed whose best.pt is committed for every arm (chapter 9b's live spot check)
-# The teaching preset's values the study trained with (commits 11ad870 and b840f77): η_actor = 3e-4 and
-# 500-step validation episodes. Spelled out, so that the command still reproduces — and a resume still
-# finds — the committed runs if the preset moves on (chapter 7b tries such changes).
-TRAIN_OVERRIDES = {"lr_actor": 3e-4, "eval_max_steps": 500}
+# The teaching preset's values the study trained with (commits 11ad870 and b840f77): η_actor = 3e-4,
+# 500-step validation episodes and 40,960 env steps (the preset has since moved to 1e-4, 1,500 and
+# 81,920: chapter 7b). Spelled out, so that the command still reproduces — and a resume still finds —
+# the committed runs.
+TRAIN_OVERRIDES = {"lr_actor": 3e-4, "eval_max_steps": 500, "total_steps": 40_960}
 
 
 def random_anchor(config: SweepConfig = STUDY_SWEEP) -> dict:
