@@ -66,7 +66,9 @@ def test_pages_executed_side_by_side_are_what_jupyter_book_finds_cached(tiny_boo
     assert log.count("Using cached notebook") == 2 and "Executing notebook" not in log, log[-3000:]
     html = (tiny_book / "_build" / "html" / "book" / "one.html").read_text()
     assert "marker-one book" in html  # the cached output, run with the page's folder as cwd
-    # a second fill finds both pages cached and executes nothing
+    # a second fill finds both pages cached and executes nothing; their recorded times order a fresh build
     assert build_book.fill_cache(files, cache, jobs=2) == []
+    times = build_book.recorded_times(files, cache)
+    assert set(times) == {"intro", "one"} and all(t > 0 for t in times.values())
     (tiny_book / "book" / "one.md").write_text(page("One", "raise RuntimeError('check failed')"))
     assert build_book.fill_cache(files, cache, jobs=2) == [tiny_book / "book" / "one.md"]

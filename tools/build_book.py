@@ -22,12 +22,14 @@ Usage::
     python tools/build_book.py            # fill the cache with 2 kernels, then jupyter-book build . -W --keep-going
     python tools/build_book.py --jobs 1   # one kernel at a time (what a plain jupyter-book build does)
     python tools/build_book.py --execute-only
+    python tools/build_book.py --record-times   # and update book/_execution_times.json (the fresh-clone order)
 """
 
 from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import json
 import os
 import pathlib
 import subprocess
@@ -38,6 +40,10 @@ import yaml
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CACHE = ROOT / "_build" / ".jupyter_cache"  # Jupyter Book 1's default execution cache
+# Each page's execution time [s] in the last full build (``--record-times``): the order of a build
+# whose cache does not know the pages yet (a fresh clone), longest first, so that the two kernels
+# finish together and the chapters that reuse chapter 7b's agents start after it.
+TIMES = ROOT / "book" / "_execution_times.json"
 TIMEOUT_S = 1800  # per chapter, as _config.yml's execute.timeout
 READ_FMT = {"type": "plugin", "name": "myst_nb_md"}  # how myst-nb records a MyST-markdown notebook
 
@@ -79,15 +85,17 @@ def _execute(path: str):
     return nb, result.time, result.exc_string
 
 
-def fill_cache(files: list[pathlib.Path], cache_path: pathlib.Path = CACHE, jobs: int = 2) -> list[pathlib.Path]:
+def fill_cache(files: list[pathlib.Path], cache_path: pathlib.Path = CACHE, jobs: int = 2,
+               times: dict | None = None) -> list[pathlib.Path]:
     """Execute every notebook in ``files`` that the cache at ``cache_path`` does not hold, ``jobs``
-    kernels at a time, and cache the executed notebooks. Returns the pages that failed."""
+    kernels at a time, longest first by ``times`` (page name → seconds; the cache's own records
+    where it has them), and cache the executed notebooks. Returns the pages that failed."""
     from jupyter_cache import get_cache
     from jupyter_cache.base import CacheBundleIn
 
     cache = get_cache(str(cache_path))
     # what each page took the last time it ran: the longest start first, so two kernels finish together
-    last_s = {}
+    last_s = {str(path): (times or {}).get(path.stem) for path in files}
     for record in cache.list_cache_records():
         last_s[record.uri] = record.data.get("execution_seconds", 0.0)
     todo = []
@@ -99,7 +107,7 @@ def fill_cache(files: list[pathlib.Path], cache_path: pathlib.Path = CACHE, jobs
             cache.match_cache_notebook(nb)
         except KeyError:
             todo.append(path)
-    todo.sort(key=lambda p: -last_s.get(str(p), float("inf")))  # unknown ones first: they may be long
+    todo.sort(key=lambda p: -(last_s.get(str(p)) or 0.0))  # stable: pages of unknown time keep the toc order, last
     print(f"book: {len(todo)} of {len(files)} pages to execute ({jobs} at a time), the rest are cached", flush=True)
     failed = []
     t0 = time.perf_counter()
@@ -120,21 +128,44 @@ def fill_cache(files: list[pathlib.Path], cache_path: pathlib.Path = CACHE, jobs
     return failed
 
 
+def recorded_times(files: list[pathlib.Path], cache_path: pathlib.Path = CACHE) -> dict[str, float]:
+    """Page name → execution seconds of its cached notebook (pages the cache holds)."""
+    from jupyter_cache import get_cache
+
+    cache, out = get_cache(str(cache_path)), {}
+    for path in files:
+        nb = read_notebook(path)
+        if nb is None:
+            continue
+        try:
+            record = cache.match_cache_notebook(nb)
+        except KeyError:
+            continue
+        out[path.stem] = round(float(record.data.get("execution_seconds", 0.0)), 1)
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     default_jobs = min(2, len(os.sched_getaffinity(0)))
     parser.add_argument("--jobs", type=int, default=default_jobs,
                         help=f"chapter kernels at a time (default {default_jobs}: each kernel uses one core)")
     parser.add_argument("--execute-only", action="store_true", help="fill the cache, do not build the HTML")
+    parser.add_argument("--record-times", action="store_true",
+                        help=f"write each page's execution time from the cache to {TIMES.relative_to(ROOT)}")
     args = parser.parse_args(argv)
     if args.jobs < 1:
         parser.error("--jobs must be at least 1")
     t0 = time.perf_counter()
-    failed = fill_cache(toc_files(), jobs=args.jobs)
+    files = toc_files()
+    times = json.loads(TIMES.read_text()) if TIMES.is_file() else {}
+    failed = fill_cache(files, jobs=args.jobs, times=times)
     if failed:
         print(f"book: {len(failed)} page(s) failed: {', '.join(p.name for p in failed)}", file=sys.stderr)
         return 1
     print(f"book: every page executed or cached in {time.perf_counter() - t0:.0f} s", flush=True)
+    if args.record_times:
+        TIMES.write_text(json.dumps(recorded_times(files), indent=1, sort_keys=True) + "\n")
     if args.execute_only:
         return 0
     jupyter_book = pathlib.Path(sys.executable).with_name("jupyter-book")
