@@ -289,6 +289,8 @@ def test_a_finished_run_extended_to_a_larger_budget_equals_the_longer_run(tmp_pa
     assert not is_extension(ckpt["config"], cfg_long.replace(total_steps=24), int(ckpt["env_steps"]))  # not larger
     ensure_trained("det-nav", "smoke", 4, tmp_path / "ext", overrides=long, on_mismatch="error")
     assert strip(rows(tmp_path / "ext")) == strip(rows(tmp_path / "long"))
+    # the continued run's config.json is the larger budget's, as the longer run's is
+    assert (tmp_path / "ext" / "config.json").read_text() == (tmp_path / "long" / "config.json").read_text()
     assert read_validation(tmp_path / "ext").equals(read_validation(tmp_path / "long"))
     a, b = load_agent(tmp_path / "long", which="last"), load_agent(tmp_path / "ext", which="last")
     for (name, p), q in zip(a.actor.state_dict().items(), b.actor.state_dict().values()):

@@ -225,7 +225,9 @@ PRESETS: dict[str, dict] = {
     },
     "teaching": {
         "shared": dict(
-            episodes=100_000, max_steps=500, total_steps=40_960,
+            # 81,920 env steps: at the smaller actor step below, runs were still improving at 40,960
+            # (chapter 7b, "Evidence for the choices": the twenty gate seeds at both budgets)
+            episodes=100_000, max_steps=500, total_steps=81_920,
             # 16 env slots in lockstep, an update every 32 lockstep steps on the 512 transitions,
             # in 4 shuffled minibatches of 128 (as many gradient steps per env step as one env
             # with 128-step rollouts had, on decorrelated samples)
@@ -236,14 +238,20 @@ PRESETS: dict[str, dict] = {
             # ζ = 1e-7: the bonus stays ≤ 0.01 where f_D ≥ 1e-5, so turning on the spot costs ~0.09 per
             # step (with 1e-6 it was nearly free, and a pilot seed settled on it); chapter 7b
             zeta=1e-7,
+            # β = 1/40,960: the KL weight of one ELBO over the 40,960 transitions the preset was first
+            # tuned at; kept when the budget doubled (the gate that adopted 81,920 steps ran with it)
             lr_critic=1e-3, beta=1.0 / 40_960, init="orthogonal", action_rule="categorical",
-            # early stopping on held-out start poses: the policy kept is the best validated snapshot
-            eval_every=4_096, eval_episodes=6, eval_max_steps=500,
+            # early stopping on held-out start poses: the policy kept is the best validated snapshot,
+            # validated on episodes as long as the criterion's (500-step ones saturated for policies
+            # that crash within 1,500 steps: chapter 7b)
+            eval_every=4_096, eval_episodes=6, eval_max_steps=1_500,
         ),
         # Trust-Nav's δ·ℓ gradient is ~8× Det-Nav's δ·log π at the same advantages (the 1/r² of the
-        # Gaussian ℓ), so after clipping the same bonus pulls ~8× less: a larger bonus (chapter 7)
-        "trust-nav": dict(lr_actor=3e-4, entropy_coef=0.1),
-        "det-nav": dict(lr_actor=3e-4),
+        # Gaussian ℓ), so after clipping the same bonus pulls ~8× less: a larger bonus (chapter 7).
+        # η_actor = 1e-4 for both (3e-4 before): one update can no longer tip a driving policy into
+        # driving straight into the next wall (chapter 7b's collapse figure)
+        "trust-nav": dict(lr_actor=1e-4, entropy_coef=0.1),
+        "det-nav": dict(lr_actor=1e-4),
     },
     "smoke": {
         "shared": dict(

@@ -125,8 +125,9 @@ class _Run:
     def go(self, resume_from, stop_after: int | None) -> TrainResult:
         cfg, out = self.cfg, self.out
         ckpt = self._resume(resume_from) if resume_from is not None else None
-        if ckpt is None:
+        if ckpt is None or self.extending:  # an extended run is the run of the larger budget: its config says so
             (out / "config.json").write_text(json.dumps({"seed": self.seed, **cfg.to_dict()}, indent=2, sort_keys=True) + "\n")
+        if ckpt is None:
             write_csv(out / "metrics.csv", METRIC_COLUMNS, [])
             write_csv(out / "validation.csv", VALIDATION_COLUMNS, [])
         elif ckpt.get("finished") and not self.extending:
