@@ -63,13 +63,29 @@ def git_commit(root: pathlib.Path = ROOT) -> dict:
 
 
 def source_hash(root: pathlib.Path = ROOT) -> str:
-    """SHA-256 (first 16 hex digits) of every ``trustnav_core/**/*.py`` file, path and content: whether
-    the code that produced a result is the code running now, without needing git."""
+    """SHA-256 (first 16 hex digits) of the code of every ``trustnav_core/**/*.py`` file — its path and
+    its syntax tree without docstrings (comments and layout are not in the tree): whether the code
+    that produced a result is the code running now, without needing git. A reworded docstring or
+    comment keeps the hash; a changed statement, constant or name moves it."""
     h = hashlib.sha256()
     for path in sorted((root / "trustnav_core").rglob("*.py")):
         h.update(str(path.relative_to(root)).encode())
-        h.update(path.read_bytes())
+        h.update(_code_only(path.read_text()).encode())
     return h.hexdigest()[:16]
+
+
+def _code_only(source: str) -> str:
+    """``ast.dump`` of ``source`` with every module, class and function docstring removed."""
+    import ast
+
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and body
+                and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree)
 
 
 def config_hash(config: dict) -> str:
