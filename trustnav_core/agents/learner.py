@@ -182,8 +182,9 @@ class Learner:
         """Steps 9–13 with the critic (forward, Eq. 15, its descent step) on the second thread and the
         actor (moment forward, Eq. 14, its ascent step) here. The two graphs share no tensor — the actor
         needs only the value of δ, handed over once the critic's forward has it — so the numbers are
-        those of :meth:`losses` followed by the critic's step and the actor's (a test holds them equal); on two cores the update
-        of Table 1's preset (one per env step) takes the longer of the two instead of their sum."""
+        those of :meth:`losses` followed by the critic's step and the actor's (a test holds them
+        equal); on two cores the update of Table 1's preset (one per env step) takes the longer of
+        the two instead of their sum. If the critic's forward raises, the update raises too."""
         from concurrent.futures import Future
 
         handoff: Future = Future()
