@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import importlib.util
 import pathlib
-import shutil
 import subprocess
 import sys
 
 import pytest
+from book_fixtures import NOTEBOOK_FRONT_MATTER, book_skeleton
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BUILT = ROOT / "_build" / "html"
@@ -32,17 +32,7 @@ BROWSER = book_html.find_browser()
 needs_browser = pytest.mark.skipif(BROWSER is None, reason="no Chromium on PATH (apt-get install -y chromium)")
 
 TABLE = "| Noise level (std) | Trust-Nav max reward |\\n|---|---|\\n| 0.1 | 914.3 |\\n| 0.5 | 909.0 |"
-DEMO_PAGE = f"""---
-jupytext:
-  text_representation:
-    extension: .md
-    format_name: myst
-kernelspec:
-  display_name: Python 3
-  language: python
-  name: python3
----
-
+DEMO_PAGE = NOTEBOOK_FRONT_MATTER + f"""
 # Offline demo
 
 Inline math $\\mathbf X\\in\\mathbb R^{{n\\times d}}$ and a display equation:
@@ -91,10 +81,7 @@ def test_rendered_check_flags_math_that_could_not_load_offline(tmp_path):
 @pytest.fixture(scope="module")
 def tiny_book(tmp_path_factory) -> pathlib.Path:
     """A one-page book built with the repository's _config.yml and _ext (about 10 s)."""
-    src = tmp_path_factory.mktemp("tiny_book")
-    shutil.copy(ROOT / "_config.yml", src / "_config.yml")
-    shutil.copytree(ROOT / "_ext", src / "_ext")
-    (src / "_toc.yml").write_text("format: jb-book\nroot: demo\n")
+    src = book_skeleton(tmp_path_factory.mktemp("tiny_book"), "format: jb-book\nroot: demo\n")
     (src / "demo.md").write_text(DEMO_PAGE)
     jupyter_book = pathlib.Path(sys.executable).with_name("jupyter-book")
     out = subprocess.run([str(jupyter_book), "build", str(src), "-W", "--keep-going"], capture_output=True, text=True,

@@ -6,41 +6,25 @@ from __future__ import annotations
 
 import importlib.util
 import pathlib
-import shutil
 import subprocess
 import sys
 
 import pytest
+from book_fixtures import NOTEBOOK_FRONT_MATTER, book_skeleton
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("build_book", ROOT / "tools" / "build_book.py")
 build_book = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(build_book)
 
-HEADER = """---
-jupytext:
-  text_representation:
-    extension: .md
-    format_name: myst
-kernelspec:
-  display_name: Python 3
-  language: python
-  name: python3
----
-
-"""
-
-
 def page(title: str, code: str) -> str:
-    return HEADER + f"# {title}\n\nProse.\n\n```{{code-cell}} ipython3\n:tags: [hide-input]\n{code}\n```\n"
+    return NOTEBOOK_FRONT_MATTER + f"\n# {title}\n\nProse.\n\n```{{code-cell}} ipython3\n:tags: [hide-input]\n{code}\n```\n"
 
 
 @pytest.fixture
 def tiny_book(tmp_path) -> pathlib.Path:
     """Two notebook pages and the repository's _config.yml and _ext."""
-    shutil.copy(ROOT / "_config.yml", tmp_path / "_config.yml")
-    shutil.copytree(ROOT / "_ext", tmp_path / "_ext")
-    (tmp_path / "_toc.yml").write_text("format: jb-book\nroot: intro\nchapters:\n  - file: book/one\n")
+    book_skeleton(tmp_path, "format: jb-book\nroot: intro\nchapters:\n  - file: book/one\n")
     (tmp_path / "intro.md").write_text(page("Intro", "print('marker-intro', 1 + 1)"))
     (tmp_path / "book").mkdir()
     (tmp_path / "book" / "one.md").write_text(page("One", "import os\nprint('marker-one', os.path.basename(os.getcwd()))"))

@@ -126,16 +126,11 @@ def test_committed_pilot_or_results_are_readable():
 def test_train_overrides_reproduce_the_committed_runs_configs():
     """The experiment's command must still describe its committed runs after the teaching preset
     moved on: preset + each arm's overrides equals every committed run's config.json, field by field."""
-    import pathlib
-
+    from results_fixtures import committed_runs
     from trustnav_core.agents.runfiles import config_diff, resolve_config
 
-    res = pathlib.Path(__file__).resolve().parents[1] / "results" / "active-slam"
-    runs = sorted((res / "runs").glob("*-seed*"))
+    runs = committed_runs("active-slam")
     assert len(runs) == 30
-    for run in runs:
-        arm = run.name.rsplit("-seed", 1)[0]
+    for arm, seed, _, config in runs:
         want = resolve_config(asl.AGENT, asl.PRESET, asl.arm_config(arm)).to_dict()
-        d = json.loads((run / "config.json").read_text())
-        d.pop("seed")
-        assert config_diff(d, want) == [], run.name
+        assert config_diff(config, want) == [], (arm, seed)

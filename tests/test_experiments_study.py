@@ -61,17 +61,16 @@ def test_study_train_overrides_reproduce_the_committed_runs_configs():
     on: preset + TRAIN_OVERRIDES equals every committed run's config.json, field by field, and the
     manifest records those configs (not today's preset)."""
     import json
-    import pathlib
 
+    from results_fixtures import RESULTS, committed_runs
     from trustnav_core.agents.runfiles import config_diff, resolve_config
     from trustnav_core.experiments.study import TRAIN_OVERRIDES
 
-    res = pathlib.Path(__file__).resolve().parents[1] / "results" / "study"
-    manifest = json.loads((res / "manifest.json").read_text())
+    manifest = json.loads((RESULTS / "study" / "manifest.json").read_text())
+    runs = committed_runs("study")
     for arm in ARMS:
         want = resolve_config(arm, STUDY_SWEEP.preset, TRAIN_OVERRIDES).to_dict()
         assert config_diff(manifest["configs"][arm], want) == [], arm
-        for run in sorted((res / "runs").glob(f"{arm}-seed*")):
-            d = json.loads((run / "config.json").read_text())
-            d.pop("seed")
-            assert config_diff(d, want) == [], run.name
+        for run_arm, seed, _, config in runs:
+            if run_arm == arm:
+                assert config_diff(config, want) == [], (arm, seed)

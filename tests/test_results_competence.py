@@ -5,24 +5,22 @@ agent, and each competence row recomputed from its own episode rows."""
 from __future__ import annotations
 
 import json
-import pathlib
 
 import pandas as pd
+from results_fixtures import RESULTS, committed_runs
 
 from trustnav_core.agents.runfiles import config_diff, resolve_config
 from trustnav_core.experiments import competence
 
-RES = pathlib.Path(__file__).resolve().parents[1] / "results" / "competence-teaching"
+RES = RESULTS / "competence-teaching"
 
 
 def test_every_committed_run_trained_with_todays_teaching_preset():
-    runs = sorted((RES / "runs").glob("*-seed*"))
+    runs = committed_runs("competence-teaching")
     assert len(runs) == 40
-    for run in runs:
-        agent = run.name.rsplit("-seed", 1)[0]
-        d = json.loads((run / "config.json").read_text())
-        assert d.pop("seed") == int(run.name.rsplit("-seed", 1)[1])
-        assert config_diff(d, resolve_config(agent, "teaching", None).to_dict()) == [], run.name
+    for agent, seed, config_seed, config in runs:
+        assert config_seed == seed
+        assert config_diff(config, resolve_config(agent, "teaching", None).to_dict()) == [], (agent, seed)
     manifest = json.loads((RES / "manifest.json").read_text())
     for agent, cfg in manifest["configs"].items():
         assert config_diff(cfg, resolve_config(agent, "teaching", None).to_dict()) == [], agent

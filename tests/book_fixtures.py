@@ -1,0 +1,29 @@
+"""Shared set-up of the tests that build small books (tests/test_book_html.py, tests/test_build_book.py)."""
+
+from __future__ import annotations
+
+import pathlib
+import shutil
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+# The front matter that makes a MyST-markdown page a notebook for jupytext and myst-nb.
+NOTEBOOK_FRONT_MATTER = """---
+jupytext:
+  text_representation:
+    extension: .md
+    format_name: myst
+kernelspec:
+  display_name: Python 3
+  language: python
+  name: python3
+---
+"""
+
+
+def book_skeleton(dst: pathlib.Path, toc: str) -> pathlib.Path:
+    """``dst`` with the repository's ``_config.yml`` and ``_ext/`` and the table of contents ``toc``."""
+    shutil.copy(ROOT / "_config.yml", dst / "_config.yml")
+    shutil.copytree(ROOT / "_ext", dst / "_ext")
+    (dst / "_toc.yml").write_text(toc)
+    return dst
