@@ -98,15 +98,7 @@ def fill_cache(files: list[pathlib.Path], cache_path: pathlib.Path = CACHE, jobs
     last_s = {str(path): (times or {}).get(path.stem) for path in files}
     for record in cache.list_cache_records():
         last_s[record.uri] = record.data.get("execution_seconds", 0.0)
-    todo = []
-    for path in files:
-        nb = read_notebook(path)
-        if nb is None:
-            continue
-        try:
-            cache.match_cache_notebook(nb)
-        except KeyError:
-            todo.append(path)
+    todo = [path for path, record in _cached_pages(cache, files) if record is None]
     todo.sort(key=lambda p: -(last_s.get(str(p)) or 0.0))  # stable: pages of unknown time keep the toc order, last
     print(f"book: {len(todo)} of {len(files)} pages to execute ({jobs} at a time), the rest are cached", flush=True)
     failed = []
@@ -132,17 +124,20 @@ def recorded_times(files: list[pathlib.Path], cache_path: pathlib.Path = CACHE) 
     """Page name → execution seconds of its cached notebook (pages the cache holds)."""
     from jupyter_cache import get_cache
 
-    cache, out = get_cache(str(cache_path)), {}
+    return {path.stem: round(float(record.data.get("execution_seconds", 0.0)), 1)
+            for path, record in _cached_pages(get_cache(str(cache_path)), files) if record is not None}
+
+
+def _cached_pages(cache, files: list[pathlib.Path]):
+    """``(path, the cache's record of it or None)`` for every notebook page in ``files``."""
     for path in files:
         nb = read_notebook(path)
         if nb is None:
             continue
         try:
-            record = cache.match_cache_notebook(nb)
+            yield path, cache.match_cache_notebook(nb)
         except KeyError:
-            continue
-        out[path.stem] = round(float(record.data.get("execution_seconds", 0.0)), 1)
-    return out
+            yield path, None
 
 
 def main(argv=None) -> int:
