@@ -188,6 +188,22 @@ def test_batch_dims_broadcast():
     torch.testing.assert_close(out.cov[1, 2], single.cov)
 
 
+@pytest.mark.parametrize("shapes", [((4, 5), (4, 5)), ((), ()), ((4, 5), (5,)), ((1,), (3,)), ((4, 1), (1, 6), (6,)),
+                                    ((2, 3), (2, 3), (2, 3))])
+def test_the_moment_types_broadcast_shapes_as_torch_does(shapes):
+    from trustnav_core.moments.gaussian import broadcast_shapes
+    got = broadcast_shapes(*(torch.Size(s) for s in shapes))
+    assert isinstance(got, torch.Size) and got == torch.broadcast_shapes(*shapes)
+
+
+def test_the_moment_types_refuse_shapes_that_do_not_broadcast_as_torch_does():
+    from trustnav_core.moments.gaussian import broadcast_shapes
+    with pytest.raises(RuntimeError):
+        broadcast_shapes(torch.Size((3,)), torch.Size((4,)))
+    with pytest.raises(ValueError, match="do not broadcast"):
+        Gaussian(torch.zeros(3, 2), torch.zeros(4, 2, 2))
+
+
 def test_pooling_is_exact_and_consistent_across_types():
     gen = torch.Generator().manual_seed(6)
     mean = torch.randn(2, 8, generator=gen, dtype=F64)

@@ -49,7 +49,7 @@ import torch
 
 from trustnav_core.moments.activations import ReLU
 from trustnav_core.moments.bivariate import bvn_excess
-from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian, LowRankGaussian
+from trustnav_core.moments.gaussian import BlockGaussian, DiagGaussian, Gaussian, LowRankGaussian, broadcast_shapes
 from trustnav_core.moments.rules import MomentRule, register_rule, resolve_rule
 from trustnav_core.moments.statlin import linearised_moments
 
@@ -107,7 +107,7 @@ def relu_cross_cov(mean: torch.Tensor, cov: torch.Tensor) -> torch.Tensor:
     a = mu / sigma
     _, out_var, _ = rectified_moments(mu, var)
     n = mu.shape[-1]
-    shape = torch.broadcast_shapes(c.shape, mu.shape[:-1] + (n, n))
+    shape = broadcast_shapes(c.shape, mu.shape[:-1] + (n, n))
     c = c.expand(shape)
     ai = a.unsqueeze(-1).expand(shape)
     bj = a.unsqueeze(-2).expand(shape)

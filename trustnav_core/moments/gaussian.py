@@ -50,6 +50,16 @@ def _check_tensor(name: str, t) -> torch.Tensor:
     return t
 
 
+def broadcast_shapes(*shapes) -> torch.Size:
+    """``torch.broadcast_shapes(*shapes)``, with the common case — all shapes equal — decided
+    without it: torch's version costs about 0.14 ms a call (torch 2.13, CPU), a tenth of a whole
+    moment forward at batch 1, and every moment type's constructor calls it."""
+    first = shapes[0]
+    if all(s == first for s in shapes[1:]):
+        return torch.Size(first)
+    return torch.broadcast_shapes(*shapes)
+
+
 def _check_structure(structure: str) -> None:
     if structure not in STRUCTURES:
         raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
@@ -103,7 +113,7 @@ class Gaussian(_MomentsBase):
         if mean.dtype != cov.dtype:
             raise TypeError(f"mean ({mean.dtype}) and cov ({cov.dtype}) must share a dtype")
         try:
-            batch = torch.broadcast_shapes(mean.shape[:-1], cov.shape[:-2])
+            batch = broadcast_shapes(mean.shape[:-1], cov.shape[:-2])
         except RuntimeError as err:
             raise ValueError(f"batch shapes of mean {tuple(mean.shape[:-1])} and cov {tuple(cov.shape[:-2])} do not broadcast") from err
         n = mean.shape[-1]
@@ -204,7 +214,7 @@ class DiagGaussian(_MomentsBase):
         if mean.dtype != var.dtype:
             raise TypeError(f"mean ({mean.dtype}) and var ({var.dtype}) must share a dtype")
         try:
-            shape = torch.broadcast_shapes(mean.shape, var.shape)
+            shape = broadcast_shapes(mean.shape, var.shape)
         except RuntimeError as err:
             raise ValueError(f"mean {tuple(mean.shape)} and var {tuple(var.shape)} do not broadcast") from err
         if len(shape) < 1:
@@ -295,7 +305,7 @@ class BlockGaussian(_MomentsBase):
         if mean.dtype != cov.dtype:
             raise TypeError(f"mean ({mean.dtype}) and cov ({cov.dtype}) must share a dtype")
         try:
-            batch = torch.broadcast_shapes(mean.shape[:-2], cov.shape[:-3])
+            batch = broadcast_shapes(mean.shape[:-2], cov.shape[:-3])
         except RuntimeError as err:
             raise ValueError("batch shapes of mean and cov do not broadcast") from err
         c, length = mean.shape[-2:]
@@ -390,7 +400,7 @@ class LowRankGaussian(_MomentsBase):
             raise ValueError(f"factor must have shape [..., r, *{tuple(event)}], got {tuple(factor.shape)}")
         rank = factor.shape[factor.ndim - event_ndim - 1]
         try:
-            batch = torch.broadcast_shapes(mean.shape[: mean.ndim - event_ndim],
+            batch = broadcast_shapes(mean.shape[: mean.ndim - event_ndim],
                                            factor.shape[: factor.ndim - event_ndim - 1],
                                            diag.shape[: max(diag.ndim - event_ndim, 0)])
         except RuntimeError as err:

@@ -32,7 +32,7 @@ import math
 
 import torch
 
-from trustnav_core.moments.gaussian import DiagGaussian, Gaussian
+from trustnav_core.moments.gaussian import DiagGaussian, Gaussian, broadcast_shapes
 
 __all__ = ["gaussian_log_likelihood", "simplex_basis", "DEFAULT_JITTER", "SUBSPACES"]
 
@@ -114,7 +114,7 @@ def gaussian_log_likelihood(target: torch.Tensor, g, *, subspace: str = "auto",
         diff = diff @ u
         cov = u.T @ cov @ u
     k = diff.shape[-1]
-    batch = torch.broadcast_shapes(diff.shape[:-1], cov.shape[:-2])
+    batch = broadcast_shapes(diff.shape[:-1], cov.shape[:-2])
     diff = diff.expand(*batch, k)
     chol = _cholesky_with_jitter(cov.expand(*batch, k, k), jitter)
     white = torch.linalg.solve_triangular(chol, diff.unsqueeze(-1), upper=False).squeeze(-1)
