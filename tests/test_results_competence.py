@@ -1,35 +1,43 @@
-"""The committed twenty-seed competence study (results/competence-teaching, book chapter 7b) is what
-its files say: every run trained with the teaching preset as the code defines it now, twenty seeds per
-agent, and each competence row recomputed from its own episode rows."""
+"""The committed competence studies (book chapter 7b) are what their files say: every run trained
+with the teaching preset as the code defines it now, twenty seeds per agent, and each competence row
+recomputed from its own episode rows.
+
+- ``results/competence-teaching``: seeds 0–19, the seeds the preset's last decisions were taken on;
+- ``results/competence-confirm``: seeds 20–39, trained after the preset was fixed (no decision saw
+  them) — the untouched estimate of the same rate.
+"""
 
 from __future__ import annotations
 
 import json
 
 import pandas as pd
+import pytest
 from results_fixtures import RESULTS, committed_runs
 
 from trustnav_core.agents.runfiles import config_diff, resolve_config
 from trustnav_core.experiments import competence
 
-RES = RESULTS / "competence-teaching"
+STUDIES = {"competence-teaching": range(0, 20), "competence-confirm": range(20, 40)}
 
 
-def test_every_committed_run_trained_with_todays_teaching_preset():
-    runs = committed_runs("competence-teaching")
+@pytest.mark.parametrize("study", STUDIES)
+def test_every_committed_run_trained_with_todays_teaching_preset(study):
+    runs = committed_runs(study)
     assert len(runs) == 40
     for agent, seed, config_seed, config in runs:
         assert config_seed == seed
         assert config_diff(config, resolve_config(agent, "teaching", None).to_dict()) == [], (agent, seed)
-    manifest = json.loads((RES / "manifest.json").read_text())
+    manifest = json.loads((RESULTS / study / "manifest.json").read_text())
     for agent, cfg in manifest["configs"].items():
         assert config_diff(cfg, resolve_config(agent, "teaching", None).to_dict()) == [], agent
 
 
-def test_competence_rows_follow_from_their_episodes():
-    table = pd.read_csv(RES / "competence.csv")
-    episodes = pd.read_csv(RES / "episodes.csv")
-    assert sorted(table.groupby("agent")["seed"].apply(sorted).tolist()) == [list(range(20))] * 2
+@pytest.mark.parametrize("study", STUDIES)
+def test_competence_rows_follow_from_their_episodes(study):
+    table = pd.read_csv(RESULTS / study / "competence.csv")
+    episodes = pd.read_csv(RESULTS / study / "episodes.csv")
+    assert sorted(table.groupby("agent")["seed"].apply(sorted).tolist()) == [list(STUDIES[study])] * 2
     for row in table.itertuples():
         for snapshot, column in (("best", "driving"), ("last", "last_driving")):
             ep = episodes[(episodes.agent == row.agent) & (episodes.seed == row.seed) & (episodes.snapshot == snapshot)]
@@ -38,3 +46,13 @@ def test_competence_rows_follow_from_their_episodes():
             assert (ep["drives"] == drives.astype(int)).all()
             assert abs(drives.mean() - getattr(row, column)) < 1e-12, (row.agent, row.seed, snapshot)
         assert row.competent == int(row.driving >= competence.CRITERION)
+
+
+def test_confirmation_seeds_are_disjoint_from_the_decision_seeds():
+    """The untouched estimate is untouched only if none of its seeds is a seed the preset was tuned on."""
+    seen = set(pd.read_csv(RESULTS / "competence-teaching" / "competence.csv")["seed"])
+    seen |= set(pd.read_csv(RESULTS / "tuning" / "pilots.csv")["seed"])
+    for tuning in (RESULTS / "tuning").glob("*/competence.csv"):  # the studies of earlier presets
+        seen |= set(pd.read_csv(tuning)["seed"])
+    fresh = set(pd.read_csv(RESULTS / "competence-confirm" / "competence.csv")["seed"])
+    assert fresh and not fresh & seen
