@@ -401,8 +401,8 @@ class LowRankGaussian(_MomentsBase):
         rank = factor.shape[factor.ndim - event_ndim - 1]
         try:
             batch = broadcast_shapes(mean.shape[: mean.ndim - event_ndim],
-                                           factor.shape[: factor.ndim - event_ndim - 1],
-                                           diag.shape[: max(diag.ndim - event_ndim, 0)])
+                                     factor.shape[: factor.ndim - event_ndim - 1],
+                                     diag.shape[: max(diag.ndim - event_ndim, 0)])
         except RuntimeError as err:
             raise ValueError("batch shapes of mean, factor and diag do not broadcast") from err
         self.mean = mean.expand(*batch, *event)
