@@ -56,3 +56,26 @@ def test_confirmation_seeds_are_disjoint_from_the_decision_seeds():
         seen |= set(pd.read_csv(tuning)["seed"])
     fresh = set(pd.read_csv(RESULTS / "competence-confirm" / "competence.csv")["seed"])
     assert fresh and not fresh & seen
+
+
+@pytest.mark.parametrize("agent", ["trust-nav", "det-nav"])
+def test_paper_preset_runs_ran_to_their_end_and_rows_follow(agent):
+    """``results/paper-preset``: Table 1's preset as the code defines it now, trained to its 200
+    episodes, and the competence row recomputed from its 20 test episodes and its training metrics."""
+    from trustnav_core.agents.runfiles import read_metrics
+
+    study = RESULTS / "paper-preset"
+    run = study / "runs" / f"{agent}-seed0"
+    config = json.loads((run / "config.json").read_text())
+    assert config.pop("seed") == 0
+    assert config_diff(config, resolve_config(agent, "paper", None).to_dict()) == []
+    metrics = read_metrics(run)
+    assert len(metrics) == config["episodes"] == 200
+    assert (metrics["steps"] <= config["max_steps"]).all()
+    assert int(metrics["steps"].sum()) == int(metrics["env_steps"].iloc[-1])
+    row = pd.read_csv(study / "competence.csv").set_index("agent").loc[agent]
+    assert row.train_env_steps == metrics["env_steps"].iloc[-1]
+    ep = pd.read_csv(study / "episodes.csv").query("agent == @agent and snapshot == 'best'")  # best = last here: no validation
+    assert len(ep) == competence.EPISODES
+    drives = (ep["collisions"] == 0) & (ep["distance"] >= competence.MIN_DISTANCE_M)
+    assert abs(drives.mean() - row.driving) < 1e-12 and row.competent == int(row.driving >= competence.CRITERION)

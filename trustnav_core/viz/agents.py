@@ -5,7 +5,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["moving_average", "training_curves", "action_variance_curve", "greedy_paths", "AGENT_STYLE"]
+__all__ = ["moving_average", "training_curves", "action_variance_curve", "greedy_paths", "episode_panels", "AGENT_STYLE"]
 
 AGENT_STYLE = {"trust-nav": {"color": "tab:blue", "label": "Trust-Nav"},
                "det-nav": {"color": "tab:red", "label": "Det-Nav"}}
@@ -56,6 +56,28 @@ def action_variance_curve(df, window: int = 10, x: str = "env_steps", ax=None):
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     return ax
+
+
+def episode_panels(runs: dict, panels: dict):
+    """One panel per training-log column against the episode, one line per run.
+
+    ``runs``: name → metrics DataFrame (``metrics.csv``); ``panels``: column → ``(title, log scale?)``,
+    e.g. ``{"steps": ("episode length [steps]", False), "kl": ("KL [nats]", True)}``.
+    """
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.1 * len(panels), 3.0), squeeze=False)
+    for ax, (column, (title, log)) in zip(axes[0], panels.items()):
+        for name, df in runs.items():
+            values = df[column].to_numpy(float)
+            if log:
+                values = np.where(values > 0, values, np.nan)  # Det-Nav's zero variance has no log
+            ax.plot(df["episode"].to_numpy() + 1, values, lw=1.0, **AGENT_STYLE.get(name, {"label": name}))
+        ax.set_yscale("log" if log else "linear")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("episode")
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
 
 
 def greedy_paths(game_map, paths: dict, ax=None):
