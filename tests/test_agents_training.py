@@ -295,3 +295,54 @@ def test_a_finished_run_extended_to_a_larger_budget_equals_the_longer_run(tmp_pa
     a, b = load_agent(tmp_path / "long", which="last"), load_agent(tmp_path / "ext", which="last")
     for (name, p), q in zip(a.actor.state_dict().items(), b.actor.state_dict().values()):
         assert torch.equal(p, q), name
+
+
+def _committed_study(tmp_path, code: str):
+    """A one-run "study" in tmp_path/results/study: a finished smoke run and a manifest naming ``code``."""
+    import json
+
+    from trustnav_core.experiments import runs
+
+    run = tmp_path / "results" / "study" / "runs" / "det-nav-seed0"
+    runs.ensure_trained("det-nav", "smoke", 0, run, overrides={"episodes": 1, "max_steps": 5})
+    (run.parent.parent / "manifest.json").write_text(json.dumps({"source_sha256": code}))
+    return run
+
+
+def test_ensure_trained_reuses_a_committed_run_of_this_code_and_config(tmp_path, monkeypatch):
+    from trustnav_core.experiments import runs
+    from trustnav_core.experiments.manifest import source_hash
+
+    committed = _committed_study(tmp_path, source_hash())
+    monkeypatch.setattr(runs, "train", lambda *a, **kw: pytest.fail("a reusable committed run was retrained"))
+    monkeypatch.delenv(runs.LIVE_ENV, raising=False)
+    out = tmp_path / "book" / "det-nav-seed0"
+    agent = runs.ensure_trained("det-nav", "smoke", 0, out, overrides={"episodes": 1, "max_steps": 5}, committed=committed)
+    assert runs.reused_from(out)["committed"] == str(committed)
+    assert (out / "metrics.csv").read_bytes() == (committed / "metrics.csv").read_bytes()
+    for p, q in zip(agent.actor.parameters(), runs.load_agent(committed).actor.parameters()):
+        assert torch.equal(p, q)
+
+
+@pytest.mark.parametrize("why", ["other code", "other config", "other seed", "live", "code changed since"])
+def test_ensure_trained_trains_when_the_committed_run_is_not_what_it_would_train(tmp_path, monkeypatch, why):
+    from trustnav_core.experiments import runs
+    from trustnav_core.experiments.manifest import source_hash
+
+    committed = _committed_study(tmp_path, "0123456789abcdef" if why == "other code" else source_hash())
+    trained = []
+    real_train = runs.train
+    monkeypatch.setattr(runs, "train", lambda *a, **kw: (trained.append(a[0]), real_train(*a, **kw)))
+    monkeypatch.delenv(runs.LIVE_ENV, raising=False)
+    out = tmp_path / "book" / "det-nav-seed0"
+    overrides = {"episodes": 1, "max_steps": 6 if why == "other config" else 5}
+    if why in ("live", "code changed since"):  # reused first; then TRUSTNAV_LIVE=1, or an edit to the code
+        runs.ensure_trained("det-nav", "smoke", 0, out, overrides=overrides, committed=committed)
+        assert runs.reused_from(out) is not None and trained == []
+        if why == "live":
+            monkeypatch.setenv(runs.LIVE_ENV, "1")
+        else:
+            monkeypatch.setattr(runs, "_code", lambda: "fedcba9876543210")
+    runs.ensure_trained("det-nav", "smoke", 1 if why == "other seed" else 0, out, overrides=overrides,
+                        committed=committed, on_mismatch="retrain")
+    assert trained == ["det-nav"] and runs.reused_from(out) is None

@@ -3,22 +3,28 @@
 :func:`ensure_trained` loads a finished run, resumes an interrupted one (or continues a finished one
 under a larger step budget), or trains it — so a
 chapter that needs the teaching agents trains them once per checkout and reads them afterwards
-(book chapters 7–10b).
+(book chapters 7–10b). Given a committed run of a study (``results/<study>/runs/<agent>-seed<k>``),
+it reuses that run instead of training when the study's manifest says the code running now trained
+it with the same config and seed — the same key as a cache — and ``TRUSTNAV_LIVE=1`` trains anyway.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import pathlib
+import shutil
 
 from trustnav_core.agents.checkpoint import CheckpointError, load_agent, load_checkpoint
 from trustnav_core.agents.runfiles import config_diff, is_extension, resolve_config
 from trustnav_core.agents.training import train
 
-__all__ = ["default_runs_dir", "run_dir", "ensure_trained"]
+__all__ = ["default_runs_dir", "run_dir", "committed_run", "ensure_trained", "reused_from", "LIVE_ENV"]
 
-RUN_FILES = ("checkpoint.pt", "metrics.csv", "validation.csv", "config.json", "replay.npz", "best.pt")
+REUSED = "reused.json"  # written into a run directory filled from a committed run: where from, which code
+RUN_FILES = ("checkpoint.pt", "metrics.csv", "validation.csv", "config.json", "replay.npz", "best.pt", REUSED)
+LIVE_ENV = "TRUSTNAV_LIVE"  # "1": train even where a committed run could be reused (and retrain a reused one)
 
 
 def default_runs_dir(preset: str) -> pathlib.Path:
@@ -34,21 +40,77 @@ def run_dir(agent: str, preset: str, seed: int) -> pathlib.Path:
     return default_runs_dir(preset) / f"{agent}-seed{seed}"
 
 
+def committed_run(study: str, agent: str, seed: int) -> pathlib.Path:
+    """``<checkout>/results/<study>/runs/<agent>-seed<seed>``: a run a committed study kept, for
+    ``ensure_trained(..., committed=...)`` (it may not exist: then nothing is reused)."""
+    return pathlib.Path(__file__).resolve().parents[2] / "results" / study / "runs" / f"{agent}-seed{seed}"
+
+
 def ensure_trained(agent: str, preset, seed: int, out_dir, *, overrides: dict | None = None,
-                   progress: bool = False, on_mismatch: str = "error"):
+                   progress: bool = False, on_mismatch: str = "error", committed=None):
     """The agent trained with (agent, preset, seed) in ``out_dir``: loaded if finished, resumed if
     interrupted, trained otherwise. Never downloads anything.
 
     ``on_mismatch``: what to do when ``out_dir`` holds a run with another config (or one an older
     training loop wrote) — ``"error"`` (default) or ``"retrain"`` (delete that run's files and train
-    afresh; the book's build cache). Returns the frozen agent (its best validated snapshot).
+    afresh; the book's build cache). ``committed``: a committed run directory
+    (``results/<study>/runs/<agent>-seed<k>``, its study's ``manifest.json`` two levels up) to copy
+    into an empty ``out_dir`` instead of training, if it is a finished run of this agent, seed and
+    config and the manifest's ``source_sha256`` is the code running now (:func:`reused_from` then
+    says so); otherwise, or with ``TRUSTNAV_LIVE=1``, it trains. Returns the frozen agent (its best
+    validated snapshot).
     """
     if on_mismatch not in ("error", "retrain"):
         raise ValueError(f"on_mismatch must be 'error' or 'retrain', got {on_mismatch!r}")
     out = pathlib.Path(out_dir)
     cfg = resolve_config(agent, preset, overrides)
     with _locked(out):  # two chapters executed side by side may ask for the same agent
+        live = os.environ.get(LIVE_ENV) == "1"
+        reused = reused_from(out)
+        if reused is not None and (live or reused["source_sha256"] != _code()):  # a live run is asked for, or the code changed
+            for name in RUN_FILES:
+                (out / name).unlink(missing_ok=True)
+        if committed is not None and not live and not (out / "checkpoint.pt").exists():
+            _reuse(pathlib.Path(committed), out, agent, cfg, seed)
         return _load_or_train(agent, cfg, seed, out, progress, on_mismatch)
+
+
+def reused_from(out_dir) -> dict | None:
+    """``{"committed": path, "source_sha256": hash}`` if ``out_dir`` was filled from a committed run
+    by :func:`ensure_trained`, else ``None`` (trained here, or no run)."""
+    path = pathlib.Path(out_dir) / REUSED
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _code() -> str:
+    from trustnav_core.experiments.manifest import source_hash
+
+    return source_hash()
+
+
+def _reuse(committed: pathlib.Path, out: pathlib.Path, agent: str, cfg, seed: int) -> bool:
+    """Copy ``committed`` into ``out`` if it is what training here would produce (see ensure_trained)."""
+    from trustnav_core.experiments.manifest import read_manifest
+
+    manifest = committed.parent.parent / "manifest.json"
+    if not (committed / "checkpoint.pt").is_file() or not manifest.is_file():
+        return False
+    code = read_manifest(manifest).get("source_sha256")
+    if code != _code():
+        return False
+    try:
+        ckpt = load_checkpoint(committed / "checkpoint.pt")
+    except CheckpointError:
+        return False
+    if not (ckpt["agent"] == agent and ckpt.get("seed") == seed and ckpt.get("finished")
+            and not config_diff(ckpt["config"], cfg.to_dict())):
+        return False
+    out.mkdir(parents=True, exist_ok=True)
+    for name in RUN_FILES:
+        if (committed / name).is_file():
+            shutil.copyfile(committed / name, out / name)
+    (out / REUSED).write_text(json.dumps({"committed": str(committed), "source_sha256": code}) + "\n")
+    return True
 
 
 @contextlib.contextmanager
