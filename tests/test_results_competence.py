@@ -79,3 +79,17 @@ def test_paper_preset_runs_ran_to_their_end_and_rows_follow(agent):
     assert len(ep) == competence.EPISODES
     drives = (ep["collisions"] == 0) & (ep["distance"] >= competence.MIN_DISTANCE_M)
     assert abs(drives.mean() - row.driving) < 1e-12 and row.competent == int(row.driving >= competence.CRITERION)
+
+
+def test_chapter_10b_agents_are_what_the_chapter_asks_for():
+    """``results/ch10b-agents``: the four runs chapter 10b reuses (ensure_trained(..., committed=...))
+    are finished runs with exactly the config the chapter requests, so a change of the preset cannot
+    leave the chapter silently reusing (it would train instead, and this test says why)."""
+    from trustnav_core.agents.checkpoint import load_checkpoint
+
+    runs = sorted((RESULTS / "ch10b-agents" / "runs").iterdir())
+    assert [r.name for r in runs] == ["bbb-seed0", "det-nav-seed0", "mc-dropout-seed0", "trust-nav-seed0"]
+    for run in runs:
+        ckpt = load_checkpoint(run / "checkpoint.pt")
+        want = resolve_config(ckpt["agent"], "teaching", {"total_steps": 10_000, "eval_every": 0}).to_dict()
+        assert ckpt["finished"] and ckpt["seed"] == 0 and config_diff(ckpt["config"], want) == [], run.name
