@@ -93,3 +93,14 @@ def test_chapter_10b_agents_are_what_the_chapter_asks_for():
         ckpt = load_checkpoint(run / "checkpoint.pt")
         want = resolve_config(ckpt["agent"], "teaching", {"total_steps": 10_000, "eval_every": 0}).to_dict()
         assert ckpt["finished"] and ckpt["seed"] == 0 and config_diff(ckpt["config"], want) == [], run.name
+
+
+def test_paper_preset_beta0_diagnostic_is_the_same_run_without_the_kl():
+    """``results/paper-preset/runs/trust-nav-beta0-seed0``: Table 1's Trust-Nav preset and seed with
+    β = 0 and a 41,000-step budget, and nothing else changed — what chapter 7b's comparison needs."""
+    from trustnav_core.agents.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(RESULTS / "paper-preset" / "runs" / "trust-nav-beta0-seed0" / "checkpoint.pt")
+    want = resolve_config("trust-nav", "paper", {"beta": 0.0, "total_steps": 41_000}).to_dict()
+    assert ckpt["seed"] == 0 and ckpt["finished"] and config_diff(ckpt["config"], want) == []
+    assert ckpt["env_steps"] == 41_000
