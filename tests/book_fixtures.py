@@ -27,3 +27,13 @@ def book_skeleton(dst: pathlib.Path, toc: str) -> pathlib.Path:
     shutil.copytree(ROOT / "_ext", dst / "_ext")
     (dst / "_toc.yml").write_text(toc)
     return dst
+
+
+def load_tool(name: str):
+    """The module ``tools/<name>.py`` (tools/ is not a package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, pathlib.Path(__file__).resolve().parents[1] / "tools" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

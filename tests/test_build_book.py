@@ -4,18 +4,15 @@ must fail the build."""
 
 from __future__ import annotations
 
-import importlib.util
 import pathlib
 import subprocess
 import sys
 
 import pytest
-from book_fixtures import NOTEBOOK_FRONT_MATTER, book_skeleton
+from book_fixtures import NOTEBOOK_FRONT_MATTER, book_skeleton, load_tool
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("build_book", ROOT / "tools" / "build_book.py")
-build_book = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(build_book)
+build_book = load_tool("build_book")
 
 def page(title: str, code: str) -> str:
     return NOTEBOOK_FRONT_MATTER + f"\n# {title}\n\nProse.\n\n```{{code-cell}} ipython3\n:tags: [hide-input]\n{code}\n```\n"
@@ -56,3 +53,39 @@ def test_pages_executed_side_by_side_are_what_jupyter_book_finds_cached(tiny_boo
     assert set(times) == {"intro", "one"} and all(t > 0 for t in times.values())
     (tiny_book / "book" / "one.md").write_text(page("One", "raise RuntimeError('check failed')"))
     assert build_book.fill_cache(files, cache, jobs=2) == [tiny_book / "book" / "one.md"]
+
+
+
+def test_a_kernel_that_did_not_start_is_started_again_and_a_failing_cell_is_not(tiny_book, monkeypatch):
+    """Two kernels started at once can race for a port and one never comes up: that page is run
+    again (and the build goes on); a page whose cell raises is reported once, never retried."""
+    import jupyter_cache.executors.utils as executors
+
+    real, calls = executors.single_nb_execution, []
+
+    def flaky(nb, **kw):
+        calls.append(1)
+        if len(calls) == 1:
+            raise RuntimeError("Kernel didn't respond in 60 seconds")
+        return real(nb, **kw)
+
+    monkeypatch.setattr(executors, "single_nb_execution", flaky)
+    nb, seconds, error = build_book._execute(str(tiny_book / "book" / "one.md"))
+    assert error is None and len(calls) == 2 and "marker-one" in str(nb.cells)
+    calls.clear()
+    def never_starts(nb, **kw):
+        calls.append(1)
+        raise RuntimeError("Kernel didn't respond in 60 seconds")
+
+    def counted(nb, **kw):
+        calls.append(1)
+        return real(nb, **kw)
+
+    monkeypatch.setattr(executors, "single_nb_execution", never_starts)
+    nb, seconds, error = build_book._execute(str(tiny_book / "book" / "one.md"))
+    assert len(calls) == build_book.KERNEL_START_TRIES and "Kernel didn't respond" in error  # reported, not raised
+    (tiny_book / "book" / "bad.md").write_text(page("Bad", "raise ValueError('marker-bad')"))
+    calls.clear()
+    monkeypatch.setattr(executors, "single_nb_execution", counted)
+    nb, seconds, error = build_book._execute(str(tiny_book / "book" / "bad.md"))
+    assert len(calls) == 1 and "marker-bad" in error

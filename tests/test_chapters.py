@@ -13,8 +13,11 @@ import pathlib
 
 import pytest
 import yaml
+from book_fixtures import load_tool
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+_build_book = load_tool("build_book")
+kernel_did_not_start, KERNEL_START_TRIES = _build_book.kernel_did_not_start, _build_book.KERNEL_START_TRIES
 CHAPTER_TIMEOUT_S = 1800
 
 
@@ -65,13 +68,18 @@ def test_chapter_executes(chapter: pathlib.Path, monkeypatch):
     monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     monkeypatch.setenv("TRUSTNAV_QUICK", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
-    client = NotebookClient(
-        notebook,
-        timeout=CHAPTER_TIMEOUT_S,
-        kernel_name="python3",
-        resources={"metadata": {"path": str(chapter.parent)}},
-    )
-    try:
-        client.execute()
-    except CellExecutionError as err:
-        pytest.fail(f"{chapter.relative_to(ROOT)} failed:\n{err}", pytrace=False)
+    for attempt in range(1, KERNEL_START_TRIES + 1):
+        client = NotebookClient(
+            jupytext.read(chapter),
+            timeout=CHAPTER_TIMEOUT_S,
+            kernel_name="python3",
+            resources={"metadata": {"path": str(chapter.parent)}},
+        )
+        try:
+            client.execute()
+            break
+        except CellExecutionError as err:
+            pytest.fail(f"{chapter.relative_to(ROOT)} failed:\n{err}", pytrace=False)
+        except RuntimeError as err:  # the kernel never came up (a port race between kernels): start another
+            if not kernel_did_not_start(err) or attempt == KERNEL_START_TRIES:
+                raise

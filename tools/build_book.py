@@ -45,6 +45,7 @@ CACHE = ROOT / "_build" / ".jupyter_cache"  # Jupyter Book 1's default execution
 # finish together and the chapters that reuse chapter 7b's agents start after it.
 TIMES = ROOT / "book" / "_execution_times.json"
 TIMEOUT_S = 1800  # per chapter, as _config.yml's execute.timeout
+KERNEL_START_TRIES = 3  # a kernel that fails to start (a port race between kernels) is started again
 READ_FMT = {"type": "plugin", "name": "myst_nb_md"}  # how myst-nb records a MyST-markdown notebook
 
 
@@ -75,14 +76,32 @@ def read_notebook(path: pathlib.Path):
     return read_myst_markdown_notebook(text, config=MdParserConfig(), add_source_map=True, path=str(path))
 
 
-def _execute(path: str):
-    """Execute one chapter in a fresh kernel (its own process), cwd its folder; (notebook, seconds, error text)."""
+def kernel_did_not_start(err: BaseException) -> bool:
+    """Whether ``err`` says the kernel never came up (not that a cell failed). Two kernels started at
+    the same moment can be handed the same free TCP port by jupyter_client, and the loser exits at
+    once ("Address already in use"); nbclient then reports this after its 60 s startup timeout."""
+    return isinstance(err, RuntimeError) and str(err).startswith("Kernel didn't respond")
+
+
+def _execute(path: str, tries: int = KERNEL_START_TRIES):
+    """Execute one chapter in a fresh kernel (its own process), cwd its folder; (notebook, seconds,
+    error text). A kernel that did not start is started again, up to ``tries`` times in all; a failing
+    cell is never retried."""
+    import traceback
+
     from jupyter_cache.executors.utils import single_nb_execution
 
-    nb = read_notebook(pathlib.Path(path))
-    result = single_nb_execution(nb, cwd=str(pathlib.Path(path).parent), timeout=TIMEOUT_S, allow_errors=False,
-                                 meta_override=True)
-    return nb, result.time, result.exc_string
+    for attempt in range(1, tries + 1):
+        nb = read_notebook(pathlib.Path(path))
+        try:
+            result = single_nb_execution(nb, cwd=str(pathlib.Path(path).parent), timeout=TIMEOUT_S, allow_errors=False,
+                                         meta_override=True)
+            return nb, result.time, result.exc_string
+        except Exception as err:  # noqa: BLE001 — reported as this page's failure, so the other pages finish
+            if kernel_did_not_start(err) and attempt < tries:
+                print(f"book: {path}: the kernel did not start ({err}); starting another ({attempt + 1} of {tries})", flush=True)
+                continue
+            return nb, 0.0, "".join(traceback.format_exception(err))
 
 
 def fill_cache(files: list[pathlib.Path], cache_path: pathlib.Path = CACHE, jobs: int = 2,
