@@ -37,3 +37,27 @@ def load_tool(name: str):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def execute_notebook(notebook, monkeypatch, cwd: pathlib.Path, timeout: int) -> None:
+    """Execute ``notebook`` in place as the tests run chapters: a ``python3`` kernel in ``cwd`` with
+    this checkout on ``PYTHONPATH``, ``TRUSTNAV_QUICK=1`` and the Agg backend. A kernel that never
+    came up is started again (as tools/build_book.py does); a failing cell raises nbclient's
+    ``CellExecutionError``."""
+    import os
+
+    from nbclient import NotebookClient
+
+    build_book = load_tool("build_book")
+    root = pathlib.Path(__file__).resolve().parents[1]
+    monkeypatch.setenv("PYTHONPATH", str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    monkeypatch.setenv("TRUSTNAV_QUICK", "1")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    for attempt in range(1, build_book.KERNEL_START_TRIES + 1):
+        try:
+            NotebookClient(notebook, timeout=timeout, kernel_name="python3",
+                           resources={"metadata": {"path": str(cwd)}}).execute()
+            return
+        except RuntimeError as err:  # the kernel never came up (a port race between kernels): start another
+            if not build_book.kernel_did_not_start(err) or attempt == build_book.KERNEL_START_TRIES:
+                raise

@@ -14,10 +14,10 @@ import torch
 
 from trustnav_core import cli
 from trustnav_core.agents import CheckpointError, load_agent, train
-from trustnav_core.agents.runfiles import METRIC_COLUMNS, VALIDATION_COLUMNS
+from trustnav_core.agents.runfiles import METRIC_COLUMNS, REPRODUCIBLE_METRICS, VALIDATION_COLUMNS, run_differences
 
 # every column but the wall clock must agree between runs that are meant to be identical
-REPRODUCIBLE = [c for c in METRIC_COLUMNS if c != "wall_s"]
+REPRODUCIBLE = list(REPRODUCIBLE_METRICS)
 # the smoke preset with a replay memory: exercises Table 1's update path
 REPLAY = {"replay_capacity": 64, "batch_size": 8, "learning_starts": 8, "gae_lambda": 0.0, "episodes": 3}
 
@@ -346,3 +346,23 @@ def test_ensure_trained_trains_when_the_committed_run_is_not_what_it_would_train
     runs.ensure_trained("det-nav", "smoke", 1 if why == "other seed" else 0, out, overrides=overrides,
                         committed=committed, on_mismatch="retrain")
     assert trained == ["det-nav"] and runs.reused_from(out) is None
+
+
+def test_run_differences_names_what_a_rerun_changed(tmp_path):
+    """The same seed twice: no difference; another seed: metrics and weights differ; a missing
+    snapshot, or a wall time alone, are told apart correctly."""
+    import pandas as pd
+
+    small = {"episodes": 2, "max_steps": 8}
+    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+        train("det-nav", "smoke", seed, tmp_path / name, progress=False, overrides=small)
+    assert REPRODUCIBLE == [c for c in METRIC_COLUMNS if c != "wall_s"]
+    assert run_differences(tmp_path / "a", tmp_path / "b") == []
+    diffs = run_differences(tmp_path / "c", tmp_path / "a")
+    assert "metrics.csv" in diffs and "checkpoint.pt" in diffs
+    m = pd.read_csv(tmp_path / "b" / "metrics.csv")
+    m["wall_s"] += 100.0  # not reproducible, not compared
+    m.to_csv(tmp_path / "b" / "metrics.csv", index=False)
+    assert run_differences(tmp_path / "b", tmp_path / "a") == []
+    (tmp_path / "b" / "checkpoint.pt").unlink()
+    assert run_differences(tmp_path / "b", tmp_path / "a") == ["checkpoint.pt"]

@@ -11,10 +11,10 @@ Every case stops early in the chapter, so each run takes a few seconds.
 
 from __future__ import annotations
 
-import os
 import pathlib
 
 import pytest
+from book_fixtures import execute_notebook
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CHAPTER = ROOT / "book" / "01_gaussian_products.md"
@@ -43,16 +43,6 @@ PLANTED = {
 }
 
 
-def _execute(notebook, monkeypatch):
-    from nbclient import NotebookClient
-
-    monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    monkeypatch.setenv("TRUSTNAV_QUICK", "1")
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    NotebookClient(notebook, timeout=600, kernel_name="python3",
-                   resources={"metadata": {"path": str(CHAPTER.parent)}}).execute()
-
-
 @pytest.mark.chapter
 @pytest.mark.parametrize("case", list(PLANTED), ids=lambda c: c.replace(" ", "-"))
 def test_planted_wrong_formula_stops_chapter_1(case, monkeypatch):
@@ -71,7 +61,7 @@ def test_planted_wrong_formula_stops_chapter_1(case, monkeypatch):
         holders[0].source = holders[0].source.replace(original, planted)
 
     with pytest.raises(CellExecutionError) as failure:
-        _execute(notebook, monkeypatch)
+        execute_notebook(notebook, monkeypatch, CHAPTER.parent, timeout=600)
     assert failure.value.ename == exception, f"{case}: stopped by {failure.value.ename}, expected {exception}"
     assert message in str(failure.value), f"{case}: the chapter stopped for another reason:\n{failure.value}"
     # the chapter stopped at that check: no cell after the failing one ran

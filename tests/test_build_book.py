@@ -63,16 +63,12 @@ def test_a_kernel_that_did_not_start_is_started_again_and_a_failing_cell_is_not(
 
     real, calls = executors.single_nb_execution, []
 
-    def flaky(nb, **kw):
+    def flaky(nb, **kw):  # the first kernel does not come up, the second does
         calls.append(1)
         if len(calls) == 1:
             raise RuntimeError("Kernel didn't respond in 60 seconds")
         return real(nb, **kw)
 
-    monkeypatch.setattr(executors, "single_nb_execution", flaky)
-    nb, seconds, error = build_book._execute(str(tiny_book / "book" / "one.md"))
-    assert error is None and len(calls) == 2 and "marker-one" in str(nb.cells)
-    calls.clear()
     def never_starts(nb, **kw):
         calls.append(1)
         raise RuntimeError("Kernel didn't respond in 60 seconds")
@@ -81,11 +77,15 @@ def test_a_kernel_that_did_not_start_is_started_again_and_a_failing_cell_is_not(
         calls.append(1)
         return real(nb, **kw)
 
+    monkeypatch.setattr(executors, "single_nb_execution", flaky)
+    nb, seconds, error = build_book.execute_page(str(tiny_book / "book" / "one.md"))
+    assert error is None and len(calls) == 2 and "marker-one" in str(nb.cells)
+    calls.clear()
     monkeypatch.setattr(executors, "single_nb_execution", never_starts)
-    nb, seconds, error = build_book._execute(str(tiny_book / "book" / "one.md"))
+    nb, seconds, error = build_book.execute_page(str(tiny_book / "book" / "one.md"))
     assert len(calls) == build_book.KERNEL_START_TRIES and "Kernel didn't respond" in error  # reported, not raised
     (tiny_book / "book" / "bad.md").write_text(page("Bad", "raise ValueError('marker-bad')"))
     calls.clear()
     monkeypatch.setattr(executors, "single_nb_execution", counted)
-    nb, seconds, error = build_book._execute(str(tiny_book / "book" / "bad.md"))
+    nb, seconds, error = build_book.execute_page(str(tiny_book / "book" / "bad.md"))
     assert len(calls) == 1 and "marker-bad" in error

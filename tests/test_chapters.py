@@ -8,16 +8,13 @@ long experiments (training, sweeps) may shrink them under that flag and must say
 
 from __future__ import annotations
 
-import os
 import pathlib
 
 import pytest
 import yaml
-from book_fixtures import load_tool
+from book_fixtures import execute_notebook
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_build_book = load_tool("build_book")
-kernel_did_not_start, KERNEL_START_TRIES = _build_book.kernel_did_not_start, _build_book.KERNEL_START_TRIES
 CHAPTER_TIMEOUT_S = 1800
 
 
@@ -57,7 +54,6 @@ def test_toc_lists_every_chapter():
 @pytest.mark.parametrize("chapter", toc_chapters(), ids=lambda p: p.stem)
 def test_chapter_executes(chapter: pathlib.Path, monkeypatch):
     import jupytext
-    from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError
 
     notebook = jupytext.read(chapter)
@@ -65,21 +61,7 @@ def test_chapter_executes(chapter: pathlib.Path, monkeypatch):
         pytest.skip(f"{chapter.name} has no code cells")
     kernel = notebook.metadata.get("kernelspec", {}).get("name")
     assert kernel == "python3", f"{chapter.name}: kernel must be python3, found {kernel!r}"
-    monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    monkeypatch.setenv("TRUSTNAV_QUICK", "1")
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    for attempt in range(1, KERNEL_START_TRIES + 1):
-        client = NotebookClient(
-            jupytext.read(chapter),
-            timeout=CHAPTER_TIMEOUT_S,
-            kernel_name="python3",
-            resources={"metadata": {"path": str(chapter.parent)}},
-        )
-        try:
-            client.execute()
-            break
-        except CellExecutionError as err:
-            pytest.fail(f"{chapter.relative_to(ROOT)} failed:\n{err}", pytrace=False)
-        except RuntimeError as err:  # the kernel never came up (a port race between kernels): start another
-            if not kernel_did_not_start(err) or attempt == KERNEL_START_TRIES:
-                raise
+    try:
+        execute_notebook(notebook, monkeypatch, chapter.parent, CHAPTER_TIMEOUT_S)
+    except CellExecutionError as err:
+        pytest.fail(f"{chapter.relative_to(ROOT)} failed:\n{err}", pytrace=False)

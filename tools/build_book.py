@@ -83,7 +83,7 @@ def kernel_did_not_start(err: BaseException) -> bool:
     return isinstance(err, RuntimeError) and str(err).startswith("Kernel didn't respond")
 
 
-def _execute(path: str, tries: int = KERNEL_START_TRIES):
+def execute_page(path: str, tries: int = KERNEL_START_TRIES):
     """Execute one chapter in a fresh kernel (its own process), cwd its folder; (notebook, seconds,
     error text). A kernel that did not start is started again, up to ``tries`` times in all; a failing
     cell is never retried."""
@@ -123,7 +123,7 @@ def fill_cache(files: list[pathlib.Path], cache_path: pathlib.Path = CACHE, jobs
     failed = []
     t0 = time.perf_counter()
     with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        futures = {pool.submit(_execute, str(path)): path for path in todo}
+        futures = {pool.submit(execute_page, str(path)): path for path in todo}
         for future in concurrent.futures.as_completed(futures):
             path = futures[future]
             nb, seconds, error = future.result()

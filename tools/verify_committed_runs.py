@@ -30,41 +30,21 @@ sys.path.insert(0, str(ROOT))
 DEFAULT_STUDIES = ("competence-teaching", "ch10b-agents")
 
 
-def _weights_equal(a: pathlib.Path, b: pathlib.Path) -> bool:
-    import torch
-
-    ka, kb = torch.load(a, weights_only=False), torch.load(b, weights_only=False)
-    return all(ka[net].keys() == kb[net].keys() and all(torch.equal(ka[net][k], kb[net][k]) for k in ka[net])
-               for net in ("actor", "critic"))
-
-
 def verify_run(run: str) -> tuple[str, list[str], float]:
     """Retrain ``run`` (a committed run directory) and list what differs (empty: bit for bit)."""
-    import pandas as pd
     import torch
 
     torch.set_num_threads(1)  # as the book's kernels and the studies' workers
     from trustnav_core.agents import TrainConfig, train
     from trustnav_core.agents.checkpoint import load_checkpoint
+    from trustnav_core.agents.runfiles import run_differences
 
-    run_path = pathlib.Path(run)
-    ckpt = load_checkpoint(run_path / "checkpoint.pt")
-    cfg = TrainConfig.from_dict(ckpt["config"])
+    ckpt = load_checkpoint(pathlib.Path(run) / "checkpoint.pt")
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        train(ckpt["agent"], cfg, ckpt["seed"], tmp, progress=False)
+        train(ckpt["agent"], TrainConfig.from_dict(ckpt["config"]), ckpt["seed"], tmp, progress=False)
         wall = time.perf_counter() - t0
-        diffs = []
-        stored, again = pd.read_csv(run_path / "metrics.csv"), pd.read_csv(pathlib.Path(tmp) / "metrics.csv")
-        cols = [c for c in stored.columns if c != "wall_s"]
-        if stored.shape != again.shape or not (stored[cols].fillna(-1) == again[cols].fillna(-1)).all().all():
-            diffs.append("metrics.csv")
-        if (run_path / "validation.csv").read_text() != (pathlib.Path(tmp) / "validation.csv").read_text():
-            diffs.append("validation.csv")
-        for name in ("checkpoint.pt", "best.pt"):
-            if (run_path / name).is_file() and not _weights_equal(run_path / name, pathlib.Path(tmp) / name):
-                diffs.append(name)
-    return run, diffs, wall
+        return run, run_differences(tmp, run), wall
 
 
 def main(argv: list[str] | None = None) -> int:

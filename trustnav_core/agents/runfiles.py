@@ -21,10 +21,10 @@ import pathlib
 import numpy as np
 
 from trustnav_core.agents.buffers import ReplayMemory
-from trustnav_core.agents.checkpoint import FORMAT, VERSION, CheckpointError, atomic_save, atomic_savez
+from trustnav_core.agents.checkpoint import FORMAT, VERSION, CheckpointError, atomic_save, atomic_savez, load_checkpoint
 from trustnav_core.agents.presets import TrainConfig, get_preset
 
-__all__ = ["METRIC_COLUMNS", "VALIDATION_COLUMNS", "write_csv", "append_csv", "read_metrics", "read_validation",
+__all__ = ["METRIC_COLUMNS", "REPRODUCIBLE_METRICS", "VALIDATION_COLUMNS", "run_differences", "write_csv", "append_csv", "read_metrics", "read_validation",
            "config_diff", "resolve_config", "save_best", "save_checkpoint", "load_replay", "tensorboard_writer",
            "require_tensorboard"]
 
@@ -46,6 +46,8 @@ METRIC_COLUMNS = (
     "kl",  # KL[q‖p] when it ended (Eq. 4) [nats]; 0 for point-weight agents
     "wall_s",  # wall-clock seconds since the run started (not reproducible; excluded from comparisons)
 )
+# every column a re-run of the same seed on the same platform reproduces bit for bit
+REPRODUCIBLE_METRICS = tuple(c for c in METRIC_COLUMNS if c != "wall_s")
 VALIDATION_COLUMNS = (
     "env_steps",  # env steps when the validation ran
     "updates",
@@ -167,3 +169,29 @@ def tensorboard_writer(out_dir: pathlib.Path):
     from torch.utils.tensorboard import SummaryWriter
 
     return SummaryWriter(log_dir=str(out_dir / "tensorboard"))
+
+
+def run_differences(run, reference) -> list[str]:
+    """The files in which training run ``run`` differs from run ``reference`` (both run directories):
+    ``metrics.csv`` (:data:`REPRODUCIBLE_METRICS`), ``validation.csv``, and the network weights of
+    ``checkpoint.pt`` and ``best.pt`` where ``reference`` has them. Empty: the same run, bit for bit."""
+    import torch
+
+    run, reference = pathlib.Path(run), pathlib.Path(reference)
+    diffs = []
+    a, b = read_metrics(run), read_metrics(reference)
+    if a.shape != b.shape or not (a[list(REPRODUCIBLE_METRICS)].fillna(-1) == b[list(REPRODUCIBLE_METRICS)].fillna(-1)).all().all():
+        diffs.append("metrics.csv")
+    if (run / "validation.csv").read_text() != (reference / "validation.csv").read_text():
+        diffs.append("validation.csv")
+    for name in ("checkpoint.pt", "best.pt"):
+        if not (reference / name).is_file():
+            continue
+        if not (run / name).is_file():
+            diffs.append(name)
+            continue
+        x, y = load_checkpoint(run / name), load_checkpoint(reference / name)
+        if not all(x[net].keys() == y[net].keys() and all(torch.equal(x[net][k], y[net][k]) for k in y[net])
+                   for net in ("actor", "critic")):
+            diffs.append(name)
+    return diffs

@@ -11,6 +11,7 @@ it with the same config and seed — the same key as a cache — and ``TRUSTNAV_
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import pathlib
@@ -82,7 +83,9 @@ def reused_from(out_dir) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
+@functools.lru_cache(maxsize=1)
 def _code() -> str:
+    """This checkout's code hash, once per process (hashing every module's syntax tree takes ≈ 0.4 s)."""
     from trustnav_core.experiments.manifest import source_hash
 
     return source_hash()

@@ -58,11 +58,13 @@ def action_variance_curve(df, window: int = 10, x: str = "env_steps", ax=None):
     return ax
 
 
-def episode_panels(runs: dict, panels: dict):
-    """One panel per training-log column against the episode, one line per run.
+def episode_panels(runs: dict, panels: dict, x: str = "episode"):
+    """One panel per training-log column, one line per run, against the episode (1-based) or, with
+    ``x="env_steps"``, the env steps.
 
-    ``runs``: name → metrics DataFrame (``metrics.csv``); ``panels``: column → ``(title, log scale?)``,
-    e.g. ``{"steps": ("episode length [steps]", False), "kl": ("KL [nats]", True)}``.
+    ``runs``: name → metrics DataFrame (``metrics.csv``; a name without an agent style is its own
+    label); ``panels``: column → ``(title, log scale?)``, e.g.
+    ``{"steps": ("episode length [steps]", False), "kl": ("KL [nats]", True)}``.
     """
     fig, axes = plt.subplots(1, len(panels), figsize=(3.1 * len(panels), 3.0), squeeze=False)
     for ax, (column, (title, log)) in zip(axes[0], panels.items()):
@@ -70,10 +72,11 @@ def episode_panels(runs: dict, panels: dict):
             values = df[column].to_numpy(float)
             if log:
                 values = np.where(values > 0, values, np.nan)  # Det-Nav's zero variance has no log
-            ax.plot(df["episode"].to_numpy() + 1, values, lw=1.0, **AGENT_STYLE.get(name, {"label": name}))
+            xs = df["episode"].to_numpy() + 1 if x == "episode" else df[x].to_numpy()
+            ax.plot(xs, values, lw=1.0, **AGENT_STYLE.get(name, {"label": name}))
         ax.set_yscale("log" if log else "linear")
         ax.set_title(title, fontsize=9)
-        ax.set_xlabel("episode")
+        ax.set_xlabel("episode" if x == "episode" else "env steps")
         ax.grid(alpha=0.3, which="both")
     axes[0][0].legend(fontsize=8)
     fig.tight_layout()
