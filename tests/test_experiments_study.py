@@ -3,6 +3,7 @@
 import json
 
 import pandas as pd
+import pytest
 
 from trustnav_core.experiments.study import ARMS, STUDY_SWEEP, export_study, run_study
 
@@ -56,21 +57,38 @@ def test_committed_study_unit_reproduces():
             assert abs(r["z"]) <= 4, r
 
 
-def test_study_train_overrides_reproduce_the_committed_runs_configs():
-    """The study's command must still describe its committed runs after the teaching preset moved
-    on: preset + TRAIN_OVERRIDES equals every committed run's config.json, field by field, and the
-    manifest records those configs (not today's preset)."""
-    import json
-
+@pytest.mark.parametrize("folder, overrides", [("study", "TRAIN_OVERRIDES"), ("study-eta3e-4-40960", "FIRST_RUN_OVERRIDES")])
+def test_study_train_overrides_reproduce_the_committed_runs_configs(folder, overrides):
+    """Each committed run of the study is described by its command: preset + its overrides equals every
+    committed run's config.json, field by field, and the manifest records those configs (not today's
+    preset). The rerun overrides nothing; the first run is kept with the values it trained at."""
     from results_fixtures import RESULTS, committed_runs
     from trustnav_core.agents.runfiles import config_diff, resolve_config
-    from trustnav_core.experiments.study import TRAIN_OVERRIDES
+    from trustnav_core.experiments import study
 
-    manifest = json.loads((RESULTS / "study" / "manifest.json").read_text())
-    runs = committed_runs("study")
+    values = getattr(study, overrides)
+    manifest = json.loads((RESULTS / folder / "manifest.json").read_text())
+    runs = committed_runs(folder)
+    assert {arm for arm, *_ in runs} == set(ARMS)
     for arm in ARMS:
-        want = resolve_config(arm, STUDY_SWEEP.preset, TRAIN_OVERRIDES).to_dict()
+        want = resolve_config(arm, STUDY_SWEEP.preset, values).to_dict()
         assert config_diff(manifest["configs"][arm], want) == [], arm
         for run_arm, seed, _, config in runs:
             if run_arm == arm:
                 assert config_diff(config, want) == [], (arm, seed)
+
+
+def test_study_gate_equals_the_competence_study():
+    """The study's Trust-Nav and Det-Nav units at seeds 0–19 are the runs of the competence study
+    (chapter 7b) trained again: training is deterministic, so every competence number must be equal,
+    apart from wall times."""
+    from results_fixtures import RESULTS
+
+    study = pd.read_csv(RESULTS / "study" / "competence.csv").set_index(["agent", "seed"]).sort_index()
+    gate = pd.read_csv(RESULTS / "competence-teaching" / "competence.csv").set_index(["agent", "seed"]).sort_index()
+    study = study.loc[gate.index]
+    assert len(gate) == 40
+    timing = {"train_wall_s", "eval_s"}
+    for column in gate.columns:
+        if column not in timing:
+            assert (study[column] == gate[column]).all(), column

@@ -35,8 +35,8 @@ import time
 from trustnav_core.experiments.sweep import SweepConfig
 from trustnav_core.world.reward import FORWARD_REWARD
 
-__all__ = ["ARMS", "STUDY_SWEEP", "SPOT_SEED", "TRAIN_OVERRIDES", "random_anchor", "run_study", "export_study",
-           "main"]
+__all__ = ["ARMS", "STUDY_SWEEP", "SPOT_SEED", "TRAIN_OVERRIDES", "FIRST_RUN_OVERRIDES", "random_anchor", "run_study",
+           "export_study", "main"]
 
 ARMS = ("trust-nav", "det-nav", "det-nav-gauss")
 EPISODE_STEPS = 300  # sweep episode length [steps] (60 s of driving; the gate uses 1,500): sized so that
@@ -53,11 +53,13 @@ STUDY_SWEEP = SweepConfig(
     chunk=120,  # every run of an (arm, seed) in one lockstep: the forwards stay batched
 )
 SPOT_SEED = 1  # the seed whose best.pt is committed for every arm (chapter 9b's live spot check)
-# The teaching preset's values the study trained with (commits 11ad870 and b840f77): η_actor = 3e-4,
-# 500-step validation episodes and 40,960 env steps (the preset has since moved to 1e-4, 1,500 and
-# 81,920: chapter 7b). Spelled out, so that the command still reproduces — and a resume still finds —
-# the committed runs.
-TRAIN_OVERRIDES = {"lr_actor": 3e-4, "eval_max_steps": 500, "total_steps": 40_960}
+# The study trains at chapter 7b's teaching preset with nothing overridden (results/study). Its first
+# run trained at the preset as it was in commits 11ad870 and b840f77 — η_actor = 3e-4, 500-step
+# validation episodes, 40,960 env steps — and passed the competence gate on 10, 7 and 10 of 20 seeds;
+# it is kept in results/study-eta3e-4-40960, and these values reproduce its runs (chapter 9b compares
+# the two runs).
+TRAIN_OVERRIDES: dict = {}
+FIRST_RUN_OVERRIDES = {"lr_actor": 3e-4, "eval_max_steps": 500, "total_steps": 40_960}
 
 
 def random_anchor(config: SweepConfig = STUDY_SWEEP) -> dict:
