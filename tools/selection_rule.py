@@ -49,6 +49,25 @@ def pick(val, rule: str):
     return val.reset_index(drop=True).assign(order=lambda d: range(len(d))).sort_values(keys).iloc[-1]
 
 
+def _gate(agent_name: str, seed: int, rule: str, agent, steps: int, val_reward, val_cf, same_as_reward: bool,
+          train_wall) -> dict:
+    """One row of selection.csv: ``agent`` (the snapshot ``rule`` keeps) gated by the criterion."""
+    from trustnav_core.experiments.competence import evaluate_competence, test_episodes
+
+    t1 = time.perf_counter()
+    c = evaluate_competence(agent, seed, rows=test_episodes(agent, seed))
+    return {"agent": agent_name, "seed": seed, "rule": rule, "snapshot_env_steps": steps, "val_reward": val_reward,
+            "val_collision_free": val_cf, "same_as_reward": int(same_as_reward), "driving": c["driving"],
+            "collision_free": c["collision_free"], "distance_mean": c["distance_mean"], "reward_mean": c["reward_mean"],
+            "competent": c["competent"], "train_wall_s": train_wall, "eval_s": round(time.perf_counter() - t1, 1)}
+
+
+def _snapshot(run: pathlib.Path, env_steps):
+    from trustnav_core.agents.checkpoint import load_agent
+
+    return load_agent(run / "snapshots" / str(int(env_steps)) / "best.pt")
+
+
 def unit(task):
     agent_name, seed, out = task
     import pandas as pd
@@ -57,7 +76,6 @@ def unit(task):
     from trustnav_core.agents import training
     from trustnav_core.agents.checkpoint import load_agent, load_checkpoint
     from trustnav_core.agents.runfiles import save_best
-    from trustnav_core.experiments.competence import evaluate_competence, test_episodes
 
     torch.set_num_threads(1)
     orig = training._Run._validate
@@ -71,7 +89,6 @@ def unit(task):
 
     training._Run._validate = _validate
     run = pathlib.Path(out) / f"{agent_name}-seed{seed}"
-    t0 = time.perf_counter()
     ckpt = run / "checkpoint.pt"
     if not (ckpt.exists() and load_checkpoint(ckpt).get("finished")):
         training.train(agent_name, os.environ.get("SEL_PRESET", "teaching"), seed, run, resume=ckpt.exists(), progress=False,
@@ -81,26 +98,17 @@ def unit(task):
     best_reward, best_cf = pick(val, "reward"), pick(val, "cf")
     best_pt = load_checkpoint(run / "best.pt")["validation"]["env_steps"]
     assert int(best_reward.env_steps) == int(best_pt), (agent_name, seed, best_reward.env_steps, best_pt)
-    rows = []
-    for rule, sel in (("reward", best_reward), ("cf", best_cf), ("last", None)):
-        t1 = time.perf_counter()
-        if rule == "cf" and int(sel.env_steps) == int(best_reward.env_steps):
-            res = dict(rows[0])
-            res.update(rule="cf", same_as_reward=1)
-            rows.append(res)
-            continue
-        if sel is None:
-            agent, steps, vr, vcf = load_agent(run, which="last"), int(load_checkpoint(ckpt)["env_steps"]), "", ""
-        else:
-            agent = load_agent(run / "snapshots" / str(int(sel.env_steps)) / "best.pt")
-            steps, vr, vcf = int(sel.env_steps), float(sel.val_reward), float(sel.val_collision_free)
-        c = evaluate_competence(agent, seed, rows=test_episodes(agent, seed))
-        rows.append({"agent": agent_name, "seed": seed, "rule": rule, "snapshot_env_steps": steps, "val_reward": vr,
-                     "val_collision_free": vcf, "same_as_reward": int(rule == "reward"), "driving": c["driving"],
-                     "collision_free": c["collision_free"], "distance_mean": c["distance_mean"],
-                     "reward_mean": c["reward_mean"], "competent": c["competent"], "train_wall_s": round(train_wall, 1),
-                     "eval_s": round(time.perf_counter() - t1, 1)})
-    return rows
+    wall = round(train_wall, 1)
+    kept = _gate(agent_name, seed, "reward", _snapshot(run, best_reward.env_steps), int(best_reward.env_steps),
+                 float(best_reward.val_reward), float(best_reward.val_collision_free), True, wall)
+    if int(best_cf.env_steps) == int(best_reward.env_steps):
+        cf = {**kept, "rule": "cf"}  # the same snapshot: the same test episodes
+    else:
+        cf = _gate(agent_name, seed, "cf", _snapshot(run, best_cf.env_steps), int(best_cf.env_steps),
+                   float(best_cf.val_reward), float(best_cf.val_collision_free), False, wall)
+    last = _gate(agent_name, seed, "last", load_agent(run, which="last"), int(load_checkpoint(ckpt)["env_steps"]),
+                 "", "", False, wall)
+    return [kept, cf, last]
 
 
 def drive_unit(task):
@@ -112,33 +120,26 @@ def drive_unit(task):
     import pandas as pd
     import torch
 
-    from trustnav_core.agents.checkpoint import load_agent
-    from trustnav_core.agents.runfiles import resolve_config
+    from trustnav_core.agents.checkpoint import load_checkpoint
+    from trustnav_core.agents.presets import TrainConfig
     from trustnav_core.agents.training import validate
-    from trustnav_core.experiments.competence import MIN_DISTANCE_M, evaluate_competence, test_episodes
+    from trustnav_core.experiments.competence import MIN_DISTANCE_M
 
     torch.set_num_threads(1)
     run = pathlib.Path(out) / f"{agent_name}-seed{seed}"
-    cfg = resolve_config(agent_name, os.environ.get("SEL_PRESET", "teaching"), json.loads(os.environ.get("SEL_OVERRIDES", "null")))
+    cfg = TrainConfig.from_dict(load_checkpoint(run / "checkpoint.pt")["config"])  # the config the run trained with
     val = pd.read_csv(run / "validation.csv")
     driving = []
     for steps, reward in zip(val["env_steps"], val["val_reward"]):
-        rows = validate(load_agent(run / "snapshots" / str(int(steps)) / "best.pt"), cfg, seed, results=True)
+        rows = validate(_snapshot(run, steps), cfg, seed, results=True)
         again = float(np.mean([r["reward"] for r in rows]))
         assert again == reward, (agent_name, seed, int(steps), again, reward)
         driving.append(float(np.mean([r["collisions"] == 0 and r["distance"] >= MIN_DISTANCE_M for r in rows])))
     val["val_driving"] = driving
     val.to_csv(run / "validation_driving.csv", index=False)
     sel = pick(val, "drive")
-    t1 = time.perf_counter()
-    agent = load_agent(run / "snapshots" / str(int(sel.env_steps)) / "best.pt")
-    c = evaluate_competence(agent, seed, rows=test_episodes(agent, seed))
-    return [{"agent": agent_name, "seed": seed, "rule": "drive", "snapshot_env_steps": int(sel.env_steps),
-             "val_reward": float(sel.val_reward), "val_collision_free": float(sel.val_collision_free),
-             "same_as_reward": int(int(sel.env_steps) == int(pick(val, "reward").env_steps)),
-             "driving": c["driving"], "collision_free": c["collision_free"], "distance_mean": c["distance_mean"],
-             "reward_mean": c["reward_mean"], "competent": c["competent"], "train_wall_s": "",
-             "eval_s": round(time.perf_counter() - t1, 1)}]
+    return [_gate(agent_name, seed, "drive", _snapshot(run, sel.env_steps), int(sel.env_steps), float(sel.val_reward),
+                  float(sel.val_collision_free), int(sel.env_steps) == int(pick(val, "reward").env_steps), "")]
 
 
 def export(runs: pathlib.Path, results: pathlib.Path, wall_s: float) -> None:
