@@ -366,3 +366,60 @@ def test_run_differences_names_what_a_rerun_changed(tmp_path):
     assert run_differences(tmp_path / "b", tmp_path / "a") == []
     (tmp_path / "b" / "checkpoint.pt").unlink()
     assert run_differences(tmp_path / "b", tmp_path / "a") == ["checkpoint.pt"]
+
+
+def test_keeps_snapshot_by_each_rule_ties_to_the_later():
+    """The selection rule of best.pt (TrainConfig.select_on): "reward" alone, or "driving" first."""
+    import math
+
+    from trustnav_core.agents.training import keeps_snapshot
+
+    best = {"reward": 100.0, "driving": 0.5}
+    assert keeps_snapshot("reward", best, 0.0, 100.0)  # a tie goes to the later snapshot
+    assert not keeps_snapshot("reward", best, 1.0, 99.0)  # driving more does not count under "reward"
+    assert keeps_snapshot("driving", best, 1.0, -50.0)  # drives more: kept despite a lower reward
+    assert not keeps_snapshot("driving", best, 0.0, 500.0)  # drives less: not kept despite a higher one
+    assert keeps_snapshot("driving", best, 0.5, 100.0) and not keeps_snapshot("driving", best, 0.5, 99.9)
+    # the first validation, and a run resumed from a checkpoint that predates the "driving" key
+    assert keeps_snapshot("driving", {"reward": -math.inf, "env_steps": -1}, 0.0, -1e9)
+
+
+def test_select_on_driving_keeps_the_snapshot_that_drives(tmp_path, monkeypatch):
+    """Scripted validations through the real loop: best.pt and validation.csv follow select_on, and
+    val_driving counts the episodes without a collision that covered >= 30 m."""
+    from trustnav_core.agents import training
+    from trustnav_core.agents.checkpoint import load_checkpoint
+
+    # per validation: (reward, [(collisions, distance [m]) of each episode])
+    script = [(50.0, [(0, 10.0), (0, 5.0)]), (20.0, [(0, 31.0), (1, 40.0)]), (10.0, [(0, 30.0), (0, 45.0)]),
+              (90.0, [(0, 2.0), (0, 1.0)]), (10.0, [(0, 35.0), (0, 60.0)])]
+    calls = iter(script)
+
+    def scripted(agent, cfg, seed, envs=None, *, results=False):
+        reward, episodes = next(calls, (-1e9, [(1, 0.0), (1, 0.0)]))  # after the script: never kept
+        return [{"reward": reward, "collisions": c, "distance": d} for c, d in episodes]
+
+    monkeypatch.setattr(training, "validate", scripted)
+    ov = {**VECTOR, "episodes": 1000, "max_steps": 10, "total_steps": 150, "eval_every": 16, "eval_episodes": 2,
+          "eval_max_steps": 750}
+    kept = {}
+    for rule in ("reward", "driving"):
+        calls = iter(script)
+        train("det-nav", "smoke", 3, tmp_path / rule, progress=False, overrides={**ov, "select_on": rule})
+        val = list(csv.DictReader((tmp_path / rule / "validation.csv").open()))
+        assert len(val) >= len(script) and [float(r["val_driving"]) for r in val] == [0.0, 0.5, 1.0, 0.0, 1.0] + [0.0] * (len(val) - 5)
+        kept[rule] = load_checkpoint(tmp_path / rule / "best.pt")["validation"]
+    steps = [int(r["env_steps"]) for r in val]
+    assert kept["reward"]["env_steps"] == steps[3] and kept["reward"]["reward"] == 90.0
+    assert kept["driving"]["env_steps"] == steps[4] and kept["driving"]["driving"] == 1.0  # the later of a tie
+
+
+def test_select_on_is_checked():
+    from trustnav_core.agents import get_preset
+
+    cfg = get_preset("smoke", "det-nav")
+    with pytest.raises(ValueError, match="select_on must be one of"):
+        cfg.replace(select_on="best")
+    with pytest.raises(ValueError, match="needs validation episodes of >= 750 steps"):
+        cfg.replace(select_on="driving", eval_max_steps=500)
+    assert get_preset("teaching", "trust-nav").select_on == "driving"

@@ -39,6 +39,11 @@ COLUMNS = ("agent", "seed", "rule", "snapshot_env_steps", "val_reward", "val_col
            "driving", "collision_free", "distance_mean", "reward_mean", "competent", "train_wall_s", "eval_s")
 
 
+# best.pt by mean validation reward: the library's rule when this test ran (the teaching preset has
+# since adopted select_on="driving", the "drive" rule below, from this test's result)
+TRAIN = {"select_on": "reward"}
+
+
 def pick(val, rule: str):
     """The row of ``validation.csv`` (a DataFrame) that ``rule`` keeps: "reward" (the library's: highest
     mean validation reward, ties to the later), "cf" (highest collision-free fraction, then reward,
@@ -85,14 +90,14 @@ def unit(task):
         row = self.validations[-1]
         snap = self.out / "snapshots" / str(row["env_steps"])
         snap.mkdir(parents=True, exist_ok=True)
-        save_best(snap, self.agent, self.cfg, self.seed, {"reward": row["val_reward"], "env_steps": row["env_steps"]})
+        save_best(snap, self.agent, self.cfg, self.seed, {"reward": row["val_reward"], "driving": row["val_driving"], "env_steps": row["env_steps"]})
 
     training._Run._validate = _validate
     run = pathlib.Path(out) / f"{agent_name}-seed{seed}"
     ckpt = run / "checkpoint.pt"
     if not (ckpt.exists() and load_checkpoint(ckpt).get("finished")):
         training.train(agent_name, os.environ.get("SEL_PRESET", "teaching"), seed, run, resume=ckpt.exists(), progress=False,
-                       overrides=json.loads(os.environ.get("SEL_OVERRIDES", "null")))
+                       overrides={**TRAIN, **json.loads(os.environ.get("SEL_OVERRIDES", "{}"))})
     train_wall = float(load_checkpoint(ckpt)["wall_s"])
     val = pd.read_csv(run / "validation.csv")
     best_reward, best_cf = pick(val, "reward"), pick(val, "cf")
@@ -123,7 +128,7 @@ def drive_unit(task):
     from trustnav_core.agents.checkpoint import load_checkpoint
     from trustnav_core.agents.presets import TrainConfig
     from trustnav_core.agents.training import validate
-    from trustnav_core.experiments.competence import MIN_DISTANCE_M
+    from trustnav_core.runtime.episodes import drives
 
     torch.set_num_threads(1)
     run = pathlib.Path(out) / f"{agent_name}-seed{seed}"
@@ -134,7 +139,7 @@ def drive_unit(task):
         rows = validate(_snapshot(run, steps), cfg, seed, results=True)
         again = float(np.mean([r["reward"] for r in rows]))
         assert again == reward, (agent_name, seed, int(steps), again, reward)
-        driving.append(float(np.mean([r["collisions"] == 0 and r["distance"] >= MIN_DISTANCE_M for r in rows])))
+        driving.append(float(np.mean([drives(r) for r in rows])))
     val["val_driving"] = driving
     val.to_csv(run / "validation_driving.csv", index=False)
     sel = pick(val, "drive")
@@ -162,7 +167,7 @@ def export(runs: pathlib.Path, results: pathlib.Path, wall_s: float) -> None:
     write_manifest(results / "manifest.json", command=f"python tools/selection_rule.py {runs} {seeds[0]}-{seeds[-1]} 2"
                    f" && python tools/selection_rule.py {runs} {seeds[0]}-{seeds[-1]} 2 --drive"
                    f" && python tools/selection_rule.py {runs} --export {results} {wall_s:.0f}",
-                   configs={a: resolve_config(a, "teaching", None).to_dict() for a in agents}, wall_s=wall_s,
+                   configs={a: resolve_config(a, "teaching", TRAIN).to_dict() for a in agents}, wall_s=wall_s,
                    threads=1, extra={"seeds": seeds, "rules": sorted(set(table["rule"])), "workers": 2})
 
 

@@ -36,6 +36,8 @@ from trustnav_core.registry import AGENT_NAMES as AGENTS, BASELINE_OF, RECIPE_OF
 MOMENT_RULES = ("taylor", "unscented", "exact-relu")  # Trust-Nav's activation moment rule (chapter 10)
 ACTIVATIONS = ("elu", "relu")  # the agents' hidden activations, names in moments.activations.ACTIVATIONS (not imported: it needs torch)
 PRESET_NAMES = ("smoke", "teaching", "paper")
+SELECT_ON = ("reward", "driving")  # the validation score that keeps best.pt
+DRIVE_MIN_STEPS = 750  # forward steps that cover the 30 m a driving episode needs (0.04 m each)
 EPSILON_SCHEDULES = ("step", "episode")
 LIKELIHOOD_TARGETS = ("executed", "sampled")
 CRITIC_GRADIENTS = ("semi", "residual")
@@ -108,6 +110,9 @@ class TrainConfig:
     eval_every: int = 0  # env steps between validations (0 = off; the trained agent is then the last one)
     eval_episodes: int = 3  # greedy validation episodes per validation
     eval_max_steps: int = 300  # their length [steps]
+    select_on: str = "reward"  # which validation keeps best.pt: "reward" (highest mean reward) or "driving"
+    #                            (highest fraction of episodes that drive, no collision and >= 30 m; then the
+    #                            reward); ties go to the later snapshot (chapter 7b, "Which snapshot?")
     # --- bookkeeping
     checkpoint_every: int = 1  # save the checkpoint every this many updates (on-policy) / finished episodes (replay), and at the end
     # --- beyond the paper (book chapter 10b): sampling baselines, moment rules
@@ -162,6 +167,11 @@ class TrainConfig:
         _check(_finite(self.dropout) and 0.0 < self.dropout < 1.0, f"dropout must lie in (0, 1), got {self.dropout!r}")
         _check(self.moment_rule in MOMENT_RULES, f"moment_rule must be one of {MOMENT_RULES}, got {self.moment_rule!r}")
         _check(self.activation in ACTIVATIONS, f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
+        _check(self.select_on in SELECT_ON, f"select_on must be one of {SELECT_ON}, got {self.select_on!r}")
+        # 30 m at the forward speed 0.2 m/s x 0.2 s per step: a shorter validation episode cannot drive
+        _check(self.select_on != "driving" or self.eval_max_steps >= DRIVE_MIN_STEPS,
+               f"select_on='driving' needs validation episodes of >= {DRIVE_MIN_STEPS} steps (30 m at 0.04 m a "
+               f"step), got eval_max_steps={self.eval_max_steps}")
         _check(self.moment_rule != "exact-relu" or self.activation == "relu",
                "moment_rule='exact-relu' has closed forms for ReLU only: set activation='relu'")
 
@@ -245,6 +255,10 @@ PRESETS: dict[str, dict] = {
             # validated on episodes as long as the criterion's (500-step ones saturated for policies
             # that crash within 1,500 steps: chapter 7b)
             eval_every=4_096, eval_episodes=6, eval_max_steps=1_500,
+            # the snapshot kept is the one whose validation episodes most often *drive* (what the
+            # competence criterion counts), then the highest reward; on fresh seeds 40-54 this rule
+            # changed one run's snapshot of 30 and that run became competent (chapter 7b, "Which snapshot?")
+            select_on="driving",
         ),
         # Trust-Nav's δ·ℓ gradient is ~8× Det-Nav's δ·log π at the same advantages (the 1/r² of the
         # Gaussian ℓ), so after clipping the same bonus pulls ~8× less: a larger bonus (chapter 7).

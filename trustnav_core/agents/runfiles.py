@@ -53,6 +53,7 @@ VALIDATION_COLUMNS = (
     "updates",
     "val_reward",  # mean greedy reward over the validation episodes (validation start poses)
     "val_collision_free",  # share of them without a collision
+    "val_driving",  # share of them that drive (no collision, >= 30 m; runtime.episodes.drives)
     "best_val_reward",  # best so far (the snapshot in best.pt)
 )
 
@@ -127,7 +128,8 @@ def save_best(out: pathlib.Path, agent, cfg: TrainConfig, seed: int, best: dict)
     """The best validated snapshot: networks and config only (``load_agent`` reads it like a checkpoint)."""
     atomic_save({"format": FORMAT, "version": VERSION, "agent": agent.name, "config": cfg.to_dict(), "seed": seed,
                  "actor": agent.actor.state_dict(), "critic": agent.critic.state_dict(),
-                 "validation": {"reward": float(best["reward"]), "env_steps": int(best["env_steps"])}},
+                 "validation": {"reward": float(best["reward"]), "driving": float(best["driving"]),
+                                "env_steps": int(best["env_steps"])}},
                 out / "best.pt")
 
 
@@ -173,8 +175,10 @@ def tensorboard_writer(out_dir: pathlib.Path):
 
 def run_differences(run, reference) -> list[str]:
     """The files in which training run ``run`` differs from run ``reference`` (both run directories):
-    ``metrics.csv`` (:data:`REPRODUCIBLE_METRICS`), ``validation.csv``, and the network weights of
-    ``checkpoint.pt`` and ``best.pt`` where ``reference`` has them. Empty: the same run, bit for bit."""
+    ``metrics.csv`` (:data:`REPRODUCIBLE_METRICS`), ``validation.csv`` (the columns ``reference``
+    has: a column added later is not a difference, as a config field added later is not), and the
+    network weights of ``checkpoint.pt`` and ``best.pt`` where ``reference`` has them. Empty: the same
+    run, bit for bit."""
     import torch
 
     run, reference = pathlib.Path(run), pathlib.Path(reference)
@@ -182,7 +186,8 @@ def run_differences(run, reference) -> list[str]:
     a, b = read_metrics(run), read_metrics(reference)
     if a.shape != b.shape or not (a[list(REPRODUCIBLE_METRICS)].fillna(-1) == b[list(REPRODUCIBLE_METRICS)].fillna(-1)).all().all():
         diffs.append("metrics.csv")
-    if (run / "validation.csv").read_text() != (reference / "validation.csv").read_text():
+    va, vb = read_validation(run), read_validation(reference)
+    if len(va) != len(vb) or not set(vb.columns) <= set(va.columns) or not va[list(vb.columns)].equals(vb):
         diffs.append("validation.csv")
     for name in ("checkpoint.pt", "best.pt"):
         if not (reference / name).is_file():

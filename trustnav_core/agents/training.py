@@ -12,7 +12,8 @@
   of all slots, used once. With the replay memory of Table 1 (paper): after every step, on
   ``batch_size`` transitions drawn from it.
 - **validation** (``eval_every`` env steps): greedy episodes from the validation start poses; the
-  best snapshot is kept as ``best.pt`` (early stopping) — :func:`validate`.
+  snapshot best by ``select_on`` (mean reward, or the share of episodes that drive) is kept as
+  ``best.pt`` (early stopping) — :func:`validate`.
 
 Run files: :mod:`~trustnav_core.agents.runfiles`.
 
@@ -47,6 +48,7 @@ from trustnav_core.agents.runfiles import (METRIC_COLUMNS, VALIDATION_COLUMNS, a
                                            tensorboard_writer, write_csv)
 from trustnav_core.registry import AGENT_NAMES
 from trustnav_core.runtime import Decision, EpisodeRunner, LockstepEnvs, episode_specs, greedy_decider, run_episodes
+from trustnav_core.runtime.episodes import drives
 from trustnav_core.runtime.seeding import EpisodeSpec, episode_seed
 from trustnav_core.runtime.vector import make_env
 
@@ -251,14 +253,15 @@ class _Run:
     def _validate(self, val_envs: LockstepEnvs) -> None:
         rows = validate(self.agent, self.cfg, self.seed, val_envs, results=True)
         score = float(np.mean([r["reward"] for r in rows]))
+        driving = float(np.mean([drives(r) for r in rows]))
         while self.best["next"] <= self.env_steps:
             self.best["next"] += self.cfg.eval_every
-        if score >= self.best["reward"]:
-            self.best.update(reward=score, env_steps=self.env_steps)
+        if keeps_snapshot(self.cfg.select_on, self.best, driving, score):
+            self.best.update(reward=score, driving=driving, env_steps=self.env_steps)
             save_best(self.out, self.agent, self.cfg, self.seed, self.best)
         row = {"env_steps": self.env_steps, "updates": self.updates, "val_reward": score,
                "val_collision_free": float(np.mean([1 - r["collisions"] for r in rows])),
-               "best_val_reward": self.best["reward"]}
+               "val_driving": driving, "best_val_reward": self.best["reward"]}
         self.validations.append(row)
         append_csv(self.out / "validation.csv", VALIDATION_COLUMNS, row)
 
@@ -321,6 +324,15 @@ class _Run:
 def _tensors(arrays: dict | None) -> dict | None:
     # numpy arrays as tensors: torch.load(weights_only=True) reads tensors, not pickled numpy objects
     return None if arrays is None else {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in arrays.items()}
+
+
+def keeps_snapshot(select_on: str, best: dict, driving: float, reward: float) -> bool:
+    """Whether a validation with ``driving`` (share of episodes that drive) and mean ``reward`` replaces
+    the kept snapshot ``best`` (``{"reward", "driving"}`` of the last kept one): by ``select_on``,
+    "reward" alone or "driving" then reward; ``>=``, so a tie goes to the later snapshot."""
+    if select_on == "driving":
+        return (driving, reward) >= (best.get("driving", -math.inf), best["reward"])
+    return reward >= best["reward"]
 
 
 def validate(agent, cfg: TrainConfig, seed: int, envs: LockstepEnvs | None = None, *, results: bool = False):

@@ -28,12 +28,12 @@ import time
 import numpy as np
 
 from trustnav_core.experiments.engine import read_rows as _read  # a results CSV, or [] before the first row
+from trustnav_core.runtime.episodes import MIN_DISTANCE_M, drives  # the "drives" clause, shared with validation
 
 __all__ = ["CRITERION", "MIN_DISTANCE_M", "EPISODES", "test_episodes", "MAX_STEPS", "evaluate_competence", "run_competence", "wilson_interval",
            "competence_summary", "main"]
 
 CRITERION = 0.8  # fraction of driving episodes a competent agent reaches
-MIN_DISTANCE_M = 30.0  # distance a driving episode covers [m] (1,500 forward steps: 60 m)
 EPISODES = 20  # greedy test episodes per trained agent
 MAX_STEPS = 1500  # their length [steps] (the env's limit, §4.1)
 COLUMNS = ("agent", "seed", "preset", "competent", "driving", "collision_free", "distance_mean", "reward_mean", "reward_std", "steps_mean",
@@ -64,7 +64,7 @@ def test_episodes(agent, seed: int, episodes: int = EPISODES, first_episode: int
     rows = evaluate_agent(agent, episodes=episodes, seed=seed, max_steps=max_steps, stream="test", variance=False,
                           first_episode=first_episode)
     for r in rows:
-        r["drives"] = int(r["collisions"] == 0 and r["distance"] >= MIN_DISTANCE_M)
+        r["drives"] = int(drives(r))
     return rows
 
 

@@ -26,11 +26,21 @@ import numpy as np
 from trustnav_core.runtime.seeding import EpisodeSpec
 from trustnav_core.runtime.vector import LockstepEnvs
 
-__all__ = ["EPISODE_KEYS", "Decision", "EpisodeStats", "EpisodeRunner", "Step", "greedy_decider", "run_episodes"]
+__all__ = ["EPISODE_KEYS", "MIN_DISTANCE_M", "Decision", "EpisodeStats", "EpisodeRunner", "Step", "drives",
+           "greedy_decider", "run_episodes"]
 
 # Every episode result has these keys, then the frame columns of its decider.
 EPISODE_KEYS = ("episode", "stream", "seed", "reward", "max_step_reward", "max_reward", "steps", "collisions",
                 "truncated", "forward_fraction", "distance", "mean_f_d")
+# An episode *drives* when it ends without a collision and covers at least this distance [m]: half
+# of the 60 m that 1,500 forward steps cover, about one lap of the circuit (31 m). A policy that
+# turns on the spot is collision-free too; this clause is what tells the two apart (chapter 7b).
+MIN_DISTANCE_M = 30.0
+
+
+def drives(row: dict) -> bool:
+    """Whether the episode result ``row`` (keys ``collisions``, ``distance`` [m]) *drives*."""
+    return row["collisions"] == 0 and row["distance"] >= MIN_DISTANCE_M
 
 
 @dataclass
