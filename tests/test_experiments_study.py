@@ -80,15 +80,19 @@ def test_study_train_overrides_reproduce_the_committed_runs_configs(folder, over
 
 def test_study_gate_equals_the_competence_study():
     """The study's Trust-Nav and Det-Nav units at seeds 0–19 are the runs of the competence study
-    (chapter 7b) trained again: training is deterministic, so every competence number must be equal,
-    apart from wall times."""
+    (chapter 7b) trained again, the study keeping best.pt by validation reward and the competence study
+    (today's preset) by the share of validation episodes that drive. Training is deterministic and
+    the rule only reads it, so the runs' last states score the same everywhere, and where both rules
+    kept the same snapshot every competence number must be equal, apart from wall times."""
     from results_fixtures import RESULTS
 
     study = pd.read_csv(RESULTS / "study" / "competence.csv").set_index(["agent", "seed"]).sort_index()
     gate = pd.read_csv(RESULTS / "competence-teaching" / "competence.csv").set_index(["agent", "seed"]).sort_index()
     study = study.loc[gate.index]
     assert len(gate) == 40
-    timing = {"train_wall_s", "eval_s"}
-    for column in gate.columns:
-        if column not in timing:
-            assert (study[column] == gate[column]).all(), column
+    for column in ("train_env_steps", "last_driving", "last_collision_free"):
+        assert (study[column] == gate[column]).all(), column
+    same = study["best_val_env_steps"] == gate["best_val_env_steps"]
+    assert same.sum() >= 20  # the rules disagree on a minority of runs (chapter 7b counts them)
+    for column in set(gate.columns) - {"train_wall_s", "eval_s"}:
+        assert (study.loc[same, column] == gate.loc[same, column]).all(), column

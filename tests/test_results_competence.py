@@ -1,10 +1,10 @@
 """The committed competence studies (book chapter 7b) are what their files say: every run trained
-with the teaching preset as the code defines it now, twenty seeds per agent, and each competence row
-recomputed from its own episode rows.
+with the teaching preset as the code defines it now (competence-confirm: as it was, best.pt by
+validation reward), twenty seeds per agent, and each competence row recomputed from its own episode rows.
 
 - ``results/competence-teaching``: seeds 0–19, the seeds the preset's last decisions were taken on;
 - ``results/competence-confirm``: seeds 20–39, trained after the preset was fixed (no decision saw
-  them) — the untouched estimate of the same rate.
+  them) — the untouched estimate of the same rate, under the selection rule of its time.
 """
 
 from __future__ import annotations
@@ -19,6 +19,9 @@ from trustnav_core.agents.runfiles import config_diff, resolve_config
 from trustnav_core.experiments import competence
 
 STUDIES = {"competence-teaching": range(0, 20), "competence-confirm": range(20, 40)}
+# what each study changes of today's teaching preset: competence-confirm ran before the preset
+# adopted select_on="driving" (chapter 7b, "Which snapshot?")
+OVERRIDES = {"competence-teaching": None, "competence-confirm": {"select_on": "reward"}}
 
 
 @pytest.mark.parametrize("study", STUDIES)
@@ -27,10 +30,10 @@ def test_every_committed_run_trained_with_todays_teaching_preset(study):
     assert len(runs) == 40
     for agent, seed, config_seed, config in runs:
         assert config_seed == seed
-        assert config_diff(config, resolve_config(agent, "teaching", None).to_dict()) == [], (agent, seed)
+        assert config_diff(config, resolve_config(agent, "teaching", OVERRIDES[study]).to_dict()) == [], (agent, seed)
     manifest = json.loads((RESULTS / study / "manifest.json").read_text())
     for agent, cfg in manifest["configs"].items():
-        assert config_diff(cfg, resolve_config(agent, "teaching", None).to_dict()) == [], agent
+        assert config_diff(cfg, resolve_config(agent, "teaching", OVERRIDES[study]).to_dict()) == [], agent
 
 
 @pytest.mark.parametrize("study", STUDIES)

@@ -5,11 +5,13 @@ validated snapshot is also written to snapshots/<env_steps>.pt; saving touches n
 every training file are those of a plain run). Then three snapshots are gated by the competence
 criterion on the same 20 test episodes:
 
-- reward: the library's rule, best.pt (highest mean validation reward, ties to the later);
+- reward: the library's rule when this test ran, best.pt (highest mean validation reward, ties to the
+          later); the runs train with select_on="reward" (TRAIN below) so that best.pt is still it;
 - cf:     highest validation collision-free fraction, ties by reward, then the later;
 - drive:  highest fraction of validation episodes that drive as the criterion asks (no collision,
-          at least 30 m), then reward, then the later: a second phase re-runs each kept snapshot's
-          validation episodes, since validation.csv records collisions but not distance;
+          at least 30 m), then reward, then the later — the rule the teaching preset has adopted
+          since (select_on="driving"): a second phase re-runs each kept snapshot's validation
+          episodes, since validation.csv recorded collisions but not distance when this ran;
 - last:   the last state.
 
 Resumable: finished (agent, seed) rows in OUT/selection.csv are skipped; training resumes from
