@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, fields
 __all__ = ["TrainConfig", "PRESETS", "AGENTS", "BASELINE_OF", "MOMENT_RULES", "get_preset", "parse_overrides"]
 
 from trustnav_core.registry import AGENT_NAMES as AGENTS, BASELINE_OF, RECIPE_OF  # noqa: E402  (the one list of agents)
+from trustnav_core.runtime.episodes import MIN_DISTANCE_M  # noqa: E402  (what a driving episode covers)
 # The sampling baselines (book chapter 10b) take their per-agent preset values from the agent they
 # are the sampled counterpart of: Bayes-by-backprop is Trust-Nav's model sampled instead of
 # propagated, MC dropout is Det-Nav's network with dropout. The control arm of chapter 9b
@@ -37,7 +38,6 @@ MOMENT_RULES = ("taylor", "unscented", "exact-relu")  # Trust-Nav's activation m
 ACTIVATIONS = ("elu", "relu")  # the agents' hidden activations, names in moments.activations.ACTIVATIONS (not imported: it needs torch)
 PRESET_NAMES = ("smoke", "teaching", "paper")
 SELECT_ON = ("reward", "driving")  # the validation score that keeps best.pt
-DRIVE_MIN_STEPS = 750  # forward steps that cover the 30 m a driving episode needs (0.04 m each)
 EPSILON_SCHEDULES = ("step", "episode")
 LIKELIHOOD_TARGETS = ("executed", "sampled")
 CRITIC_GRADIENTS = ("semi", "residual")
@@ -168,10 +168,14 @@ class TrainConfig:
         _check(self.moment_rule in MOMENT_RULES, f"moment_rule must be one of {MOMENT_RULES}, got {self.moment_rule!r}")
         _check(self.activation in ACTIVATIONS, f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
         _check(self.select_on in SELECT_ON, f"select_on must be one of {SELECT_ON}, got {self.select_on!r}")
-        # 30 m at the forward speed 0.2 m/s x 0.2 s per step: a shorter validation episode cannot drive
-        _check(self.select_on != "driving" or self.eval_max_steps >= DRIVE_MIN_STEPS,
-               f"select_on='driving' needs validation episodes of >= {DRIVE_MIN_STEPS} steps (30 m at 0.04 m a "
-               f"step), got eval_max_steps={self.eval_max_steps}")
+        if self.select_on == "driving":  # a validation episode too short to cover MIN_DISTANCE_M cannot drive
+            from trustnav_core.world.robot import ACTIONS, DT  # pymunk, imported only for this check
+
+            step_m = float(ACTIONS[0][0]) * DT  # forward speed x step length [m]
+            need = math.ceil(MIN_DISTANCE_M / step_m)
+            _check(self.eval_max_steps >= need,
+                   f"select_on='driving' needs validation episodes of >= {need} steps ({MIN_DISTANCE_M:g} m at "
+                   f"{step_m:.2f} m a step), got eval_max_steps={self.eval_max_steps}")
         _check(self.moment_rule != "exact-relu" or self.activation == "relu",
                "moment_rule='exact-relu' has closed forms for ReLU only: set activation='relu'")
 

@@ -187,7 +187,7 @@ def run_differences(run, reference) -> list[str]:
     if a.shape != b.shape or not (a[list(REPRODUCIBLE_METRICS)].fillna(-1) == b[list(REPRODUCIBLE_METRICS)].fillna(-1)).all().all():
         diffs.append("metrics.csv")
     va, vb = read_validation(run), read_validation(reference)
-    if len(va) != len(vb) or not set(vb.columns) <= set(va.columns) or not va[list(vb.columns)].equals(vb):
+    if not set(vb.columns) <= set(va.columns) or not va[list(vb.columns)].equals(vb):  # equals: shape and values
         diffs.append("validation.csv")
     for name in ("checkpoint.pt", "best.pt"):
         if not (reference / name).is_file():
