@@ -5,8 +5,8 @@ validation reward), twenty seeds per agent, and each competence row recomputed f
 - ``results/competence-teaching``: seeds 0–19, the seeds the preset's last decisions were taken on;
 - ``results/competence-confirm``: seeds 20–39, trained after the preset was fixed (no decision saw
   them) — the untouched estimate of the same rate, under the selection rule of its time;
-- ``results/competence-amd``: competence-teaching's first seeds retrained with the same code on
-  another CPU (chapter 7b, "The same seeds on another CPU") — whole seeds from 0, as many as finished.
+- ``results/competence-amd``: competence-teaching's seeds 0–19 retrained with the same code on
+  another CPU (chapter 7b, "The same seeds on another CPU").
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from results_fixtures import RESULTS, committed_runs
 from trustnav_core.agents.runfiles import config_diff, resolve_config
 from trustnav_core.experiments import competence
 
-STUDIES = {"competence-teaching": range(0, 20), "competence-confirm": range(20, 40)}
+STUDIES = {"competence-teaching": range(0, 20), "competence-confirm": range(20, 40), "competence-amd": range(0, 20)}
 # what each study changes of today's teaching preset: competence-confirm ran before the preset
 # adopted select_on="driving" (chapter 7b, "Which snapshot?")
-OVERRIDES = {"competence-teaching": None, "competence-confirm": {"select_on": "reward"}}
+OVERRIDES = {"competence-teaching": None, "competence-confirm": {"select_on": "reward"}, "competence-amd": None}
 
 
 @pytest.mark.parametrize("study", STUDIES)
@@ -38,10 +38,11 @@ def test_every_committed_run_trained_with_todays_teaching_preset(study):
         assert config_diff(cfg, resolve_config(agent, "teaching", OVERRIDES[study]).to_dict()) == [], agent
 
 
-def _rows_follow_from_episodes(study: str, seeds) -> None:
+@pytest.mark.parametrize("study", STUDIES)
+def test_competence_rows_follow_from_their_episodes(study):
     table = pd.read_csv(RESULTS / study / "competence.csv")
     episodes = pd.read_csv(RESULTS / study / "episodes.csv")
-    assert sorted(table.groupby("agent")["seed"].apply(sorted).tolist()) == [list(seeds)] * 2
+    assert sorted(table.groupby("agent")["seed"].apply(sorted).tolist()) == [list(STUDIES[study])] * 2
     for row in table.itertuples():
         for snapshot, column in (("best", "driving"), ("last", "last_driving")):
             ep = episodes[(episodes.agent == row.agent) & (episodes.seed == row.seed) & (episodes.snapshot == snapshot)]
@@ -52,28 +53,13 @@ def _rows_follow_from_episodes(study: str, seeds) -> None:
         assert row.competent == int(row.driving >= competence.CRITERION)
 
 
-@pytest.mark.parametrize("study", STUDIES)
-def test_competence_rows_follow_from_their_episodes(study):
-    _rows_follow_from_episodes(study, STUDIES[study])
-
-
-def test_platform_replicate_is_the_study_retrained_on_another_cpu():
-    """``results/competence-amd``: the same code (source hash), configs and seeds as
-    competence-teaching, another CPU; whole seeds 0…k−1, each run's config today's teaching preset,
-    and every row recomputed from its episodes. Chapter 7b compares the two seed by seed."""
-    study, reference = RESULTS / "competence-amd", RESULTS / "competence-teaching"
-    manifest = json.loads((study / "manifest.json").read_text())
-    ref = json.loads((reference / "manifest.json").read_text())
+def test_platform_replicate_is_the_study_on_another_cpu():
+    """``results/competence-amd`` ran competence-teaching's code (source hash) and configs on another
+    CPU; its runs and rows are held to today's preset and to their episodes by the tests above."""
+    manifest = json.loads((RESULTS / "competence-amd" / "manifest.json").read_text())
+    ref = json.loads((RESULTS / "competence-teaching" / "manifest.json").read_text())
     assert manifest["source_sha256"] == ref["source_sha256"] and manifest["config_hashes"] == ref["config_hashes"]
     assert manifest["platform"]["cpu_flags_sha256"] != ref["platform"]["cpu_flags_sha256"]
-    runs = committed_runs("competence-amd")
-    k = len(runs) // 2
-    assert k >= 1 and sorted((a, s) for a, s, _, _ in runs) == sorted(
-        (a, s) for a in ("det-nav", "trust-nav") for s in range(k))
-    for agent, seed, config_seed, config in runs:
-        assert config_seed == seed
-        assert config_diff(config, resolve_config(agent, "teaching", None).to_dict()) == [], (agent, seed)
-    _rows_follow_from_episodes("competence-amd", range(k))
 
 
 def test_confirmation_seeds_are_disjoint_from_the_decision_seeds():
