@@ -1,6 +1,6 @@
 """Retrain the committed runs the book reuses and compare them with the committed files, bit for bit.
 
-``python tools/verify_committed_runs.py [STUDY ...] [--jobs N] [--stamp]``
+``python tools/verify_committed_runs.py [STUDY ...] [--jobs N] [--stamp] [--against REV] [--keep DIR]``
 
 Chapters 7b–10b reuse a committed run (``ensure_trained(..., committed=...)``) instead of training
 it when its study's manifest records the code running now (``source_sha256``). That shortcut is
@@ -11,6 +11,15 @@ run's files, and compares the training metrics (all columns but ``wall_s``), the
 and the saved weights (``checkpoint.pt``, ``best.pt``) with the committed ones. Only on the study's
 own platform can they be equal, so it refuses to run elsewhere. With ``--stamp``, and only if every
 run is equal, it writes the current ``source_sha256`` into each manifest with a dated note.
+
+**Off the study's platform**, ``--against REV`` runs the *differential* check instead: REV is a git
+revision whose ``trustnav_core`` has the manifest's ``source_sha256`` (the code that trained the
+committed files); every run is trained twice here, once by REV's code (a temporary worktree) and
+once by the code running now, and the two are compared with each other, bit for bit. Equal runs
+mean the change is arithmetic-neutral *on this machine*: it computes the same floats in the same
+order here, which is what a refactor that leaves every numerical operation alone does on any CPU.
+It is not a retrain on the committed files' platform, and the stamped note says which it was.
+``--keep DIR`` keeps the retrained runs (``DIR/now/<run>``, ``DIR/before/<run>``) for further comparisons.
 Exit status: 0 all equal, 1 a difference, 2 not verifiable here.
 """
 
@@ -20,7 +29,9 @@ import argparse
 import concurrent.futures
 import datetime
 import json
+import os
 import pathlib
+import subprocess
 import sys
 import tempfile
 import time
@@ -30,21 +41,47 @@ sys.path.insert(0, str(ROOT))
 DEFAULT_STUDIES = ("competence-teaching", "ch10b-agents")
 
 
-def verify_run(run: str) -> tuple[str, list[str], float]:
-    """Retrain ``run`` (a committed run directory) and list what differs (empty: bit for bit)."""
-    import torch
+# Trains the run of a committed checkpoint.pt (argv[1]) into argv[2] with the trustnav_core under
+# argv[3]: run as a subprocess, so that REV's code and this code never share a process.
+_TRAIN = """
+import pathlib, sys, torch
+import trustnav_core
+assert pathlib.Path(trustnav_core.__file__).is_relative_to(sys.argv[3]), f"imported {trustnav_core.__file__}, not {sys.argv[3]}"
+torch.set_num_threads(1)  # as the book's kernels and the studies' workers
+from trustnav_core.agents import TrainConfig, train
+from trustnav_core.agents.checkpoint import load_checkpoint
+c = load_checkpoint(sys.argv[1])
+train(c["agent"], TrainConfig.from_dict(c["config"]), c["seed"], sys.argv[2], progress=False)
+"""
 
-    torch.set_num_threads(1)  # as the book's kernels and the studies' workers
-    from trustnav_core.agents import TrainConfig, train
-    from trustnav_core.agents.checkpoint import load_checkpoint
+
+def _train_with(code_root: pathlib.Path, run: str, out: str) -> None:
+    """Retrain committed ``run`` into ``out`` with the ``trustnav_core`` under ``code_root``."""
+    env = {**os.environ, "PYTHONPATH": str(code_root), "OMP_NUM_THREADS": "1"}
+    subprocess.run([sys.executable, "-c", _TRAIN, str(pathlib.Path(run) / "checkpoint.pt"), out, str(code_root)],
+                   cwd=code_root, env=env, check=True)
+
+
+def verify_run(run: str, against: str | None = None, keep: str | None = None) -> tuple[str, list[str], float]:
+    """Retrain ``run`` (a committed run directory) and list what differs from it (empty: bit for
+    bit); with ``against`` (a worktree of the code that trained it), retrain it with that code too
+    and list what differs between the two retrains. ``keep``: a folder to keep the retrains in."""
+    import shutil
+
     from trustnav_core.agents.runfiles import run_differences
 
-    ckpt = load_checkpoint(pathlib.Path(run) / "checkpoint.pt")
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        train(ckpt["agent"], TrainConfig.from_dict(ckpt["config"]), ckpt["seed"], tmp, progress=False)
-        wall = time.perf_counter() - t0
-        return run, run_differences(tmp, run), wall
+        _train_with(ROOT, run, f"{tmp}/now")
+        if against is None:
+            diffs = run_differences(f"{tmp}/now", run)
+        else:
+            _train_with(pathlib.Path(against), run, f"{tmp}/before")
+            diffs = run_differences(f"{tmp}/now", f"{tmp}/before")
+        if keep is not None:
+            for which in ("now", "before") if against else ("now",):
+                shutil.copytree(f"{tmp}/{which}", pathlib.Path(keep) / which / pathlib.Path(run).name, dirs_exist_ok=True)
+        return run, diffs, time.perf_counter() - t0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,48 +89,87 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("studies", nargs="*", default=list(DEFAULT_STUDIES), help="folders under results/")
     parser.add_argument("--jobs", type=int, default=2, help="runs retrained side by side (one torch thread each)")
     parser.add_argument("--stamp", action="store_true", help="if all are equal, record this code's hash in the manifests")
+    parser.add_argument("--against", metavar="REV", help="off the studies' platform: the git revision of the code that "
+                        "trained them; each run is trained by it and by this code, and the two are compared")
+    parser.add_argument("--keep", metavar="DIR", help="keep the retrained runs in DIR/now and DIR/before")
     args = parser.parse_args(argv)
 
-    from trustnav_core.experiments.manifest import git_commit, read_manifest, same_platform, source_hash
+    from trustnav_core.experiments.manifest import (git_commit, platform_fingerprint, read_manifest, same_platform,
+                                                    source_hash)
 
     runs, manifests = [], {}
     for study in args.studies:
         folder = ROOT / "results" / study
         manifests[study] = read_manifest(folder / "manifest.json")
-        if not same_platform(manifests[study]):
+        if not same_platform(manifests[study]) and not args.against:
             print(f"{study}: trained on another platform ({manifests[study]['platform'].get('cpu')}); "
-                  "a retrain here cannot be expected to be bit for bit — nothing verified")
+                  "a retrain here cannot be expected to be bit for bit — nothing verified "
+                  "(--against REV runs the differential check instead)")
             return 2
         runs += [str(p.parent) for p in sorted((folder / "runs").glob("*/checkpoint.pt"))]
     if not runs:
         print("no committed run with a checkpoint.pt in", ", ".join(args.studies))
         return 2
     code = source_hash()
-    print(f"retraining {len(runs)} runs with the code {code} ({args.jobs} at a time)")
-    failed = []
-    with concurrent.futures.ProcessPoolExecutor(args.jobs) as pool:
-        for run, diffs, wall in pool.map(verify_run, runs):
-            print(f"  {pathlib.Path(run).relative_to(ROOT)}: {'equal' if not diffs else 'DIFFERS in ' + ', '.join(diffs)} "
-                  f"({wall:.0f} s)", flush=True)
-            failed += [run] if diffs else []
-    if failed:
-        print(f"{len(failed)} of {len(runs)} runs differ: the committed runs are not what this code trains")
-        return 1
-    print(f"all {len(runs)} runs equal bit for bit")
+    with tempfile.TemporaryDirectory() as tmp:
+        before = None
+        if args.against:
+            before = pathlib.Path(tmp) / "before"
+            args.against = subprocess.run(["git", "rev-parse", "--verify", f"{args.against}^{{commit}}"], cwd=ROOT,
+                                          check=True, capture_output=True, text=True).stdout.strip()
+            subprocess.run(["git", "worktree", "add", "--detach", str(before), args.against], cwd=ROOT, check=True,
+                           capture_output=True)
+            hashes = {m.get("source_sha256") for m in manifests.values()}
+            if hashes != {source_hash(before)}:
+                print(f"{args.against} has the code {source_hash(before)}, the manifests record {sorted(map(str, hashes))}: "
+                      "not the code that trained them — nothing verified")
+                subprocess.run(["git", "worktree", "remove", "--force", str(before)], cwd=ROOT)
+                return 2
+        try:
+            status, failed = _verify(runs, code, args.jobs, before, args.keep)
+        finally:
+            if before is not None:
+                subprocess.run(["git", "worktree", "remove", "--force", str(before)], cwd=ROOT)
+    if status:
+        return status
     if args.stamp:
         commit = git_commit()
         today = datetime.date.today().isoformat()
+        how = ("its runs with a checkpoint.pt retrained bit for bit" if before is None else
+               f"differential check on {platform_fingerprint()['cpu']} (not this study's platform): each run with a "
+               f"checkpoint.pt trained by the code at {args.against[:10]} and by this code, the two bit for bit equal")
         for study, manifest in manifests.items():
             if manifest.get("source_sha256") == code:
                 continue
             note = (f"{today}: moved from {manifest.get('source_sha256')} to {code} by tools/verify_committed_runs.py "
-                    f"at {str(commit['commit'])[:10]}{' (uncommitted changes)' if commit['dirty'] else ''}: "
-                    "its runs with a checkpoint.pt retrained bit for bit")
+                    f"at {str(commit['commit'])[:10]}{' (uncommitted changes)' if commit['dirty'] else ''}: {how}")
             manifest["source_sha256"] = code
             manifest["source_sha256_note"] = "; ".join(filter(None, [manifest.get("source_sha256_note"), note]))
             (ROOT / "results" / study / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
             print(f"{study}: manifest stamped with {code}")
     return 0
+
+
+def _verify(runs: list[str], code: str, jobs: int, before: pathlib.Path | None, keep: str | None) -> tuple[int, list[str]]:
+    """Retrain ``runs`` (``jobs`` at a time); 0 if every one is equal (to its committed files, or
+    with ``before`` to its retrain by that code), else 1."""
+    from trustnav_core.experiments.manifest import source_hash
+
+    what = "with the code" if before is None else f"with the code {source_hash(before)} and with"
+    print(f"retraining {len(runs)} runs {what} {code} ({jobs} at a time)", flush=True)
+    failed = []
+    with concurrent.futures.ProcessPoolExecutor(jobs) as pool:
+        for run, diffs, wall in pool.map(verify_run, runs, [None if before is None else str(before)] * len(runs),
+                                           [keep] * len(runs)):
+            print(f"  {pathlib.Path(run).relative_to(ROOT)}: {'equal' if not diffs else 'DIFFERS in ' + ', '.join(diffs)} "
+                  f"({wall:.0f} s)", flush=True)
+            failed += [run] if diffs else []
+    if failed:
+        print(f"{len(failed)} of {len(runs)} runs differ: "
+              + ("the committed runs are not what this code trains" if before is None else "this code does not train what that code did"))
+        return 1, failed
+    print(f"all {len(runs)} runs equal bit for bit")
+    return 0, failed
 
 
 if __name__ == "__main__":
