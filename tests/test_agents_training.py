@@ -324,6 +324,26 @@ def test_ensure_trained_reuses_a_committed_run_of_this_code_and_config(tmp_path,
         assert torch.equal(p, q)
 
 
+def test_ensure_trained_replaces_a_local_run_of_an_older_config_by_the_committed_run(tmp_path, monkeypatch):
+    """The book's cache after a preset change: the local run is of the old config, the committed
+    study of the new one. The committed run replaces the stale one instead of a retrain."""
+    from trustnav_core.experiments import runs
+    from trustnav_core.experiments.manifest import source_hash
+
+    committed = _committed_study(tmp_path, source_hash())
+    out = tmp_path / "book" / "det-nav-seed0"
+    runs.ensure_trained("det-nav", "smoke", 0, out, overrides={"episodes": 1, "max_steps": 4})  # the "old" config
+    assert runs.reused_from(out) is None
+    monkeypatch.setattr(runs, "train", lambda *a, **kw: pytest.fail("a reusable committed run was retrained"))
+    monkeypatch.delenv(runs.LIVE_ENV, raising=False)
+    with pytest.raises(runs.CheckpointError):  # on_mismatch="error" keeps the local files and says so
+        runs.ensure_trained("det-nav", "smoke", 0, out, overrides={"episodes": 1, "max_steps": 5}, committed=committed)
+    runs.ensure_trained("det-nav", "smoke", 0, out, overrides={"episodes": 1, "max_steps": 5}, committed=committed,
+                        on_mismatch="retrain")
+    assert runs.reused_from(out)["committed"] == str(committed)
+    assert (out / "metrics.csv").read_bytes() == (committed / "metrics.csv").read_bytes()
+
+
 @pytest.mark.parametrize("why", ["other code", "other config", "other seed", "live", "code changed since"])
 def test_ensure_trained_trains_when_the_committed_run_is_not_what_it_would_train(tmp_path, monkeypatch, why):
     from trustnav_core.experiments import runs
@@ -423,3 +443,27 @@ def test_select_on_is_checked():
     with pytest.raises(ValueError, match="needs validation episodes of >= 750 steps"):
         cfg.replace(select_on="driving", eval_max_steps=500)
     assert get_preset("teaching", "trust-nav").select_on == "driving"
+
+
+def test_a_competence_export_is_a_committed_study_the_book_can_reuse(tmp_path, monkeypatch):
+    """experiments.competence.export_results keeps, for the kept seeds, the final checkpoint.pt next
+    to best.pt, and a manifest of this code: ensure_trained(..., committed=...) then reuses the run."""
+    from trustnav_core.experiments import competence, runs
+
+    overrides = {"episodes": 2, "max_steps": 5, "eval_every": 5, "eval_episodes": 1, "eval_max_steps": 5}  # validated: best.pt
+    out = tmp_path / "work"
+    for seed in (0, 1):
+        runs.ensure_trained("det-nav", "smoke", seed, out / f"det-nav-seed{seed}", overrides=overrides)
+    (out / "competence.csv").write_text("agent,seed\n")
+    (out / "episodes.csv").write_text("agent,seed\n")
+    rows = [{"agent": "det-nav", "seed": 0}, {"agent": "det-nav", "seed": 1}]
+    res = tmp_path / "results" / "study"
+    competence.export_results(out, res, rows, ["--smoke"], 1.0, "smoke", overrides, keep_seeds=[1], workers=1)
+    assert (out / "det-nav-seed1" / "best.pt").is_file()
+    assert {f.name for f in (res / "runs" / "det-nav-seed1").glob("*.pt")} == {"best.pt", "checkpoint.pt"}
+    assert not (res / "runs" / "det-nav-seed0" / "checkpoint.pt").exists()  # only the kept seeds' snapshots
+    monkeypatch.setattr(runs, "train", lambda *a, **kw: pytest.fail("the exported run was retrained"))
+    monkeypatch.delenv(runs.LIVE_ENV, raising=False)
+    book = tmp_path / "book" / "det-nav-seed1"
+    runs.ensure_trained("det-nav", "smoke", 1, book, overrides=overrides, committed=res / "runs" / "det-nav-seed1")
+    assert runs.reused_from(book)["committed"] == str(res / "runs" / "det-nav-seed1")

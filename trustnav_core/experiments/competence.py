@@ -171,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", default=None, help="also export the result (CSV, run logs, manifest) to this "
                         "folder, to be committed (e.g. results/competence-teaching)")
     parser.add_argument("--keep-checkpoints", type=int, nargs="*", default=[1],
-                        help="seeds whose best.pt is exported with --results (spot checks re-run them)")
+                        help="seeds whose best.pt and checkpoint.pt are exported with --results (spot checks re-run them, "
+                        "chapters reuse them)")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     overrides = parse_overrides(args.overrides) or None
@@ -185,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str, overrides, keep_seeds, workers: int):
     """Copy what a reader needs into ``results_dir``: ``competence.csv``, every run's ``config.json``,
-    ``metrics.csv``, ``validation.csv``, the ``best.pt`` of ``keep_seeds``, and ``manifest.json``."""
+    ``metrics.csv``, ``validation.csv``, the snapshots of ``keep_seeds`` (``best.pt``, and ``checkpoint.pt``:
+    what ``ensure_trained(..., committed=...)`` reuses and ``tools/verify_committed_runs.py`` retrains
+    from), and ``manifest.json``."""
     import shutil
 
     from trustnav_core.agents.checkpoint import checkpoint_file
@@ -200,8 +203,9 @@ def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str,
     for r in rows:
         name = f"{r['agent']}-seed{r['seed']}"
         (res / "runs" / name).mkdir(parents=True, exist_ok=True)
-        # the snapshot load_agent reads (best.pt when the run validated), for the spot checks
-        keep = [checkpoint_file(out / name).name] if int(r["seed"]) in keep_seeds else []
+        # the snapshot load_agent reads (best.pt when the run validated) for the spot checks, and the
+        # final checkpoint a chapter reuses the run from
+        keep = sorted({checkpoint_file(out / name).name, "checkpoint.pt"}) if int(r["seed"]) in keep_seeds else []
         files = ["config.json", "metrics.csv", "validation.csv"] + keep
         for f in files:
             if (out / name / f).is_file():

@@ -71,7 +71,10 @@ def ensure_trained(agent: str, preset, seed: int, out_dir, *, overrides: dict | 
         if reused is not None and (live or reused["source_sha256"] != _code()):  # a live run is asked for, or the code changed
             for name in RUN_FILES:
                 (out / name).unlink(missing_ok=True)
-        if committed is not None and not live and not (out / "checkpoint.pt").exists():
+        if committed is not None and not live and (not (out / "checkpoint.pt").exists()
+                                                   or (on_mismatch == "retrain" and not _finished_run_of(out, agent, cfg, seed))):
+            # nothing here, or (the book's cache) a run of an older config or an unfinished one: a
+            # committed run of this config replaces it rather than a retrain
             _reuse(pathlib.Path(committed), out, agent, cfg, seed)
         return _load_or_train(agent, cfg, seed, out, progress, on_mismatch)
 
@@ -105,15 +108,28 @@ def _reuse(committed: pathlib.Path, out: pathlib.Path, agent: str, cfg, seed: in
         ckpt = load_checkpoint(committed / "checkpoint.pt")
     except CheckpointError:
         return False
-    if not (ckpt["agent"] == agent and ckpt.get("seed") == seed and ckpt.get("finished")
-            and not config_diff(ckpt["config"], cfg.to_dict())):
+    if not _is_finished(ckpt, agent, cfg, seed):
         return False
     out.mkdir(parents=True, exist_ok=True)
     for name in RUN_FILES:
+        (out / name).unlink(missing_ok=True)  # what a local run left must not mix with the copy
         if (committed / name).is_file():
             shutil.copyfile(committed / name, out / name)
     (out / REUSED).write_text(json.dumps({"committed": str(committed), "source_sha256": code}) + "\n")
     return True
+
+
+def _is_finished(ckpt: dict, agent: str, cfg, seed: int) -> bool:
+    """Whether checkpoint ``ckpt`` ends a finished run of ``agent`` with config ``cfg`` and ``seed``."""
+    return (ckpt["agent"] == agent and ckpt.get("seed") == seed and bool(ckpt.get("finished"))
+            and not config_diff(ckpt["config"], cfg.to_dict()))
+
+
+def _finished_run_of(out: pathlib.Path, agent: str, cfg, seed: int) -> bool:
+    try:
+        return _is_finished(load_checkpoint(out / "checkpoint.pt"), agent, cfg, seed)
+    except CheckpointError:
+        return False
 
 
 @contextlib.contextmanager
