@@ -58,3 +58,32 @@ def test_pick_follows_each_rule_and_its_ties():
     assert pick(val, "cf")["env_steps"] == 50  # most collision-free, then the highest reward among them
     assert pick(val.assign(val_reward=[1.0] * 5), "cf")["env_steps"] == 50  # then the later
     assert pick(val.iloc[[0, 2]], "cf")["env_steps"] == 10  # 900 beats 800 at equal collision-free fraction
+
+
+def _oracle():
+    spec = importlib.util.spec_from_file_location("snapshot_oracle", ROOT / "tools" / "snapshot_oracle.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_snapshot_oracle_gates_every_snapshot_of_a_plain_run(tmp_path):
+    """tools/snapshot_oracle.py: one row per validated snapshot, the kept one is best.pt's, the run is a
+    plain run (checked as its own reference), and the summary's best is the highest test score."""
+    from trustnav_core.agents import training
+    from trustnav_core.agents.checkpoint import load_checkpoint
+
+    oracle = _oracle()
+    overrides = {**SMOKE, "select_on": "reward"}
+    training.train("det-nav", "smoke", 2, tmp_path / "ref" / "runs" / "det-nav-seed2", progress=False, overrides=overrides)
+    original = training._Run._validate
+    rows = oracle.unit(("det-nav", 2, str(tmp_path / "oracle"), str(tmp_path / "ref"), "smoke", overrides, 2, 30))
+    assert training._Run._validate is original  # the patch does not outlive the training
+    run = tmp_path / "oracle" / "det-nav-seed2"
+    val = pd.read_csv(run / "validation.csv")
+    assert [r["snapshot_env_steps"] for r in rows] == list(val["env_steps"])
+    assert [r["snapshot_env_steps"] for r in rows if r["kept"]] == [load_checkpoint(run / "best.pt")["validation"]["env_steps"]]
+    assert all(r["reproduces_reference_run"] == 1 for r in rows)
+    summary = oracle.summarise(pd.DataFrame(rows)).iloc[0]
+    assert summary["best_driving"] == max(r["driving"] for r in rows) and summary["snapshots"] == len(rows)
+    assert summary["competent_snapshots"] == sum(r["driving"] >= 0.8 for r in rows)

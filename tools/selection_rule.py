@@ -75,13 +75,13 @@ def _snapshot(run: pathlib.Path, env_steps):
     return load_agent(run / "snapshots" / str(int(env_steps)) / "best.pt")
 
 
-def unit(task):
-    agent_name, seed, out = task
-    import pandas as pd
+def train_keeping_snapshots(agent_name: str, seed: int, run: pathlib.Path, preset: str, overrides: dict) -> float:
+    """Train (or resume, or find finished) the run ``run`` exactly as ``trustnav train`` would, with
+    every validated snapshot also written to ``run/snapshots/<env_steps>/best.pt``; its wall time [s]."""
     import torch
 
     from trustnav_core.agents import training
-    from trustnav_core.agents.checkpoint import load_agent, load_checkpoint
+    from trustnav_core.agents.checkpoint import load_checkpoint
     from trustnav_core.agents.runfiles import save_best
 
     torch.set_num_threads(1)
@@ -94,13 +94,26 @@ def unit(task):
         snap.mkdir(parents=True, exist_ok=True)
         save_best(snap, self.agent, self.cfg, self.seed, {"reward": row["val_reward"], "driving": row["val_driving"], "env_steps": row["env_steps"]})
 
-    training._Run._validate = _validate
-    run = pathlib.Path(out) / f"{agent_name}-seed{seed}"
     ckpt = run / "checkpoint.pt"
     if not (ckpt.exists() and load_checkpoint(ckpt).get("finished")):
-        training.train(agent_name, os.environ.get("SEL_PRESET", "teaching"), seed, run, resume=ckpt.exists(), progress=False,
-                       overrides={**TRAIN, **json.loads(os.environ.get("SEL_OVERRIDES", "{}"))})
-    train_wall = float(load_checkpoint(ckpt)["wall_s"])
+        training._Run._validate = _validate
+        try:
+            training.train(agent_name, preset, seed, run, resume=ckpt.exists(), progress=False, overrides=overrides)
+        finally:
+            training._Run._validate = orig
+    return float(load_checkpoint(ckpt)["wall_s"])
+
+
+def unit(task):
+    agent_name, seed, out = task
+    import pandas as pd
+
+    from trustnav_core.agents.checkpoint import load_agent, load_checkpoint
+
+    run = pathlib.Path(out) / f"{agent_name}-seed{seed}"
+    ckpt = run / "checkpoint.pt"
+    train_wall = train_keeping_snapshots(agent_name, seed, run, os.environ.get("SEL_PRESET", "teaching"),
+                                         {**TRAIN, **json.loads(os.environ.get("SEL_OVERRIDES", "{}"))})
     val = pd.read_csv(run / "validation.csv")
     best_reward, best_cf = pick(val, "reward"), pick(val, "cf")
     best_pt = load_checkpoint(run / "best.pt")["validation"]["env_steps"]
