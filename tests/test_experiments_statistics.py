@@ -191,3 +191,15 @@ def test_missing_files_are_named(tmp_path):
 
     with pytest.raises(FileNotFoundError, match="anchors.json"):
         sa.load_study(tmp_path)
+
+
+def test_evaluate_competence_runs_the_criterions_own_episodes():
+    """Without ``rows`` it gates the test episodes 0 … episodes − 1 of the stream, as run_competence and
+    the committed studies do (it once passed max_steps where test_episodes takes first_episode)."""
+    from trustnav_core.agents import RandomAgent
+    from trustnav_core.experiments import competence
+
+    own = competence.evaluate_competence(RandomAgent(3), 5, episodes=3, max_steps=40)
+    rows = competence.test_episodes(RandomAgent(3), 5, 3, max_steps=40)
+    assert [r["steps"] <= 40 for r in rows] == [True] * 3
+    assert own == competence.evaluate_competence(None, 5, rows=rows)

@@ -73,7 +73,7 @@ def evaluate_competence(agent, seed: int, episodes: int = EPISODES, max_steps: i
     """The criterion's numbers for one trained agent (greedy, ``"test"`` starts of ``seed``)."""
     from trustnav_core.experiments.evaluate import summarise
 
-    rows = rows if rows is not None else test_episodes(agent, seed, episodes, max_steps)
+    rows = rows if rows is not None else test_episodes(agent, seed, episodes, max_steps=max_steps)
     s = summarise(rows)
     driving = float(np.mean([r["drives"] for r in rows]))
     return {"driving": driving, "collision_free": s["collision_free_fraction"], "distance_mean": s["distance_mean"],
