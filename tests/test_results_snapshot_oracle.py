@@ -5,10 +5,10 @@ from oracle.csv."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import pandas as pd
+from book_fixtures import load_tool
 from results_fixtures import RESULTS
 
 from trustnav_core.agents.runfiles import config_diff, resolve_config
@@ -16,13 +16,6 @@ from trustnav_core.agents.presets import get_preset
 from trustnav_core.experiments.competence import CRITERION
 
 FOLDER = RESULTS / "snapshot-oracle"
-
-
-def _oracle_tool():
-    spec = importlib.util.spec_from_file_location("snapshot_oracle", RESULTS.parent / "tools" / "snapshot_oracle.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_the_oracle_covers_the_failing_runs_of_its_reference_and_reproduces_them():
@@ -49,5 +42,5 @@ def test_every_snapshot_is_gated_once_and_the_summary_follows_from_the_rows():
         assert list(g["snapshot_env_steps"]) == [preset.eval_every * (i + 1) for i in range(n_validations)], (agent, seed)
         assert int(g["kept"].sum()) == 1
         assert ((g["driving"] >= CRITERION).astype(int) == g["competent"]).all()
-    again = _oracle_tool().summarise(oracle, str(RESULTS.parent / json.loads((FOLDER / "manifest.json").read_text())["reference"]))
+    again = load_tool("snapshot_oracle").summarise(oracle, str(RESULTS.parent / json.loads((FOLDER / "manifest.json").read_text())["reference"]))
     pd.testing.assert_frame_equal(again.reset_index(drop=True), runs, check_dtype=False)

@@ -3,21 +3,12 @@ and keeping every validated snapshot leaves the training run unchanged, bit for 
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import pathlib
 
 import pandas as pd
+from book_fixtures import load_tool
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
 SMOKE = {"eval_every": 16, "eval_episodes": 2, "eval_max_steps": 30}
-
-
-def _tool():
-    spec = importlib.util.spec_from_file_location("selection_rule", ROOT / "tools" / "selection_rule.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_each_rule_keeps_its_snapshot_and_the_run_is_a_plain_run(tmp_path, monkeypatch):
@@ -29,7 +20,7 @@ def test_each_rule_keeps_its_snapshot_and_the_run_is_a_plain_run(tmp_path, monke
     monkeypatch.setenv("SEL_OVERRIDES", json.dumps(SMOKE))
     original = training._Run._validate
     try:
-        rows = {r["rule"]: r for r in _tool().unit(("det-nav", 3, str(tmp_path / "sel")))}
+        rows = {r["rule"]: r for r in load_tool("selection_rule").unit(("det-nav", 3, str(tmp_path / "sel")))}
     finally:
         training._Run._validate = original  # the tool patches the class for its own process
     run = tmp_path / "sel" / "det-nav-seed3"
@@ -50,7 +41,7 @@ def test_each_rule_keeps_its_snapshot_and_the_run_is_a_plain_run(tmp_path, monke
 
 
 def test_pick_follows_each_rule_and_its_ties():
-    pick = _tool().pick
+    pick = load_tool("selection_rule").pick
     val = pd.DataFrame({"env_steps": [10, 20, 30, 40, 50],
                         "val_reward": [900.0, 1200.0, 800.0, 1200.0, 1000.0],
                         "val_collision_free": [1.0, 0.5, 1.0, 0.5, 1.0]})
@@ -60,20 +51,13 @@ def test_pick_follows_each_rule_and_its_ties():
     assert pick(val.iloc[[0, 2]], "cf")["env_steps"] == 10  # 900 beats 800 at equal collision-free fraction
 
 
-def _oracle():
-    spec = importlib.util.spec_from_file_location("snapshot_oracle", ROOT / "tools" / "snapshot_oracle.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_snapshot_oracle_gates_every_snapshot_of_a_plain_run(tmp_path):
     """tools/snapshot_oracle.py: one row per validated snapshot, the kept one is best.pt's, the run is a
     plain run (checked as its own reference), and the summary's best is the highest test score."""
     from trustnav_core.agents import training
     from trustnav_core.agents.checkpoint import load_checkpoint
 
-    oracle = _oracle()
+    oracle = load_tool("snapshot_oracle")
     overrides = {**SMOKE, "select_on": "reward"}
     training.train("det-nav", "smoke", 2, tmp_path / "ref" / "runs" / "det-nav-seed2", progress=False, overrides=overrides)
     original = training._Run._validate

@@ -4,21 +4,15 @@ the code in its own process and catches a change that moves training's numbers."
 
 from __future__ import annotations
 
-import importlib.util
 import pathlib
 import shutil
+
+from book_fixtures import load_tool
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RUN = {"episodes": 2, "max_steps": 20}
 LEARNER = "trustnav_core/agents/learner.py"
 TD_LINE = "b.reward * cfg.reward_scale, v, v_next"  # the first δ of the on-policy update
-
-
-def _tool():
-    spec = importlib.util.spec_from_file_location("verify_committed_runs", ROOT / "tools" / "verify_committed_runs.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _code_copy(dest: pathlib.Path, reward_factor: str | None = None) -> pathlib.Path:
@@ -36,7 +30,7 @@ def _code_copy(dest: pathlib.Path, reward_factor: str | None = None) -> pathlib.
 def test_retrain_and_differential_check(tmp_path):
     from trustnav_core.experiments.runs import ensure_trained
 
-    tool = _tool()
+    tool = load_tool("verify_committed_runs")
     run = tmp_path / "results" / "study" / "runs" / "det-nav-seed0"
     ensure_trained("det-nav", "smoke", 0, run, overrides=RUN)
 

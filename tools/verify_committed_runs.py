@@ -119,13 +119,12 @@ def main(argv: list[str] | None = None) -> int:
                                           check=True, capture_output=True, text=True).stdout.strip()
             subprocess.run(["git", "worktree", "add", "--detach", str(before), args.against], cwd=ROOT, check=True,
                            capture_output=True)
-            hashes = {m.get("source_sha256") for m in manifests.values()}
-            if hashes != {source_hash(before)}:
-                print(f"{args.against} has the code {source_hash(before)}, the manifests record {sorted(map(str, hashes))}: "
-                      "not the code that trained them — nothing verified")
-                subprocess.run(["git", "worktree", "remove", "--force", str(before)], cwd=ROOT)
-                return 2
         try:
+            if before is not None and {m.get("source_sha256") for m in manifests.values()} != {source_hash(before)}:
+                print(f"{args.against} has the code {source_hash(before)}, the manifests record "
+                      f"{sorted(str(m.get('source_sha256')) for m in manifests.values())}: not the code that trained them "
+                      "— nothing verified")
+                return 2
             status, failed = _verify(runs, code, args.jobs, before, args.keep)
         finally:
             if before is not None:
