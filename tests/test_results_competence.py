@@ -22,8 +22,11 @@ from trustnav_core.experiments import competence
 
 STUDIES = {"competence-teaching": range(0, 20), "competence-confirm": range(20, 40), "competence-amd": range(0, 20)}
 # what each study changes of today's teaching preset: competence-confirm ran before the preset
-# adopted select_on="driving" (chapter 7b, "Which snapshot?")
-OVERRIDES = {"competence-teaching": None, "competence-confirm": {"select_on": "reward"}, "competence-amd": None}
+# adopted select_on="driving" (chapter 7b, "Which snapshot?"), and all three before it adopted the
+# tie-break (chapter 7b, "A larger validation sample")
+OVERRIDES = {"competence-teaching": {"tiebreak_episodes": 0},
+             "competence-confirm": {"select_on": "reward", "tiebreak_episodes": 0},
+             "competence-amd": {"tiebreak_episodes": 0}}
 
 
 @pytest.mark.parametrize("study", STUDIES)

@@ -28,7 +28,7 @@ from trustnav_core.agents.presets import AGENTS, TrainConfig
 from trustnav_core.registry import agent_class
 
 __all__ = ["FORMAT", "VERSION", "CheckpointError", "atomic_save", "atomic_savez", "checkpoint_file", "load_checkpoint",
-           "make_agent", "load_agent", "agent_from_checkpoint"]
+           "make_agent", "kept_validation", "load_agent", "agent_from_checkpoint"]
 
 FORMAT = "trustnav-checkpoint"
 VERSION = 1
@@ -139,6 +139,14 @@ def checkpoint_file(path, which: str = "best") -> pathlib.Path:
         best = path / "best.pt"
         return best if (which == "best" and best.is_file()) else path / "checkpoint.pt"
     return path
+
+
+def kept_validation(run) -> dict:
+    """``{"reward", "driving", "env_steps"}`` of the snapshot run directory ``run`` keeps (``best.pt``: its
+    own validation, which training's tie-break may have chosen over the rule's best), or the
+    checkpoint's where the run validated nothing."""
+    run = pathlib.Path(run)
+    return load_checkpoint(run / "best.pt" if (run / "best.pt").is_file() else run / "checkpoint.pt")["validation"]
 
 
 def load_agent(path, which: str = "best"):

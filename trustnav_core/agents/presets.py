@@ -113,6 +113,10 @@ class TrainConfig:
     select_on: str = "reward"  # which validation keeps best.pt: "reward" (highest mean reward) or "driving"
     #                            (highest fraction of episodes that drive, no collision and >= 30 m; then the
     #                            reward); ties go to the later snapshot (chapter 7b, "Which snapshot?")
+    tiebreak_episodes: int = 0  # with select_on="driving": at the end of training the snapshots tied at the top
+    #                             (most of the eval_episodes driven) drive this many more validation episodes
+    #                             (the next ones of the same stream), and best.pt is the one that drives most of
+    #                             all, then rewards most, then the later (chapter 7b, "A larger validation sample")
     # --- bookkeeping
     checkpoint_every: int = 1  # save the checkpoint every this many updates (on-policy) / finished episodes (replay), and at the end
     # --- beyond the paper (book chapter 10b): sampling baselines, moment rules
@@ -131,7 +135,8 @@ class TrainConfig:
                      "eval_episodes", "eval_max_steps"):
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, f"{name} must be a positive int, got {v!r}")
-        for name in ("total_steps", "replay_capacity", "learning_starts", "actor_starts", "minibatch_size", "eval_every"):
+        for name in ("total_steps", "replay_capacity", "learning_starts", "actor_starts", "minibatch_size", "eval_every",
+                     "tiebreak_episodes"):
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= 0, f"{name} must be a non-negative int, got {v!r}")
         _check(0.0 <= self.gamma < 1.0, f"gamma must lie in [0, 1), got {self.gamma!r}")
@@ -176,6 +181,8 @@ class TrainConfig:
             _check(self.eval_max_steps >= need,
                    f"select_on='driving' needs validation episodes of >= {need} steps ({MIN_DISTANCE_M:g} m at "
                    f"{step_m:.2f} m a step), got eval_max_steps={self.eval_max_steps}")
+        _check(not self.tiebreak_episodes or self.select_on == "driving",
+               "tiebreak_episodes breaks ties of select_on='driving': set select_on='driving' or tiebreak_episodes=0")
         _check(self.moment_rule != "exact-relu" or self.activation == "relu",
                "moment_rule='exact-relu' has closed forms for ReLU only: set activation='relu'")
 
@@ -263,6 +270,10 @@ PRESETS: dict[str, dict] = {
             # competence criterion counts), then the highest reward; on fresh seeds 40-54 this rule
             # changed one run's snapshot of 30 and that run became competent (chapter 7b, "Which snapshot?")
             select_on="driving",
+            # and the snapshots tied at its top drive 10 more validation episodes: six episodes cannot tell
+            # 0.75 from 0.95 of the test episodes; on fresh seeds 60-79 this kept a competent snapshot in
+            # 2 more Det-Nav runs of 20 and lost none, for ~8 % more wall time (chapter 7b)
+            tiebreak_episodes=10,
         ),
         # Trust-Nav's δ·ℓ gradient is ~8× Det-Nav's δ·log π at the same advantages (the 1/r² of the
         # Gaussian ℓ), so after clipping the same bonus pulls ~8× less: a larger bonus (chapter 7).

@@ -93,12 +93,17 @@ def read_validation(out_dir):
     return _read(out_dir, "validation.csv")
 
 
+# how a run validates: fields that two runs which both validate nothing (eval_every = 0) never read
+VALIDATION_FIELDS = ("eval_episodes", "eval_max_steps", "select_on", "tiebreak_episodes")
+
+
 def config_diff(a: dict, b: dict) -> list[str]:
-    """``"key: a vs b"`` for every field two configs disagree on (``notes`` ignored). A field a
-    checkpoint predates is at its default value, so a field added later does not make every saved
-    run look different."""
+    """``"key: a vs b"`` for every field two configs disagree on (``notes`` ignored, and
+    :data:`VALIDATION_FIELDS` where neither run validates). A field a checkpoint predates is at its
+    default value, so a field added later does not make every saved run look different."""
     a, b = TrainConfig.from_dict(a).to_dict(), TrainConfig.from_dict(b).to_dict()
-    keys = sorted((set(a) | set(b)) - {"notes"})
+    ignored = {"notes", *(VALIDATION_FIELDS if a["eval_every"] == b["eval_every"] == 0 else ())}
+    keys = sorted((set(a) | set(b)) - ignored)
     return [f"{k}: {a.get(k)!r} vs {b.get(k)!r}" for k in keys if a.get(k) != b.get(k)]
 
 
@@ -124,13 +129,14 @@ def resolve_config(agent: str, preset: "str | TrainConfig", overrides: dict | No
     return cfg.replace(**overrides) if overrides else cfg
 
 
-def save_best(out: pathlib.Path, agent, cfg: TrainConfig, seed: int, best: dict) -> None:
-    """The best validated snapshot: networks and config only (``load_agent`` reads it like a checkpoint)."""
+def save_best(out: pathlib.Path, agent, cfg: TrainConfig, seed: int, best: dict, name: str = "best.pt") -> None:
+    """The best validated snapshot ``out/name``: networks and config only (``load_agent`` reads it like a
+    checkpoint); also a snapshot tied for it (``name="tied/<env_steps>.pt"``, training's tie-break)."""
     atomic_save({"format": FORMAT, "version": VERSION, "agent": agent.name, "config": cfg.to_dict(), "seed": seed,
                  "actor": agent.actor.state_dict(), "critic": agent.critic.state_dict(),
                  "validation": {"reward": float(best["reward"]), "driving": float(best["driving"]),
                                 "env_steps": int(best["env_steps"])}},
-                out / "best.pt")
+                out / name)
 
 
 def save_checkpoint(out: pathlib.Path, state: dict, memory: ReplayMemory | None) -> None:

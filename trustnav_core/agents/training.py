@@ -13,7 +13,10 @@
   ``batch_size`` transitions drawn from it.
 - **validation** (``eval_every`` env steps): greedy episodes from the validation start poses; the
   snapshot best by ``select_on`` (mean reward, or the share of episodes that drive) is kept as
-  ``best.pt`` (early stopping) — :func:`validate`.
+  ``best.pt`` (early stopping) — :func:`validate`. With ``tiebreak_episodes``, the snapshots tied at
+  the top of ``select_on="driving"`` (kept as ``tied/<env_steps>.pt``) drive that many more
+  validation episodes at the end, and ``best.pt`` becomes the one that drives most of all
+  (``tiebreak.csv``; chapter 7b, "A larger validation sample").
 
 Run files: :mod:`~trustnav_core.agents.runfiles`.
 
@@ -31,14 +34,16 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
 import pathlib
+import shutil
 import time
 
 import numpy as np
 import torch
 
 from trustnav_core.agents.buffers import ReplayMemory, RolloutBuffer
-from trustnav_core.agents.checkpoint import CheckpointError, agent_from_checkpoint, load_checkpoint, make_agent
+from trustnav_core.agents.checkpoint import CheckpointError, agent_from_checkpoint, load_agent, load_checkpoint, make_agent
 from trustnav_core.agents.exploration import EpsilonSchedule
 from trustnav_core.agents.learner import Batch, Learner
 from trustnav_core.agents.networks import OBS_DIM
@@ -53,6 +58,10 @@ from trustnav_core.runtime.seeding import EpisodeSpec, episode_seed
 from trustnav_core.runtime.vector import make_env
 
 __all__ = ["TrainResult", "train", "validate", "training_env"]
+
+TIED = "tied"  # the run's folder of snapshots tied at the top of select_on="driving" (tiebreak_episodes > 0)
+TIEBREAK_COLUMNS = ("env_steps", "val_driving", "val_reward", "tiebreak_driving", "tiebreak_reward",
+                    "driven", "reward", "kept")
 
 
 class TrainResult:
@@ -159,6 +168,8 @@ class _Run:
                 finished = self._done(runner)
                 if (due or finished) and cfg.eval_every and self.env_steps >= self.best["next"]:
                     self._validate(val_envs)
+                if finished and cfg.eval_every and cfg.tiebreak_episodes:
+                    self._break_tie()
                 if due or finished:
                     self._checkpoint(runner, finished)
                     if stop_after is not None and self.checkpoints >= stop_after and not finished:
@@ -259,11 +270,67 @@ class _Run:
         if keeps_snapshot(self.cfg.select_on, self.best, driving, score):
             self.best.update(reward=score, driving=driving, env_steps=self.env_steps)
             save_best(self.out, self.agent, self.cfg, self.seed, self.best)
+        if self.cfg.tiebreak_episodes:
+            self._note_tie(driving, score)
         row = {"env_steps": self.env_steps, "updates": self.updates, "val_reward": score,
                "val_collision_free": float(np.mean([1 - r["collisions"] for r in rows])),
                "val_driving": driving, "best_val_reward": self.best["reward"]}
         self.validations.append(row)
         append_csv(self.out / "validation.csv", VALIDATION_COLUMNS, row)
+
+    def _note_tie(self, driving: float, reward: float) -> None:
+        """Keep this snapshot in ``tied/`` if it drove as many validation episodes as the best so far
+        (emptied when one drives more): the candidates of :meth:`_break_tie`."""
+        tied = self.best.setdefault("tied", [])
+        if tied and driving < tied[0]["driving"]:
+            return
+        if tied and driving > tied[0]["driving"]:
+            shutil.rmtree(self.out / TIED, ignore_errors=True)
+            tied.clear()
+        (self.out / TIED).mkdir(exist_ok=True)
+        entry = {"env_steps": self.env_steps, "driving": driving, "reward": reward}
+        tied.append(entry)
+        save_best(self.out, self.agent, self.cfg, self.seed, entry, name=f"{TIED}/{self.env_steps}.pt")
+
+    def _break_tie(self) -> None:
+        """End of training, ``tiebreak_episodes`` = m > 0: every snapshot tied at the top drives
+        validation episodes n … n + m − 1 of the run's ``"validation"`` stream (n = ``eval_episodes``,
+        one lockstep batch of m), and ``best.pt`` becomes the one that drives most of all n + m, then
+        has the highest mean reward over them, then the later. ``tiebreak.csv`` has a row per snapshot.
+        The running rule (``self.best``) is left as it was, so that a run extended to a larger budget
+        goes on as the run of that budget would; torch's generator is left as it was too (loading a
+        snapshot builds networks)."""
+        cfg, tied = self.cfg, self.best.get("tied", [])
+        if len(tied) < 2:
+            return  # one snapshot at the top: best.pt is it already
+        n, m = cfg.eval_episodes, cfg.tiebreak_episodes
+        missing = [e["env_steps"] for e in tied if not (self.out / TIED / f"{e['env_steps']}.pt").is_file()]
+        if missing:
+            raise CheckpointError(f"{self.out / TIED} lacks the tied snapshots of env steps {missing} "
+                                  "(a run copied without its tied/ folder cannot break its tie): retrain it")
+        envs = LockstepEnvs(lambda: training_env(cfg, cfg.eval_max_steps), m)
+        rows = []
+        try:
+            with torch.random.fork_rng(devices=[]):
+                for e in tied:
+                    agent = load_agent(self.out / TIED / f"{e['env_steps']}.pt")
+                    extra = validate(agent, cfg, self.seed, envs, results=True, episodes=range(n, n + m))
+                    driven_extra = sum(drives(r) for r in extra)
+                    reward_extra = sum(r["reward"] for r in extra)
+                    rows.append({"env_steps": e["env_steps"], "val_driving": e["driving"], "val_reward": e["reward"],
+                                 "tiebreak_driving": driven_extra / m, "tiebreak_reward": reward_extra / m,
+                                 "driven": round(e["driving"] * n) + driven_extra,
+                                 "reward": (e["reward"] * n + reward_extra) / (n + m), "kept": 0})
+        finally:
+            envs.close()
+        kept = max(range(len(rows)), key=lambda i: (rows[i]["driven"], rows[i]["reward"], rows[i]["env_steps"]))
+        rows[kept]["kept"] = 1
+        source, tmp = self.out / TIED / f"{rows[kept]['env_steps']}.pt", self.out / "best.pt.tmp"
+        shutil.copyfile(source, tmp)
+        os.replace(tmp, self.out / "best.pt")
+        self.best["tiebreak"] = {"env_steps": rows[kept]["env_steps"], "driven": rows[kept]["driven"],
+                                 "episodes": n + m, "reward": rows[kept]["reward"]}
+        write_csv(self.out / "tiebreak.csv", TIEBREAK_COLUMNS, rows)
 
     # ------------------------------------------------------------------ checkpoint and resume
     def _checkpoint(self, runner: EpisodeRunner, finished: bool) -> None:
@@ -335,18 +402,20 @@ def keeps_snapshot(select_on: str, best: dict, driving: float, reward: float) ->
     return reward >= best["reward"]
 
 
-def validate(agent, cfg: TrainConfig, seed: int, envs: LockstepEnvs | None = None, *, results: bool = False):
+def validate(agent, cfg: TrainConfig, seed: int, envs: LockstepEnvs | None = None, *, results: bool = False,
+             episodes: range | None = None):
     """Mean Eq. 10 reward of ``cfg.eval_episodes`` greedy episodes of at most ``cfg.eval_max_steps``
     steps from the *validation* start poses, the same episodes at every validation of a run
-    (stream ``"validation"`` of ``seed``). Greedy = ``argmax μ_a`` through the point-weight forward
-    where that is exact (:meth:`Agent.greedy_actions`). ``results=True`` returns the episode rows.
+    (stream ``"validation"`` of ``seed``; ``episodes``: other ones of it, the tie-break's). Greedy =
+    ``argmax μ_a`` through the point-weight forward where that is exact (:meth:`Agent.greedy_actions`).
+    ``results=True`` returns the episode rows.
     """
+    episodes = range(cfg.eval_episodes) if episodes is None else episodes
     own = envs is None
-    envs = envs or LockstepEnvs(lambda: training_env(cfg, cfg.eval_max_steps), cfg.eval_episodes)
+    envs = envs or LockstepEnvs(lambda: training_env(cfg, cfg.eval_max_steps), len(episodes))
     try:
         with torch.no_grad():
-            rows = run_episodes(envs, greedy_decider(agent, with_variance=False),
-                                episode_specs(seed, "validation", cfg.eval_episodes))
+            rows = run_episodes(envs, greedy_decider(agent, with_variance=False), episode_specs(seed, "validation", episodes))
     finally:
         if own:
             envs.close()

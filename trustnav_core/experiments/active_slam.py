@@ -227,7 +227,7 @@ def _unit(task: tuple) -> dict:
     arm, seed, cfg_dict, runs = task
     config = ActiveSlamConfig(**{k: (tuple(v) if k in ("seeds", "arms") else v) for k, v in cfg_dict.items()
                                  if k in ActiveSlamConfig.__dataclass_fields__})
-    from trustnav_core.agents.checkpoint import load_checkpoint
+    from trustnav_core.agents.checkpoint import kept_validation, load_checkpoint
     from trustnav_core.experiments.runs import ensure_trained
 
     t0, c0 = time.perf_counter(), time.process_time()
@@ -241,7 +241,7 @@ def _unit(task: tuple) -> dict:
     row = {"arm": arm, "seed": seed, "agent": config.agent, "episodes": len(episodes),
            **{m: float(np.mean([e[m] for e in episodes])) for m in MEASURES},
            "train_env_steps": int(ckpt["env_steps"]), "train_wall_s": round(float(ckpt["wall_s"]), 1),
-           "best_val_reward": float(ckpt["validation"]["reward"]),
+           "best_val_reward": float(kept_validation(run)["reward"]),
            "unit_wall_s": round(time.perf_counter() - t0, 1), "unit_cpu_s": round(time.process_time() - c0, 1)}
     trajectories = [e.pop("_trajectory") for e in episodes if "_trajectory" in e]
     row["_episodes"] = [{"arm": arm, "seed": seed, **e} for e in episodes]

@@ -85,19 +85,20 @@ def _unit(task: tuple) -> dict:
     """Train (or load) one (agent, seed) and measure it: the best validated snapshot, and the last state."""
     agent_name, seed, preset, out, overrides, *gate = task  # gate: (episodes, max_steps) when not the criterion's
     episodes_n, max_steps = gate if gate else (EPISODES, MAX_STEPS)
-    from trustnav_core.agents.checkpoint import load_agent, load_checkpoint
+    from trustnav_core.agents.checkpoint import kept_validation, load_agent, load_checkpoint
     from trustnav_core.experiments.runs import ensure_trained
 
     run = pathlib.Path(out) / f"{agent_name}-seed{seed}"
     t0 = time.perf_counter()
     best = ensure_trained(agent_name, preset, seed, run, overrides=overrides, progress=False, on_mismatch="retrain")
     ckpt = load_checkpoint(run / "checkpoint.pt")
+    kept = kept_validation(run)
     episodes = {"best": test_episodes(best, seed, episodes_n, max_steps=max_steps),
                 "last": test_episodes(load_agent(run, which="last"), seed, episodes_n, max_steps=max_steps)}
     row = {"agent": agent_name, "seed": seed, "preset": preset, **evaluate_competence(best, seed, rows=episodes["best"]),
            "train_env_steps": int(ckpt["env_steps"]), "train_wall_s": round(float(ckpt["wall_s"]), 1),
-           "best_val_reward": float(ckpt["validation"]["reward"]),
-           "best_val_env_steps": int(ckpt["validation"]["env_steps"])}
+           "best_val_reward": float(kept["reward"]),  # best.pt's own: the tie-break may keep another than the rule's
+           "best_val_env_steps": int(kept["env_steps"])}
     # what best-snapshot selection does: the last state on the same test episodes
     last = evaluate_competence(None, seed, rows=episodes["last"])
     row["last_driving"], row["last_collision_free"] = last["driving"], last["collision_free"]
@@ -119,7 +120,8 @@ def run_competence(agents=("trust-nav", "det-nav"), seeds=range(20), out_dir="ru
     path = out / "competence.csv"
     done = _read(path)
     have = {(r["agent"], int(r["seed"])) for r in done}
-    tasks = [(a, int(s), preset, str(out), overrides, *(gate or ())) for a in agents for s in seeds
+    # seed by seed (every agent of seed s, then s + 1): a study stopped early has whole seeds
+    tasks = [(a, int(s), preset, str(out), overrides, *(gate or ())) for s in seeds for a in agents
              if (a, int(s)) not in have]
     done.extend(run_units(_unit, tasks, engine, workers, rows=(path, COLUMNS), episodes=(out / "episodes.csv", EPISODE_COLUMNS),
                           desc="competence (agent, seed) units", progress=progress,
