@@ -434,6 +434,92 @@ def test_select_on_driving_keeps_the_snapshot_that_drives(tmp_path, monkeypatch)
     assert kept["driving"]["env_steps"] == steps[4] and kept["driving"]["driving"] == 1.0  # the later of a tie
 
 
+def test_tiebreak_keeps_the_tied_snapshot_that_drives_most_of_all_episodes(tmp_path, monkeypatch):
+    """tiebreak_episodes, scripted through the real loop: the snapshots tied at the top of
+    select_on="driving" (and only they) drive the next validation episodes at the end, and best.pt
+    becomes the one that drives most of all, then has the highest mean reward over all; the rule's
+    choice, the validation rows, the training and torch's generator are those of the run without it."""
+    from trustnav_core.agents import training
+    from trustnav_core.agents.checkpoint import load_checkpoint
+
+    # per validation: (reward, episodes driven of 2); v2, v4, v5 tie at the top (2 of 2), and the
+    # rule keeps v4 by its reward. Their tie-break episodes (2 more each, in the order they tied):
+    own = [(50.0, 0), (20.0, 1), (10.0, 2), (90.0, 0), (30.0, 2), (5.0, 2)]
+    extra = [(40.0, 2), (100.0, 1), (10.0, 2)]
+    # over all 4 episodes: v2 drives 4, mean reward (2·10 + 80)/4 = 25; v4 drives 3 (mean 65);
+    # v5 drives 4 (mean 7.5). Kept: v2. By reward first it would be v4, by "later" first v5.
+    calls = {"own": iter(own), "extra": iter(extra)}
+
+    def scripted(agent, cfg, seed, envs=None, *, results=False, episodes=None):
+        stream, default = ("own", (-1e9, 0)) if episodes is None else ("extra", None)
+        reward, driven = next(calls[stream], default)
+        n = len(range(cfg.eval_episodes) if episodes is None else episodes)
+        return [{"reward": reward, "collisions": 0, "distance": 31.0 if k < driven else 1.0} for k in range(n)]
+
+    monkeypatch.setattr(training, "validate", scripted)
+    ov = {**VECTOR, "episodes": 1000, "max_steps": 10, "total_steps": 150, "eval_every": 16, "eval_episodes": 2,
+          "eval_max_steps": 750, "select_on": "driving"}
+    for m in (0, 2):
+        calls = {"own": iter(own), "extra": iter(extra)}
+        train("det-nav", "smoke", 3, tmp_path / f"m{m}", progress=False, overrides={**ov, "tiebreak_episodes": m})
+        left = list(calls["extra"])  # m = 2: every tied snapshot, and no other, drove the extra episodes
+        assert left == ([] if m else extra)
+    steps = [int(r["env_steps"]) for r in rows(tmp_path / "m2", "validation.csv")]
+    tie = list(csv.DictReader((tmp_path / "m2" / "tiebreak.csv").open()))
+    assert [int(r["env_steps"]) for r in tie] == [steps[2], steps[4], steps[5]]
+    assert [int(r["driven"]) for r in tie] == [4, 3, 4] and [float(r["reward"]) for r in tie] == [25.0, 65.0, 7.5]
+    assert [int(r["kept"]) for r in tie] == [1, 0, 0]
+    kept = load_checkpoint(tmp_path / "m2" / "best.pt")
+    assert kept["validation"]["env_steps"] == steps[2]
+    snapshot = load_checkpoint(tmp_path / "m2" / "tied" / f"{steps[2]}.pt")
+    assert all(torch.equal(kept["actor"][k], v) for k, v in snapshot["actor"].items())
+    # without the tie-break: the rule's v4; with it, everything but best.pt is the same run
+    assert load_checkpoint(tmp_path / "m0" / "best.pt")["validation"]["env_steps"] == steps[4]
+    assert not (tmp_path / "m0" / "tiebreak.csv").exists() and not (tmp_path / "m0" / "tied").exists()
+    assert run_differences(tmp_path / "m2", tmp_path / "m0") == ["best.pt"]
+    a, b = (load_checkpoint(tmp_path / f"m{m}" / "checkpoint.pt") for m in (2, 0))
+    assert torch.equal(a["torch_rng"], b["torch_rng"]) and a["validation"]["env_steps"] == b["validation"]["env_steps"]
+
+
+def test_tiebreak_survives_a_kill_and_a_resume(tmp_path):
+    """Real validations (a smoke policy drives nothing, so every snapshot ties at the top): a run
+    killed after its second checkpoint and resumed keeps the tied snapshots, breaks the tie at the
+    end as the uninterrupted run does, and keeps the same best.pt."""
+    ov = {**VECTOR, "eval_every": 30, "eval_episodes": 2, "eval_max_steps": 750, "select_on": "driving",
+          "tiebreak_episodes": 2}
+    train("det-nav", "smoke", 3, tmp_path / "full", progress=False, overrides=ov)
+    train("det-nav", "smoke", 3, tmp_path / "k", progress=False, overrides=ov, stop_after=2)
+    train("det-nav", "smoke", 3, tmp_path / "k", progress=False, overrides=ov, resume=True)
+    full_tie = (tmp_path / "full" / "tiebreak.csv").read_text()
+    assert len(full_tie.splitlines()) >= 3 and (tmp_path / "k" / "tiebreak.csv").read_text() == full_tie
+    assert run_differences(tmp_path / "k", tmp_path / "full") == []
+
+
+def test_how_a_run_validates_is_no_difference_between_runs_that_validate_nothing():
+    """config_diff: two runs with eval_every = 0 read none of VALIDATION_FIELDS (chapter 10b's agents
+    stay reusable when the teaching preset's validation changes); one that validates differs."""
+    from trustnav_core.agents import get_preset
+    from trustnav_core.agents.runfiles import config_diff
+
+    teaching = get_preset("teaching", "det-nav")
+    old = teaching.replace(eval_every=0, tiebreak_episodes=0, select_on="reward", eval_episodes=3).to_dict()
+    assert config_diff(old, teaching.replace(eval_every=0).to_dict()) == []
+    assert config_diff(old, teaching.replace(eval_every=0, lr_actor=1e-3).to_dict()) == ["lr_actor: 0.0001 vs 0.001"]
+    differ = [d.split(":")[0] for d in config_diff(old, teaching.to_dict())]  # eval_every, and what it brings into play
+    assert differ == ["eval_episodes", "eval_every", "select_on", "tiebreak_episodes"]
+
+
+def test_tiebreak_is_checked():
+    from trustnav_core.agents import get_preset
+
+    cfg = get_preset("smoke", "det-nav")
+    with pytest.raises(ValueError, match="tiebreak_episodes breaks ties of select_on='driving'"):
+        cfg.replace(tiebreak_episodes=10)
+    with pytest.raises(ValueError, match="tiebreak_episodes must be a non-negative int"):
+        cfg.replace(select_on="driving", eval_max_steps=750, tiebreak_episodes=-1)
+    assert get_preset("teaching", "det-nav").tiebreak_episodes == 10
+
+
 def test_select_on_is_checked():
     from trustnav_core.agents import get_preset
 

@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str, overrides, keep_seeds, workers: int):
     """Copy what a reader needs into ``results_dir``: ``competence.csv``, every run's ``config.json``,
-    ``metrics.csv``, ``validation.csv``, the snapshots of ``keep_seeds`` (``best.pt``, and ``checkpoint.pt``:
+    ``metrics.csv``, ``validation.csv``, ``tiebreak.csv`` (where training broke a tie), the snapshots of ``keep_seeds`` (``best.pt``, and ``checkpoint.pt``:
     what ``ensure_trained(..., committed=...)`` reuses and ``tools/verify_committed_runs.py`` retrains
     from), and ``manifest.json``."""
     import shutil
@@ -208,7 +208,7 @@ def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str,
         # the snapshot load_agent reads (best.pt when the run validated) for the spot checks, and the
         # final checkpoint a chapter reuses the run from
         keep = sorted({checkpoint_file(out / name).name, "checkpoint.pt"}) if int(r["seed"]) in keep_seeds else []
-        files = ["config.json", "metrics.csv", "validation.csv"] + keep
+        files = ["config.json", "metrics.csv", "validation.csv", "tiebreak.csv"] + keep
         for f in files:
             if (out / name / f).is_file():
                 shutil.copy2(out / name / f, res / "runs" / name / f)
