@@ -6,7 +6,9 @@ validation reward), twenty seeds per agent, and each competence row recomputed f
 - ``results/competence-confirm``: seeds 20–39, trained after the preset was fixed (no decision saw
   them) — the untouched estimate of the same rate, under the selection rule of its time;
 - ``results/competence-amd``: competence-teaching's seeds 0–19 retrained with the same code on
-  another CPU (chapter 7b, "The same seeds on another CPU").
+  another CPU (chapter 7b, "The same seeds on another CPU");
+- ``results/competence-tiebreak``: seeds 0–19 on competence-amd's CPU, trained by the code with the
+  tie-break (chapter 7b, "Adopted: the tie-break"): the runs the book reuses.
 """
 
 from __future__ import annotations
@@ -20,13 +22,14 @@ from results_fixtures import RESULTS, committed_runs
 from trustnav_core.agents.runfiles import config_diff, resolve_config
 from trustnav_core.experiments import competence
 
-STUDIES = {"competence-teaching": range(0, 20), "competence-confirm": range(20, 40), "competence-amd": range(0, 20)}
+STUDIES = {"competence-teaching": range(0, 20), "competence-confirm": range(20, 40), "competence-amd": range(0, 20),
+           "competence-tiebreak": range(0, 20)}
 # what each study changes of today's teaching preset: competence-confirm ran before the preset
 # adopted select_on="driving" (chapter 7b, "Which snapshot?"), and all three before it adopted the
 # tie-break (chapter 7b, "A larger validation sample")
 OVERRIDES = {"competence-teaching": {"tiebreak_episodes": 0},
              "competence-confirm": {"select_on": "reward", "tiebreak_episodes": 0},
-             "competence-amd": {"tiebreak_episodes": 0}}
+             "competence-amd": {"tiebreak_episodes": 0}, "competence-tiebreak": None}
 
 
 @pytest.mark.parametrize("study", STUDIES)
@@ -63,6 +66,44 @@ def test_platform_replicate_is_the_study_on_another_cpu():
     ref = json.loads((RESULTS / "competence-teaching" / "manifest.json").read_text())
     assert manifest["source_sha256"] == ref["source_sha256"] and manifest["config_hashes"] == ref["config_hashes"]
     assert manifest["platform"]["cpu_flags_sha256"] != ref["platform"]["cpu_flags_sha256"]
+
+
+def test_tiebreak_study_is_the_amd_study_with_the_tie_broken():
+    """``results/competence-tiebreak`` trained competence-amd's seeds on its CPU with the code that
+    breaks ties: every run's training log and validation rows equal competence-amd's (the tie-break
+    changes no training); a run has ``tiebreak.csv`` exactly when snapshots tie at the top of its
+    validations, and then keeps the candidate that drives most of all episodes, then rewards most,
+    then the later; a run without a tie keeps competence-amd's snapshot."""
+    from trustnav_core.agents.checkpoint import load_checkpoint
+    from trustnav_core.agents.runfiles import read_validation, run_differences
+
+    tb_dir, amd_dir = RESULTS / "competence-tiebreak", RESULTS / "competence-amd"
+    manifest = json.loads((tb_dir / "manifest.json").read_text())
+    assert manifest["platform"]["cpu_flags_sha256"] == json.loads((amd_dir / "manifest.json").read_text())["platform"]["cpu_flags_sha256"]
+    tb = pd.read_csv(tb_dir / "competence.csv").set_index(["agent", "seed"]).sort_index()
+    amd = pd.read_csv(amd_dir / "competence.csv").set_index(["agent", "seed"]).sort_index()
+    assert list(tb.index) == list(amd.index)
+    broken = 0
+    for agent, seed in tb.index:
+        run = tb_dir / "runs" / f"{agent}-seed{seed}"
+        assert run_differences(run, amd_dir / "runs" / f"{agent}-seed{seed}") == [], (agent, seed)
+        val = read_validation(run)
+        tied = val[val["val_driving"] == val["val_driving"].max()]
+        kept = int(tb.loc[(agent, seed), "best_val_env_steps"])
+        if len(tied) == 1:
+            assert not (run / "tiebreak.csv").exists()
+            assert kept == int(tied["env_steps"].iloc[0]) == int(amd.loc[(agent, seed), "best_val_env_steps"]), (agent, seed)
+            continue
+        broken += 1
+        tie = pd.read_csv(run / "tiebreak.csv")
+        assert list(tie["env_steps"]) == list(tied["env_steps"]), (agent, seed, "the candidates are the tied snapshots")
+        n, m = 6, 10  # the teaching preset's eval_episodes and tiebreak_episodes
+        assert (tie["driven"] == (tie["val_driving"] * n).round() + (tie["tiebreak_driving"] * m).round()).all()
+        choice = tie.sort_values(["driven", "reward", "env_steps"]).iloc[-1]
+        assert int(choice["env_steps"]) == kept and int(tie["kept"].sum()) == 1 and int(choice["kept"]) == 1, (agent, seed)
+        if (run / "best.pt").is_file():
+            assert int(load_checkpoint(run / "best.pt")["validation"]["env_steps"]) == kept
+    assert broken > 0, "no run tied: the tie-break was never tested"
 
 
 def test_confirmation_seeds_are_disjoint_from_the_decision_seeds():

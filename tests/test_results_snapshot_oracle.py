@@ -30,7 +30,8 @@ def test_the_oracle_covers_the_failing_runs_of_its_reference_and_reproduces_them
     assert manifest["platform"]["cpu_flags_sha256"] == ref_manifest["platform"]["cpu_flags_sha256"]
     assert (runs["reproduces_reference_run"] == 1).all() and (runs["kept_equals_reference"] == 1).all()
     for agent, cfg in manifest["configs"].items():
-        assert config_diff(cfg, resolve_config(agent, "teaching", None).to_dict()) == [], agent
+        # the teaching preset of its time: the tie-break came after (chapter 7b)
+        assert config_diff(cfg, resolve_config(agent, "teaching", {"tiebreak_episodes": 0}).to_dict()) == [], agent
 
 
 def test_every_snapshot_is_gated_once_and_the_summary_follows_from_the_rows():

@@ -25,7 +25,8 @@ def test_fresh_seeds_at_the_teaching_preset_three_rules_a_run():
     assert sorted(set(rules.seed)) == manifest["seeds"] and min(manifest["seeds"]) >= 55  # 0-54: earlier studies
     assert manifest["extra_episodes"] == tool.EXTRA
     for agent, cfg in manifest["configs"].items():
-        assert config_diff(cfg, resolve_config(agent, "teaching", None).to_dict()) == [], agent
+        # the teaching preset of its time: it tested the tie-break the preset adopted afterwards
+        assert config_diff(cfg, resolve_config(agent, "teaching", {"tiebreak_episodes": 0}).to_dict()) == [], agent
     for (agent, seed), g in rules.groupby(["agent", "seed"]):
         assert sorted(g["rule"]) == sorted(tool.RULES), (agent, seed)
     assert ((rules["driving"] >= CRITERION).astype(int) == rules["competent"]).all()

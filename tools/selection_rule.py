@@ -43,7 +43,7 @@ COLUMNS = ("agent", "seed", "rule", "snapshot_env_steps", "val_reward", "val_col
 
 # best.pt by mean validation reward: the library's rule when this test ran (the teaching preset has
 # since adopted select_on="driving", the "drive" rule below, from this test's result)
-TRAIN = {"select_on": "reward"}
+TRAIN = {"select_on": "reward", "tiebreak_episodes": 0}  # the rules are compared on runs kept by reward, no tie-break
 
 
 def pick(val, rule: str):

@@ -32,6 +32,9 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # trustnav_core from this checkout
 sys.path.insert(0, str(ROOT / "tools"))  # selection_rule
+# the failing runs of competence-teaching, retrained as they ran: the driving rule, no tie-break (which
+# the preset adopted afterwards: chapter 7b, "Adopted: the tie-break")
+TRAIN = {"tiebreak_episodes": 0}
 
 
 def unit(task: tuple) -> list[dict]:
@@ -82,7 +85,7 @@ def export(out: pathlib.Path, results: pathlib.Path, reference: str | None, wall
                            + (f" --reference {reference}" if reference else "")
                            + f" && python tools/snapshot_oracle.py {out} --export {results}"
                            + (f" --reference {reference}" if reference else ""),
-                   configs={a: resolve_config(a, "teaching", None).to_dict() for a in sorted(set(runs.agent))},
+                   configs={a: resolve_config(a, "teaching", TRAIN).to_dict() for a in sorted(set(runs.agent))},
                    wall_s=wall_s, threads=1, extra={"runs": pairs.split(), "reference": reference, "workers": workers})
 
 
@@ -138,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     for item in args.runs:
         agent, seed = item.split(":")
         if (agent, int(seed)) not in done:
-            tasks.append((agent, int(seed), str(out), args.reference, args.preset, {}))
+            tasks.append((agent, int(seed), str(out), args.reference, args.preset, TRAIN))
     print(f"{len(tasks)} runs to train and gate snapshot by snapshot", flush=True)
     new = not path.exists()
     with path.open("a", newline="") as f, concurrent.futures.ProcessPoolExecutor(

@@ -46,6 +46,9 @@ sys.path.insert(0, str(ROOT / "tools"))  # selection_rule
 
 EXTRA = 10  # validation episodes added to the run's own (episodes 6-15 of stream "validation")
 RULES = ("kept", "tie16", "drive16")
+# the runs keep the driving rule's snapshot, which the rules are compared with (the preset has since
+# adopted tie16 as tiebreak_episodes=10: chapter 7b, "Adopted: the tie-break")
+TRAIN = {"tiebreak_episodes": 0}
 
 
 def validation_rows(agent, cfg, seed: int, ks) -> list[dict]:
@@ -188,7 +191,7 @@ def export(out: pathlib.Path, results: pathlib.Path, wall_s: float, workers: int
     write_manifest(results / "manifest.json",
                    command=f"python tools/validation_sample.py {out} {seeds[0]}-{seeds[-1]} --workers {workers}"
                            f" && python tools/validation_sample.py {out} --export {results} --wall {wall_s:.0f}",
-                   configs={a: resolve_config(a, "teaching", None).to_dict() for a in sorted(set(rules.agent))},
+                   configs={a: resolve_config(a, "teaching", TRAIN).to_dict() for a in sorted(set(rules.agent))},
                    wall_s=wall_s, threads=1, extra={"seeds": seeds, "rules": list(RULES), "extra_episodes": EXTRA,
                                                      "workers": workers})
 
@@ -212,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     if path.exists():
         with path.open() as f:
             done = {(r["agent"], int(r["seed"])) for r in csv.DictReader(f)}
-    tasks = [(a, s, str(out), "teaching", {}) for s in range(lo, hi + 1) for a in ("trust-nav", "det-nav")
+    tasks = [(a, s, str(out), "teaching", TRAIN) for s in range(lo, hi + 1) for a in ("trust-nav", "det-nav")
              if (a, s) not in done]
     print(f"{len(tasks)} runs to train, validate further and gate", flush=True)
     new = not path.exists()

@@ -61,7 +61,7 @@ PRESET = "teaching"
 # that a change of the preset (it has since moved to 81,920 steps and η_actor = 1e-4: chapter 7b) does
 # not silently change this experiment (its other values are recorded in the manifest's configs)
 TRAIN_OVERRIDES = {"total_steps": 40_960, "max_steps": 500, "eval_every": 8_192, "eval_episodes": 4,
-                   "eval_max_steps": 500, "lr_actor": 3e-4, "select_on": "reward"}
+                   "eval_max_steps": 500, "lr_actor": 3e-4, "select_on": "reward", "tiebreak_episodes": 0}
 EVAL_EPISODES = 10  # greedy test episodes per trained seed
 EVAL_STEPS = 500  # their length [steps] (100 s of robot time, the training episodes' length)
 SPOT_SEED = 0  # the seed whose trajectory and best.pt are kept for every arm

@@ -59,8 +59,10 @@ SPOT_SEED = 1  # the seed whose best.pt is committed for every arm (chapter 9b's
 # b840f77 — η_actor = 3e-4, 500-step validation episodes, 40,960 env steps — and passed the competence
 # gate on 10, 7 and 10 of 20 seeds; it is kept in results/study-eta3e-4-40960, and these values
 # reproduce its runs (chapter 9b compares the two runs).
-TRAIN_OVERRIDES: dict = {"select_on": "reward"}
-FIRST_RUN_OVERRIDES = {"lr_actor": 3e-4, "eval_max_steps": 500, "total_steps": 40_960, "select_on": "reward"}
+# Nor did it break ties (tiebreak_episodes, chapter 7b "Adopted: the tie-break"), which needs "driving".
+TRAIN_OVERRIDES: dict = {"select_on": "reward", "tiebreak_episodes": 0}
+FIRST_RUN_OVERRIDES = {"lr_actor": 3e-4, "eval_max_steps": 500, "total_steps": 40_960, "select_on": "reward",
+                       "tiebreak_episodes": 0}
 
 
 def random_anchor(config: SweepConfig = STUDY_SWEEP) -> dict:
