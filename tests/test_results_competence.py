@@ -97,7 +97,8 @@ def test_tiebreak_study_is_the_amd_study_with_the_tie_broken():
         broken += 1
         tie = pd.read_csv(run / "tiebreak.csv")
         assert list(tie["env_steps"]) == list(tied["env_steps"]), (agent, seed, "the candidates are the tied snapshots")
-        n, m = 6, 10  # the teaching preset's eval_episodes and tiebreak_episodes
+        config = json.loads((run / "config.json").read_text())
+        n, m = config["eval_episodes"], config["tiebreak_episodes"]
         assert (tie["driven"] == (tie["val_driving"] * n).round() + (tie["tiebreak_driving"] * m).round()).all()
         choice = tie.sort_values(["driven", "reward", "env_steps"]).iloc[-1]
         assert int(choice["env_steps"]) == kept and int(tie["kept"].sum()) == 1 and int(choice["kept"]) == 1, (agent, seed)

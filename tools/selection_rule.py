@@ -41,9 +41,12 @@ COLUMNS = ("agent", "seed", "rule", "snapshot_env_steps", "val_reward", "val_col
            "driving", "collision_free", "distance_mean", "reward_mean", "competent", "train_wall_s", "eval_s")
 
 
+# The tools that retrain runs of the teaching preset as it was before the tie-break (tiebreak_episodes=10,
+# chapter 7b "Adopted: the tie-break") train without it: these overrides, and TRAIN's below.
+NO_TIEBREAK = {"tiebreak_episodes": 0}
 # best.pt by mean validation reward: the library's rule when this test ran (the teaching preset has
 # since adopted select_on="driving", the "drive" rule below, from this test's result)
-TRAIN = {"select_on": "reward", "tiebreak_episodes": 0}  # the rules are compared on runs kept by reward, no tie-break
+TRAIN = {**NO_TIEBREAK, "select_on": "reward"}
 
 
 def pick(val, rule: str):

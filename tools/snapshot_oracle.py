@@ -32,9 +32,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # trustnav_core from this checkout
 sys.path.insert(0, str(ROOT / "tools"))  # selection_rule
-# the failing runs of competence-teaching, retrained as they ran: the driving rule, no tie-break (which
-# the preset adopted afterwards: chapter 7b, "Adopted: the tie-break")
-TRAIN = {"tiebreak_episodes": 0}
+from selection_rule import NO_TIEBREAK as TRAIN  # noqa: E402  (competence-teaching's failing runs, as they ran)
 
 
 def unit(task: tuple) -> list[dict]:

@@ -47,8 +47,8 @@ sys.path.insert(0, str(ROOT / "tools"))  # selection_rule
 EXTRA = 10  # validation episodes added to the run's own (episodes 6-15 of stream "validation")
 RULES = ("kept", "tie16", "drive16")
 # the runs keep the driving rule's snapshot, which the rules are compared with (the preset has since
-# adopted tie16 as tiebreak_episodes=10: chapter 7b, "Adopted: the tie-break")
-TRAIN = {"tiebreak_episodes": 0}
+# adopted tie16 as tiebreak_episodes=10)
+from selection_rule import NO_TIEBREAK as TRAIN  # noqa: E402
 
 
 def validation_rows(agent, cfg, seed: int, ks) -> list[dict]:
