@@ -32,6 +32,22 @@ def inverse_softplus(y: torch.Tensor) -> torch.Tensor:
     return y + torch.log(-torch.expm1(-y))
 
 
+def _parameter(name: str) -> property:
+    """A class attribute that reads parameter ``name`` straight from ``_parameters``.
+
+    ``nn.Module`` finds parameters through its ``__getattr__`` fallback, about 1 µs a read; a layer's
+    moment pass reads its weights some ten times, which is a tenth of a small layer's cost at batch 1.
+    A missing entry raises ``AttributeError``, as ``nn.Module`` would, so ``register_parameter`` works."""
+
+    def read(self):
+        try:
+            return self._parameters[name]
+        except KeyError:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}") from None
+
+    return property(read)
+
+
 class VariationalLayer(nn.Module):
     """Base class: Gaussian weights ``[out, *in_shape]`` with one variance per output.
 
@@ -42,6 +58,10 @@ class VariationalLayer(nn.Module):
     weight_rho : Parameter ``[out]``; ``weight_var = softplus(weight_rho) + VAR_FLOOR``.
     prior_var : float, c of the prior N(0, c I).
     """
+
+    weight_mean = _parameter("weight_mean")
+    bias_mean = _parameter("bias_mean")
+    weight_rho = _parameter("weight_rho")
 
     def __init__(self, out_features: int, in_shape: tuple[int, ...], *, prior_var: float, bias: bool,
                  init_var: float | None, dtype: torch.dtype | None, device=None):
@@ -60,7 +80,8 @@ class VariationalLayer(nn.Module):
         self.fan_in = fan_in
         bound = 1.0 / math.sqrt(fan_in)  # the default init of torch.nn.Linear / Conv1d
         self.weight_mean = nn.Parameter(torch.empty(out_features, *in_shape, **factory).uniform_(-bound, bound))
-        self.bias_mean = nn.Parameter(torch.empty(out_features, **factory).uniform_(-bound, bound)) if bias else None
+        self.register_parameter("bias_mean", nn.Parameter(torch.empty(out_features, **factory).uniform_(-bound, bound))
+                                if bias else None)
         rho0 = inverse_softplus(torch.tensor(float(init_var), dtype=torch.float64)).item()
         self.weight_rho = nn.Parameter(torch.full((out_features,), rho0, **factory))
 
