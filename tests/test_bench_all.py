@@ -27,3 +27,21 @@ def test_the_table_puts_each_target_beside_min_median_max(monkeypatch, tmp_path)
     assert "| fake | steps/s | >= 3000 | 3,100 | 3,200 | 3,300 | yes |" in text
     assert "| fake | context | — | 1.50 | 1.50 | 1.50 | — |" in text
     assert "fake output ['--steps', '500'" in text
+
+
+def test_bench_train_splits_a_real_run_by_phase_and_restores_the_loop(tmp_path):
+    """The phase clock times the training loop's own methods, which it puts back afterwards; the run
+    it times is the same run (its metrics equal an untimed run's)."""
+    from trustnav_core.agents import read_metrics
+    from trustnav_core.agents.training import _Run, train
+    from trustnav_core.bench import train as bench_train
+    from trustnav_core.runtime import LockstepEnvs
+
+    before = (LockstepEnvs.step, _Run._decide, _Run._update)
+    with bench_train._phase_clock() as spent:
+        train("det-nav", "smoke", 0, tmp_path / "timed", progress=False)
+    assert (LockstepEnvs.step, _Run._decide, _Run._update) == before
+    assert set(spent) == set(bench_train.PHASES) and all(s > 0 for s in spent.values())
+    train("det-nav", "smoke", 0, tmp_path / "plain", progress=False)
+    timed, plain = (read_metrics(tmp_path / d).drop(columns="wall_s") for d in ("timed", "plain"))
+    assert timed.equals(plain)

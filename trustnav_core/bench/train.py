@@ -14,11 +14,21 @@ thread, checkpoints written) for ``--steps`` env steps in a temporary directory,
 Printed per contender: steps/s (min / median / max over rounds), the ratio of the lockstep path to
 the single-env path, and the projected wall time of a full run (teaching: its step budget plus its
 validations; paper: 200 episodes × 1,500 steps).
+
+Then, per contender, where an env step's wall time goes (medians over rounds, in ms per env step):
+``env`` (the env slots' steps, EKF included), ``act`` (the batched policy forward and ε-greedy
+draws), ``learn`` (the updates: the rollout's scoring, every minibatch's critic and actor steps)
+and ``rest`` (the loop's bookkeeping: buffers, metrics, checkpoints). The loop's own methods are
+timed (``LockstepEnvs.step``, ``_Run._decide``, ``_Run._update``), so the split is of the real run.
+The ``learn`` share bounds the lockstep ratio: every transition gets one gradient step on either
+path, so even with free env steps and forwards the lockstep path is at most
+(single-env ms per step) / (lockstep ``learn`` ms per step) times faster — printed as ``ceiling``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import tempfile
 import time
@@ -34,14 +44,51 @@ CONTENDERS = {
 }
 
 
-def _rate(agent: str, preset: str, overrides: dict, steps: int, seed: int = 0) -> float:
+PHASES = ("env", "act", "learn")  # what the loop's time is split into; the remainder is "rest"
+
+
+@contextlib.contextmanager
+def _phase_clock():
+    """Wall seconds spent in each of :data:`PHASES`, summed while the block runs: the methods of the
+    training loop that do them are wrapped in timers and restored afterwards (the numbers they
+    compute are untouched)."""
+    from trustnav_core.agents.training import _Run
+    from trustnav_core.runtime import LockstepEnvs
+
+    spent = dict.fromkeys(PHASES, 0.0)
+    methods = {"env": (LockstepEnvs, "step"), "act": (_Run, "_decide"), "learn": (_Run, "_update")}
+    originals = {phase: getattr(cls, name) for phase, (cls, name) in methods.items()}
+
+    def timed(phase, method):
+        def call(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                spent[phase] += time.perf_counter() - t0
+        return call
+
+    for phase, (cls, name) in methods.items():
+        setattr(cls, name, timed(phase, originals[phase]))
+    try:
+        yield spent
+    finally:
+        for phase, (cls, name) in methods.items():
+            setattr(cls, name, originals[phase])
+
+
+def _rate(agent: str, preset: str, overrides: dict, steps: int, seed: int = 0) -> tuple[float, dict]:
+    """Env steps per second of one training run of ``steps`` steps, and its ms per env step by phase."""
     from trustnav_core.agents.training import train
 
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, _phase_clock() as spent:
         t0 = time.perf_counter()
         train(agent, preset, seed, tmp, progress=False,
               overrides={**overrides, "total_steps": steps, "eval_every": 0, "epsilon_min": 0.05})
-        return steps / (time.perf_counter() - t0)
+        wall = time.perf_counter() - t0
+    per_step = {phase: 1e3 * s / steps for phase, s in spent.items()}
+    per_step["rest"] = 1e3 * wall / steps - sum(per_step.values())
+    return steps / wall, per_step
 
 
 def _fmt_time(seconds: float) -> str:
@@ -70,12 +117,15 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     rates: dict[tuple, list[float]] = {}
+    phases: dict[tuple, list[dict]] = {}
     for _ in range(args.rounds):
         for agent in args.agents:
             for name in args.contenders:
                 preset, over = CONTENDERS[name]
                 steps = args.paper_steps if preset == "paper" else args.steps
-                rates.setdefault((agent, name), []).append(_rate(agent, preset, over, steps))
+                rate, split = _rate(agent, preset, over, steps)
+                rates.setdefault((agent, name), []).append(rate)
+                phases.setdefault((agent, name), []).append(split)
     print(f"training throughput: the training loop itself, {args.rounds} interleaved rounds × {args.steps} env steps "
           f"({args.paper_steps} for the paper preset), one torch thread per process (torch {torch.__version__})")
     print(f"{'agent':<10} {'contender':<15} {'steps/s min':>11} {'median':>7} {'max':>7} {'vs 1 env':>9} {'full run':>16}")
@@ -94,6 +144,18 @@ def main(argv: list[str] | None = None) -> int:
         if preset == "paper":
             report("train", f"{agent} paper preset: projected full run [min]", [budget / x / 60 for x in r], TARGET_PAPER_MIN)
     print("'vs 1 env': median steps/s of the lockstep teaching path over the single-env path, same agent, same run")
+    print(f"\nwhere an env step goes, ms per env step (median over rounds); 'ceiling': the most the lockstep path "
+          f"could gain over one env slot with free env steps and forwards (single-env ms / lockstep learn ms)")
+    print(f"{'agent':<10} {'contender':<15} " + " ".join(f"{p:>6}" for p in (*PHASES, "rest")) + f" {'total':>6} {'ceiling':>8}")
+    for (agent, name), splits in phases.items():
+        med = {p: statistics.median(s[p] for s in splits) for p in (*PHASES, "rest")}
+        single = rates.get((agent, "teaching 1 env"))
+        ceiling = f"{1e3 / statistics.median(single) / med['learn']:.1f}x" if single and name == "teaching" else ""
+        print(f"{agent:<10} {name:<15} " + " ".join(f"{med[p]:6.2f}" for p in (*PHASES, "rest"))
+              + f" {1e3 / statistics.median(rates[agent, name]):6.2f} {ceiling:>8}")
+        if ceiling:
+            report("train", f"{agent} teaching: lockstep ratio ceiling (free env and act)",
+                   [1e3 / r1 / s["learn"] for r1, s in zip(single, splits)])  # round by round
     if args.json:
         import json
         import pathlib
@@ -101,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         from trustnav_core.experiments.manifest import git_commit, platform_fingerprint
 
         out = {"steps": args.steps, "paper_steps": args.paper_steps, "rounds": args.rounds, **git_commit(), "platform": platform_fingerprint(),
-               "rates": [{"agent": a, "contender": n, "steps_per_s": r} for (a, n), r in rates.items()]}
+               "rates": [{"agent": a, "contender": n, "steps_per_s": r, "ms_per_step": phases[a, n]} for (a, n), r in rates.items()]}
         pathlib.Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         pathlib.Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
     return 0
