@@ -23,7 +23,9 @@ import time
 QUICK: dict[str, list[str]] = {
     "env": ["--steps", "500", "--repeats", "5", "--no-vector"],
     "moments": ["--ref-samples", "10000", "--repeats", "7"],
-    "train": ["--steps", "512", "--paper-steps", "64", "--rounds", "1"],
+    # 64 paper steps are mostly start-up and steps before the first update: they projected Det-Nav's
+    # Table 1 run at 72 min where 512 steps measure 104 (a false "met"), so keep the default's 512
+    "train": ["--steps", "2048", "--paper-steps", "512", "--rounds", "1"],
     "robustness": ["--episodes", "4", "--steps", "50", "--rounds", "1"],
     "rules": ["--quick", "--skip-policy"],
     "baselines": ["--rounds", "5"],

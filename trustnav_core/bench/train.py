@@ -116,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--steps must be >= 512 (one teaching update) and --rounds >= 1")
     import torch
 
+    # The first Adam in a process imports torch._dynamo (seconds): pay it here, not in the first contender.
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)])
     rates: dict[tuple, list[float]] = {}
     phases: dict[tuple, list[dict]] = {}
     for _ in range(args.rounds):
