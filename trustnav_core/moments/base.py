@@ -80,6 +80,8 @@ class VariationalLayer(nn.Module):
         self.fan_in = fan_in
         bound = 1.0 / math.sqrt(fan_in)  # the default init of torch.nn.Linear / Conv1d
         self.weight_mean = nn.Parameter(torch.empty(out_features, *in_shape, **factory).uniform_(-bound, bound))
+        # registered even when None: the class property reads _parameters, and plain assignment of a
+        # None would hit that property instead of nn.Module's bookkeeping
         self.register_parameter("bias_mean", nn.Parameter(torch.empty(out_features, **factory).uniform_(-bound, bound))
                                 if bias else None)
         rho0 = inverse_softplus(torch.tensor(float(init_var), dtype=torch.float64)).item()
