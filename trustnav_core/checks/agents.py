@@ -27,6 +27,7 @@ import torch
 from trustnav_core.agents import losses
 from trustnav_core.agents.networks import OBS_DIM
 from trustnav_core.checks.result import CheckResult
+from trustnav_core.registry import PAPER_AGENTS
 
 __all__ = ["check_eq09_td_error", "td_reference", "td_through_terminals", "td_truncation_as_terminal", "GradientProbe", "small_agent", "random_batch", "eq17_gradient", "eq17_unweighted", "eq17_printed_sign",
            "check_eq17_actor_gradient", "eq18_gradient", "check_eq18_critic_gradient", "check_delta_detached",
@@ -375,7 +376,7 @@ def actor_gradient_scales(n_states: int = 64, seed: int = 0, preset: str = "teac
     target = torch.nn.functional.one_hot(action, 3).to(torch.float32)
     adv = torch.as_tensor(rng.standard_normal(n_states), dtype=torch.float32)
     out = {}
-    for name in ("trust-nav", "det-nav"):
+    for name in PAPER_AGENTS:
         torch.manual_seed(seed)
         agent = make_agent(name, get_preset(preset, name))
         params = [p for p in agent.actor.parameters() if p.requires_grad]

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from trustnav_core.experiments.engine import read_rows as _read  # a results CSV, or [] before the first row
+from trustnav_core.registry import PAPER_AGENTS
 from trustnav_core.world.reward import motion_reward
 
 __all__ = ["ARMS", "ARM_SETTINGS", "ZETA_EQ10", "ZETA_IG", "ENV_ID", "FD_COV", "AGENT", "PRESET", "TRAIN_OVERRIDES",
@@ -456,7 +457,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--arms", nargs="+", default=list(ARMS), choices=list(ARMS))
     parser.add_argument("--runs", default="runs/active-slam", help="where the trained agents go (not committed)")
     parser.add_argument("--results", default="results/active-slam", help="the folder to commit")
-    parser.add_argument("--agent", default=AGENT, choices=["trust-nav", "det-nav"])
+    parser.add_argument("--agent", default=AGENT, choices=list(PAPER_AGENTS))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--engine", default="local", choices=["local", "serial"])
     parser.add_argument("--episodes", type=int, default=EVAL_EPISODES, help="greedy test episodes per seed")

@@ -28,6 +28,7 @@ import time
 import numpy as np
 
 from trustnav_core.experiments.engine import read_rows as _read  # a results CSV, or [] before the first row
+from trustnav_core.registry import AGENT_NAMES, PAPER_AGENTS
 from trustnav_core.runtime.episodes import MIN_DISTANCE_M, drives  # the "drives" clause, shared with validation
 
 __all__ = ["CRITERION", "MIN_DISTANCE_M", "EPISODES", "test_episodes", "MAX_STEPS", "evaluate_competence", "run_competence", "wilson_interval",
@@ -108,7 +109,7 @@ def _unit(task: tuple) -> dict:
     return row
 
 
-def run_competence(agents=("trust-nav", "det-nav"), seeds=range(20), out_dir="runs/competence",
+def run_competence(agents=PAPER_AGENTS, seeds=range(20), out_dir="runs/competence",
                    preset: str = "teaching", overrides: dict | None = None, workers: int = 2,
                    engine: str = "local", progress: bool = True, gate: tuple[int, int] | None = None) -> list[dict]:
     """Every (agent, seed) trained and measured; rows of ``DIR/competence.csv`` (existing ones kept).
@@ -160,11 +161,10 @@ def _seeds(text: str) -> list[int]:
 
 def main(argv: list[str] | None = None) -> int:
     from trustnav_core.agents.presets import PRESET_NAMES, parse_overrides
-    from trustnav_core.registry import AGENT_NAMES
 
     parser = argparse.ArgumentParser(prog="python -m trustnav_core.experiments.competence",
                                      description=__doc__.splitlines()[0])
-    parser.add_argument("--agents", nargs="+", default=["trust-nav", "det-nav"], choices=AGENT_NAMES)
+    parser.add_argument("--agents", nargs="+", default=list(PAPER_AGENTS), choices=AGENT_NAMES)
     parser.add_argument("--seeds", default="0-19", help="e.g. 0-19 or 0,3,5")
     parser.add_argument("--out", required=True)
     parser.add_argument("--preset", default="teaching", choices=PRESET_NAMES)
