@@ -23,6 +23,10 @@ timed (``LockstepEnvs.step``, ``_Run._decide``, ``_Run._update``), so the split 
 The ``learn`` share bounds the lockstep ratio: every transition gets one gradient step on either
 path, so even with free env steps and forwards the lockstep path is at most
 (single-env ms per step) / (lockstep ``learn`` ms per step) times faster — printed as ``ceiling``.
+The rest bounds it from the other side: the update costs about the same per env step on both paths,
+and adding the same cost to numerator and denominator moves a quotient towards 1, so no learning
+rule makes the lockstep path more than (single-env ms − its ``learn``) / (lockstep ms − its ``learn``)
+times faster — printed as ``free upd`` (book chapter 7b, "Throughput").
 """
 
 from __future__ import annotations
@@ -147,17 +151,26 @@ def main(argv: list[str] | None = None) -> int:
             report("train", f"{agent} paper preset: projected full run [min]", [budget / x / 60 for x in r], TARGET_PAPER_MIN)
     print("'vs 1 env': median steps/s of the lockstep teaching path over the single-env path, same agent, same run")
     print(f"\nwhere an env step goes, ms per env step (median over rounds); 'ceiling': the most the lockstep path "
-          f"could gain over one env slot with free env steps and forwards (single-env ms / lockstep learn ms)")
-    print(f"{'agent':<10} {'contender':<15} " + " ".join(f"{p:>6}" for p in (*PHASES, "rest")) + f" {'total':>6} {'ceiling':>8}")
+          f"could gain over one env slot with free env steps and forwards (single-env ms / lockstep learn ms); "
+          f"'free upd': the most it could gain with free updates, under any learning rule (both ms without learn)")
+    print(f"{'agent':<10} {'contender':<15} " + " ".join(f"{p:>6}" for p in (*PHASES, "rest"))
+          + f" {'total':>6} {'ceiling':>8} {'free upd':>8}")
     for (agent, name), splits in phases.items():
         med = {p: statistics.median(s[p] for s in splits) for p in (*PHASES, "rest")}
-        single = rates.get((agent, "teaching 1 env"))
-        ceiling = f"{1e3 / statistics.median(single) / med['learn']:.1f}x" if single and name == "teaching" else ""
+        total = 1e3 / statistics.median(rates[agent, name])
+        single, one = rates.get((agent, "teaching 1 env")), phases.get((agent, "teaching 1 env"))
+        bounds = ("", "")
+        if single and name == "teaching":
+            total_1, learn_1 = 1e3 / statistics.median(single), statistics.median(s["learn"] for s in one)
+            bounds = (f"{total_1 / med['learn']:.1f}x", f"{(total_1 - learn_1) / (total - med['learn']):.1f}x")
+            # round by round: round k of the single-env path against round k of the lockstep path
+            pairs = [(1e3 / r1, s1["learn"], 1e3 / r, s["learn"])
+                     for r1, s1, r, s in zip(single, one, rates[agent, name], splits)]
+            report("train", f"{agent} teaching: lockstep ratio ceiling (free env and act)", [t1 / u for t1, _, _, u in pairs])
+            report("train", f"{agent} teaching: lockstep ratio with free updates (any learning rule)",
+                   [(t1 - u1) / (t - u) for t1, u1, t, u in pairs])
         print(f"{agent:<10} {name:<15} " + " ".join(f"{med[p]:6.2f}" for p in (*PHASES, "rest"))
-              + f" {1e3 / statistics.median(rates[agent, name]):6.2f} {ceiling:>8}")
-        if ceiling:
-            report("train", f"{agent} teaching: lockstep ratio ceiling (free env and act)",
-                   [1e3 / r1 / s["learn"] for r1, s in zip(single, splits)])  # round by round
+              + f" {total:6.2f} {bounds[0]:>8} {bounds[1]:>8}")
     if args.json:
         import json
         import pathlib
