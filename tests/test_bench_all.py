@@ -45,3 +45,24 @@ def test_bench_train_splits_a_real_run_by_phase_and_restores_the_loop(tmp_path):
     train("det-nav", "smoke", 0, tmp_path / "plain", progress=False)
     timed, plain = (read_metrics(tmp_path / d).drop(columns="wall_s") for d in ("timed", "plain"))
     assert timed.equals(plain)
+
+
+def test_train_runs_on_the_threads_it_is_given_and_restores_the_callers(tmp_path, monkeypatch):
+    """``train(threads=k)`` (what the ``paper 2 threads`` contender measures) sets torch's intra-op
+    threads for the run only; a non-positive or non-int count is refused before anything is written."""
+    import pytest
+    import torch
+
+    from trustnav_core.agents import training
+
+    seen = []
+    go = training._Run.go
+    monkeypatch.setattr(training._Run, "go", lambda self, *a: (seen.append(torch.get_num_threads()), go(self, *a))[1])
+    before = torch.get_num_threads()
+    training.train("det-nav", "smoke", 0, tmp_path / "two", progress=False, threads=2)
+    training.train("det-nav", "smoke", 0, tmp_path / "one", progress=False)
+    assert seen == [2, 1] and torch.get_num_threads() == before
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="threads must be a positive int"):
+            training.train("det-nav", "smoke", 0, tmp_path / "bad", progress=False, threads=bad)
+    assert not (tmp_path / "bad").exists()

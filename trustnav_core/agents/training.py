@@ -81,17 +81,23 @@ def training_env(config: TrainConfig, max_steps: int | None = None):
 
 def train(agent: str = "trust-nav", preset: "str | TrainConfig" = "teaching", seed: int = 0, out_dir="runs/train", *,
           resume: bool = False, tensorboard: bool = False, progress: bool = True, overrides: dict | None = None,
-          stop_after: int | None = None) -> TrainResult:
+          stop_after: int | None = None, threads: int = 1) -> TrainResult:
     """Train ``agent`` with ``preset`` (a name or a :class:`TrainConfig`) and ``seed`` into ``out_dir``.
 
     ``resume=True`` continues from ``out_dir/checkpoint.pt`` (the same agent, config and seed are
     required). ``stop_after=k`` returns right after the k-th checkpoint of the run (counting those
-    before a resume), as if it had been killed there (tests). Returns a :class:`TrainResult`.
+    before a resume), as if it had been killed there (tests). ``threads``: torch intra-op threads
+    while the run trains (default 1: a seed reproduces bit for bit on one CPU, and runs sharing the
+    cores do not oversubscribe them; more threads may change the floats, and on the §4.1 network's
+    µs-sized ops they measured slower: ``python -m trustnav_core.bench train``, contender
+    ``paper 2 threads``). Returns a :class:`TrainResult`.
     """
     if agent not in AGENT_NAMES:
         raise ValueError(f"unknown agent {agent!r}; choose one of {AGENT_NAMES}")
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"seed must be a non-negative int, got {seed!r}")
+    if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
+        raise ValueError(f"threads must be a positive int, got {threads!r}")
     cfg = resolve_config(agent, preset, overrides)
     if tensorboard:
         require_tensorboard()
@@ -103,13 +109,13 @@ def train(agent: str = "trust-nav", preset: "str | TrainConfig" = "teaching", se
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"--out {out} exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # determinism (and no oversubscription of two cores)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)  # default 1: determinism (and no oversubscription of two cores)
     try:
         return _Run(cfg, seed, out, tensorboard, progress).go(ckpt_path if (resume and ckpt_path.exists()) else None,
                                                                stop_after)
     finally:
-        torch.set_num_threads(threads)
+        torch.set_num_threads(before)
 
 
 class _Run:

@@ -9,7 +9,9 @@ thread, checkpoints written) for ``--steps`` env steps in a temporary directory,
 - ``teaching``: the teaching preset as it is — 16 env slots in lockstep, one batched forward per step;
 - ``teaching 1 env``: the same preset on one env slot with 128-step rollouts and no minibatches —
   the single-env path the lockstep runtime replaced (book chapter 7);
-- ``paper``: Table 1 (one env, an update on 16 replayed transitions after every step).
+- ``paper``: Table 1 (one env, an update on 16 replayed transitions after every step);
+- ``paper 2 threads``: the same with two torch intra-op threads, the one way a single Table 1 run
+  could use a second core (``train(threads=2)``; the other contenders use one).
 
 Printed per contender: steps/s (min / median / max over rounds), the ratio of the lockstep path to
 the single-env path, and the projected wall time of a full run (teaching: its step budget plus its
@@ -41,10 +43,11 @@ DEFAULT_STEPS = 4096
 DEFAULT_PAPER_STEPS = 512  # the paper preset updates after every step: ~50× slower per step, so fewer steps
 DEFAULT_ROUNDS = 2
 TARGET_PAPER_MIN = "<= 90"  # issue 13: the paper preset's full run, projected per agent on 2 cores [min]
-CONTENDERS = {
-    "teaching": ("teaching", {}),
-    "teaching 1 env": ("teaching", {"num_envs": 1, "rollout_steps": 128, "minibatch_size": 0}),
-    "paper": ("paper", {}),
+CONTENDERS = {  # name: (preset, config overrides, torch threads)
+    "teaching": ("teaching", {}, 1),
+    "teaching 1 env": ("teaching", {"num_envs": 1, "rollout_steps": 128, "minibatch_size": 0}, 1),
+    "paper": ("paper", {}, 1),
+    "paper 2 threads": ("paper", {}, 2),
 }
 
 
@@ -81,13 +84,13 @@ def _phase_clock():
             setattr(cls, name, originals[phase])
 
 
-def _rate(agent: str, preset: str, overrides: dict, steps: int, seed: int = 0) -> tuple[float, dict]:
+def _rate(agent: str, preset: str, overrides: dict, steps: int, seed: int = 0, threads: int = 1) -> tuple[float, dict]:
     """Env steps per second of one training run of ``steps`` steps, and its ms per env step by phase."""
     from trustnav_core.agents.training import train
 
     with tempfile.TemporaryDirectory() as tmp, _phase_clock() as spent:
         t0 = time.perf_counter()
-        train(agent, preset, seed, tmp, progress=False,
+        train(agent, preset, seed, tmp, progress=False, threads=threads,
               overrides={**overrides, "total_steps": steps, "eval_every": 0, "epsilon_min": 0.05})
         wall = time.perf_counter() - t0
     per_step = {phase: 1e3 * s / steps for phase, s in spent.items()}
@@ -127,16 +130,16 @@ def main(argv: list[str] | None = None) -> int:
     for _ in range(args.rounds):
         for agent in args.agents:
             for name in args.contenders:
-                preset, over = CONTENDERS[name]
+                preset, over, threads = CONTENDERS[name]
                 steps = args.paper_steps if preset == "paper" else args.steps
-                rate, split = _rate(agent, preset, over, steps)
+                rate, split = _rate(agent, preset, over, steps, threads=threads)
                 rates.setdefault((agent, name), []).append(rate)
                 phases.setdefault((agent, name), []).append(split)
     print(f"training throughput: the training loop itself, {args.rounds} interleaved rounds × {args.steps} env steps "
-          f"({args.paper_steps} for the paper preset), one torch thread per process (torch {torch.__version__})")
-    print(f"{'agent':<10} {'contender':<15} {'steps/s min':>11} {'median':>7} {'max':>7} {'vs 1 env':>9} {'full run':>16}")
+          f"({args.paper_steps} for the paper preset), one torch thread unless the contender names two (torch {torch.__version__})")
+    print(f"{'agent':<10} {'contender':<16} {'steps/s min':>11} {'median':>7} {'max':>7} {'vs 1 env':>9} {'full run':>16}")
     for (agent, name), r in rates.items():
-        preset, over = CONTENDERS[name]
+        preset, over, _ = CONTENDERS[name]
         cfg = get_preset(preset, agent).replace(**over)
         med = statistics.median(r)
         single = rates.get((agent, "teaching 1 env"))
@@ -145,15 +148,23 @@ def main(argv: list[str] | None = None) -> int:
         # validation: eval_episodes greedy episodes of ≤ eval_max_steps every eval_every steps (env-bound)
         val_steps = (budget // cfg.eval_every) * cfg.eval_episodes * cfg.eval_max_steps if cfg.eval_every else 0
         full = f"{_fmt_time(budget / med)} ({budget // 1000}k)" + (f" + val ≤{val_steps // 1000}k steps" if val_steps else "")
-        print(f"{agent:<10} {name:<15} {min(r):11.0f} {med:7.0f} {max(r):7.0f} {ratio:>9} {full:>16}")
+        one_thread = rates.get((agent, "paper"))
+        if name == "paper 2 threads" and one_thread:
+            ratio = f"{med / statistics.median(one_thread):.2f}x"
+        print(f"{agent:<10} {name:<16} {min(r):11.0f} {med:7.0f} {max(r):7.0f} {ratio:>9} {full:>16}")
         report("train", f"{agent} {name}: steps/s", r)
-        if preset == "paper":
+        if name == "paper":
             report("train", f"{agent} paper preset: projected full run [min]", [budget / x / 60 for x in r], TARGET_PAPER_MIN)
-    print("'vs 1 env': median steps/s of the lockstep teaching path over the single-env path, same agent, same run")
+        if name == "paper 2 threads":
+            report("train", f"{agent} paper preset: projected full run on 2 threads [min]", [budget / x / 60 for x in r])
+            if one_thread:  # round by round, as for the lockstep ratio
+                report("train", f"{agent} paper preset: 2 threads / 1 thread, steps/s", [x / y for x, y in zip(r, one_thread)])
+    print("'vs 1 env': median steps/s of the lockstep teaching path over the single-env path, same agent, same run; "
+          "for 'paper 2 threads', over the one-thread paper contender")
     print(f"\nwhere an env step goes, ms per env step (median over rounds); 'ceiling': the most the lockstep path "
           f"could gain over one env slot with free env steps and forwards (single-env ms / lockstep learn ms); "
           f"'free upd': the most it could gain with free updates, under any learning rule (both ms without learn)")
-    print(f"{'agent':<10} {'contender':<15} " + " ".join(f"{p:>6}" for p in (*PHASES, "rest"))
+    print(f"{'agent':<10} {'contender':<16} " + " ".join(f"{p:>6}" for p in (*PHASES, "rest"))
           + f" {'total':>6} {'ceiling':>8} {'free upd':>8}")
     for (agent, name), splits in phases.items():
         med = {p: statistics.median(s[p] for s in splits) for p in (*PHASES, "rest")}
@@ -169,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
             report("train", f"{agent} teaching: lockstep ratio ceiling (free env and act)", [t1 / u for t1, _, _, u in pairs])
             report("train", f"{agent} teaching: lockstep ratio with free updates (any learning rule)",
                    [(t1 - u1) / (t - u) for t1, u1, t, u in pairs])
-        print(f"{agent:<10} {name:<15} " + " ".join(f"{med[p]:6.2f}" for p in (*PHASES, "rest"))
+        print(f"{agent:<10} {name:<16} " + " ".join(f"{med[p]:6.2f}" for p in (*PHASES, "rest"))
               + f" {total:6.2f} {bounds[0]:>8} {bounds[1]:>8}")
     if args.json:
         import json
