@@ -88,9 +88,10 @@ def train(agent: str = "trust-nav", preset: "str | TrainConfig" = "teaching", se
     required). ``stop_after=k`` returns right after the k-th checkpoint of the run (counting those
     before a resume), as if it had been killed there (tests). ``threads``: torch intra-op threads
     while the run trains (default 1: a seed reproduces bit for bit on one CPU, and runs sharing the
-    cores do not oversubscribe them; more threads may change the floats, and on the §4.1 network's
-    µs-sized ops they measured slower: ``python -m trustnav_core.bench train``, contender
-    ``paper 2 threads``). Returns a :class:`TrainResult`.
+    cores do not oversubscribe them; the critic's update already has its own Python thread, see
+    :class:`~trustnav_core.agents.learner.Learner`). More threads may change the floats, and on the
+    §4.1 network's µs-sized ops they measured slower (``python -m trustnav_core.bench train``,
+    contender ``paper 2 threads``). Returns a :class:`TrainResult`.
     """
     if agent not in AGENT_NAMES:
         raise ValueError(f"unknown agent {agent!r}; choose one of {AGENT_NAMES}")

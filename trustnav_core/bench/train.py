@@ -10,8 +10,10 @@ thread, checkpoints written) for ``--steps`` env steps in a temporary directory,
 - ``teaching 1 env``: the same preset on one env slot with 128-step rollouts and no minibatches —
   the single-env path the lockstep runtime replaced (book chapter 7);
 - ``paper``: Table 1 (one env, an update on 16 replayed transitions after every step);
-- ``paper 2 threads``: the same with two torch intra-op threads, the one way a single Table 1 run
-  could use a second core (``train(threads=2)``; the other contenders use one).
+- ``paper 2 threads``: the same with two torch intra-op threads (``train(threads=2)``; the other
+  contenders use one). Table 1's update already runs the critic on a second Python thread beside the
+  actor (:meth:`~trustnav_core.agents.learner.Learner.update`), so this asks whether intra-op
+  threads add anything on top of that (book chapter 7b, "Throughput").
 
 Printed per contender: steps/s (min / median / max over rounds), the ratio of the lockstep path to
 the single-env path, and the projected wall time of a full run (teaching: its step budget plus its
