@@ -115,8 +115,8 @@ class ELU(MomentActivation):
     def f_and_scaled_var(self, x, var):
         y = torch.nn.functional.elu(x, alpha=self.alpha)
         # elu_backward(g, ..., is_result=True, y) = g · f'(x), with f' = 1 (y > 0) or y + α: applied twice
-        scaled = _aten.elu_backward(var, self.alpha, 1.0, 1.0, True, y)
-        return y, _aten.elu_backward(scaled, self.alpha, 1.0, 1.0, True, y)
+        scaled = _aten.elu_backward.default(var, self.alpha, 1.0, 1.0, True, y)
+        return y, _aten.elu_backward.default(scaled, self.alpha, 1.0, 1.0, True, y)
 
     def extra_repr(self) -> str:
         return f"alpha={self.alpha:g}, rule={self.rule!r}"

@@ -109,13 +109,16 @@ class VariationalLayer(nn.Module):
         step, ``load_state_dict`` and ``copy_`` bumps. With gradients on, or while tracing, it is
         computed afresh so that gradients reach the parameters.
         """
-        wm, rho = self.weight_mean, self.weight_rho
+        p = self._parameters  # read once: this runs about ten times per policy forward
+        wm, rho, bias = p["weight_mean"], p["weight_rho"], p["bias_mean"]
         if (torch.is_grad_enabled() and (wm.requires_grad or rho.requires_grad)) or torch.jit.is_tracing():
             return compute()
         key = (wm.data_ptr(), wm._version, rho.data_ptr(), rho._version, wm.dtype, wm.device)
-        if self.bias_mean is not None:
-            key += (self.bias_mean.data_ptr(), self.bias_mean._version)
-        cache = self.__dict__.setdefault("_derived_cache", {})
+        if bias is not None:
+            key += (bias.data_ptr(), bias._version)
+        cache = self.__dict__.get("_derived_cache")
+        if cache is None:
+            cache = self.__dict__["_derived_cache"] = {}
         hit = cache.get(name)
         if hit is None or hit[0] != key:
             with torch.no_grad():
@@ -123,9 +126,15 @@ class VariationalLayer(nn.Module):
             cache[name] = hit
         return hit[1]
 
-    def weight_moments(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(μ_W² [out, *in_shape], σ [out])``: what every moment forward needs of the weights."""
-        return self.derived("moments", lambda: (self.weight_mean.square(), self.weight_var))
+    def weight_moments(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(μ_W² [out, *in_shape], σ [out], σ [out, 1])``: what every moment forward needs of the
+        weights. The column view is what a conv layer's variance map ``[N, out, L']`` broadcasts
+        against; it is made once per weight change instead of once per call."""
+        def compute():
+            sig = self.weight_var
+            return self.weight_mean.square(), sig, sig[:, None]
+
+        return self.derived("moments", compute)
 
     def mean_sq_norm(self) -> torch.Tensor:
         """‖μ_j‖² of the augmented weight vectors, ``[out]``."""

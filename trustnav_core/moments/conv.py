@@ -164,6 +164,8 @@ class VariationalConv1d(VariationalLayer):
             flat, batch = _flat_batch(x, 2)
             y = self._conv(flat, self.weight_mean, self.bias_mean)
             return y.reshape(*batch, *y.shape[-2:])
+        if type(x) is DiagGaussian and self.cov == "diag":  # the agents' trunk: nothing to convert, and
+            return self._forward_diag(x)  # _forward_diag checks the map and its dtype itself
         if not is_moments(x):
             raise TypeError(f"VariationalConv1d expects a Tensor or a Gaussian moment type, got {type(x).__name__}")
         if x.dtype != self.weight_mean.dtype:
@@ -184,18 +186,18 @@ class VariationalConv1d(VariationalLayer):
         batch = mu.shape[:-2]
         if mu.ndim != 3:
             mu, v = mu.reshape(-1, *mu.shape[-2:]), v.reshape(-1, *v.shape[-2:])
-        w_sq, sig = self.weight_moments()
+        w_sq, sig, sig_col = self.weight_moments()  # sig_col: σ_j as [C_out, 1]
         mean = self._conv(mu, self.weight_mean, self.bias_mean)
         # Σ μ_j² v, plus the bias's own variance σ_j (as the conv's bias term: no extra pass)
         # + σ_j Σ_{c,t} E[x²] over the patch: channel-summed second moment, windowed
         if x.is_point:  # zero input variance: no input-variance conv, E[x²] = μ²
             second = mu.square().sum(1, keepdim=True)
-            var = sig[:, None] if self.has_bias else torch.zeros_like(sig)[:, None]
-            var = torch.addcmul(var, sig[:, None], self._window_mean(second), value=self.kernel_size)
+            var = sig_col if self.has_bias else torch.zeros_like(sig_col)
+            var = torch.addcmul(var, sig_col, self._window_mean(second), value=self.kernel_size)
         else:
             var = self._conv(v, w_sq, sig if self.has_bias else None)
             second = torch.addcmul(v, mu, mu).sum(1, keepdim=True)  # [N, 1, L]
-            var.addcmul_(sig[:, None], self._window_mean(second), value=self.kernel_size)  # var is ours: in place
+            var.addcmul_(sig_col, self._window_mean(second), value=self.kernel_size)  # var is ours: in place
         if len(batch) != 1:
             mean, var = mean.reshape(*batch, *mean.shape[-2:]), var.reshape(*batch, *var.shape[-2:])
         return DiagGaussian._trusted(mean, var)
