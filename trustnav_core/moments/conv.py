@@ -164,8 +164,6 @@ class VariationalConv1d(VariationalLayer):
             flat, batch = _flat_batch(x, 2)
             y = self._conv(flat, self.weight_mean, self.bias_mean)
             return y.reshape(*batch, *y.shape[-2:])
-        if type(x) is DiagGaussian and self.cov == "diag":  # the agents' trunk: nothing to convert, and
-            return self._forward_diag(x)  # _forward_diag checks the map and its dtype itself
         if not is_moments(x):
             raise TypeError(f"VariationalConv1d expects a Tensor or a Gaussian moment type, got {type(x).__name__}")
         if x.dtype != self.weight_mean.dtype:
