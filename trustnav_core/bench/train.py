@@ -45,11 +45,11 @@ DEFAULT_STEPS = 4096
 DEFAULT_PAPER_STEPS = 512  # the paper preset updates after every step: ~50× slower per step, so fewer steps
 DEFAULT_ROUNDS = 2
 TARGET_PAPER_MIN = "<= 90"  # issue 13: the paper preset's full run, projected per agent on 2 cores [min]
-CONTENDERS = {  # name: (preset, config overrides, torch threads)
-    "teaching": ("teaching", {}, 1),
-    "teaching 1 env": ("teaching", {"num_envs": 1, "rollout_steps": 128, "minibatch_size": 0}, 1),
-    "paper": ("paper", {}, 1),
-    "paper 2 threads": ("paper", {}, 2),
+CONTENDERS = {  # name: (preset, config overrides, torch threads, the contender its speed ratio is taken against)
+    "teaching": ("teaching", {}, 1, "teaching 1 env"),
+    "teaching 1 env": ("teaching", {"num_envs": 1, "rollout_steps": 128, "minibatch_size": 0}, 1, None),
+    "paper": ("paper", {}, 1, None),
+    "paper 2 threads": ("paper", {}, 2, "paper"),
 }
 
 
@@ -132,37 +132,35 @@ def main(argv: list[str] | None = None) -> int:
     for _ in range(args.rounds):
         for agent in args.agents:
             for name in args.contenders:
-                preset, over, threads = CONTENDERS[name]
+                preset, over, threads, _ = CONTENDERS[name]
                 steps = args.paper_steps if preset == "paper" else args.steps
                 rate, split = _rate(agent, preset, over, steps, threads=threads)
                 rates.setdefault((agent, name), []).append(rate)
                 phases.setdefault((agent, name), []).append(split)
     print(f"training throughput: the training loop itself, {args.rounds} interleaved rounds × {args.steps} env steps "
           f"({args.paper_steps} for the paper preset), one torch thread unless the contender names two (torch {torch.__version__})")
-    print(f"{'agent':<10} {'contender':<16} {'steps/s min':>11} {'median':>7} {'max':>7} {'vs 1 env':>9} {'full run':>16}")
+    print(f"{'agent':<10} {'contender':<16} {'steps/s min':>11} {'median':>7} {'max':>7} {'vs base':>9} {'full run':>16}")
     for (agent, name), r in rates.items():
-        preset, over, _ = CONTENDERS[name]
+        preset, over, threads, base = CONTENDERS[name]
         cfg = get_preset(preset, agent).replace(**over)
         med = statistics.median(r)
-        single = rates.get((agent, "teaching 1 env"))
-        ratio = f"{med / statistics.median(single):.2f}x" if single and name == "teaching" else ""
+        base_rates = rates.get((agent, base))
+        ratio = f"{med / statistics.median(base_rates):.2f}x" if base_rates else ""
         budget = cfg.total_steps or cfg.episodes * cfg.max_steps
         # validation: eval_episodes greedy episodes of ≤ eval_max_steps every eval_every steps (env-bound)
         val_steps = (budget // cfg.eval_every) * cfg.eval_episodes * cfg.eval_max_steps if cfg.eval_every else 0
         full = f"{_fmt_time(budget / med)} ({budget // 1000}k)" + (f" + val ≤{val_steps // 1000}k steps" if val_steps else "")
-        one_thread = rates.get((agent, "paper"))
-        if name == "paper 2 threads" and one_thread:
-            ratio = f"{med / statistics.median(one_thread):.2f}x"
         print(f"{agent:<10} {name:<16} {min(r):11.0f} {med:7.0f} {max(r):7.0f} {ratio:>9} {full:>16}")
         report("train", f"{agent} {name}: steps/s", r)
-        if name == "paper":
-            report("train", f"{agent} paper preset: projected full run [min]", [budget / x / 60 for x in r], TARGET_PAPER_MIN)
-        if name == "paper 2 threads":
-            report("train", f"{agent} paper preset: projected full run on 2 threads [min]", [budget / x / 60 for x in r])
-            if one_thread:  # round by round, as for the lockstep ratio
-                report("train", f"{agent} paper preset: 2 threads / 1 thread, steps/s", [x / y for x, y in zip(r, one_thread)])
-    print("'vs 1 env': median steps/s of the lockstep teaching path over the single-env path, same agent, same run; "
-          "for 'paper 2 threads', over the one-thread paper contender")
+        if preset == "paper":  # the target is for the run as the library trains it, on one torch thread
+            on = "" if threads == 1 else f" on {threads} threads"
+            report("train", f"{agent} paper preset: projected full run{on} [min]", [budget / x / 60 for x in r],
+                   TARGET_PAPER_MIN if threads == 1 else None)
+            if base_rates:  # round by round, as for the lockstep ratio
+                report("train", f"{agent} paper preset: {threads} threads / 1 thread, steps/s",
+                       [x / y for x, y in zip(r, base_rates)])
+    print("'vs base': median steps/s over the contender it is measured against, same agent, same run: the lockstep "
+          "teaching path over the single-env path; 'paper 2 threads' over the one-thread paper contender")
     print(f"\nwhere an env step goes, ms per env step (median over rounds); 'ceiling': the most the lockstep path "
           f"could gain over one env slot with free env steps and forwards (single-env ms / lockstep learn ms); "
           f"'free upd': the most it could gain with free updates, under any learning rule (both ms without learn)")
