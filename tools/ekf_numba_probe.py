@@ -22,10 +22,12 @@ import time
 
 import gymnasium
 import numpy as np
+from numba import njit
 
 import trustnav_core  # noqa: F401  (registers the env ids)
-from numba import njit
-from trustnav_core.bench.env import _policy, ENV_IDS, _Recorder, _run
+from trustnav_core.bench.env import ENV_IDS, _policy, _run
+from trustnav_core.slam.ekf import EKFSLAM
+
 
 @njit(cache=True)
 def sparse_update(x, P, slots, z, R):
@@ -95,28 +97,39 @@ def sparse_update(x, P, slots, z, R):
                 P[j, i] = P[i, j]
     return nis
 
-env = gymnasium.make(ENV_IDS["circuit"]); act = _policy(360, 0)
-rec = _Recorder(env); _run(env, act, 3000, rec, seed=0)
-cases = []  # (filter before the update, slots, z): every update with k > 0 of the replayed episodes
-for ep in rec.episodes:
-    f = copy.deepcopy(ep["slam"])
-    for delta, M, ids, z in ep["ekf"]:
-        f.predict(delta, M)
-        slots = f.slots(ids); known = slots >= 0
-        if known.any():
-            cases.append((copy.deepcopy(f), slots[known].copy(), z[known].reshape(-1).copy()))
-        f._update(slots[known], z[known].reshape(-1))
-        if not known.all():
-            f.add_landmarks(ids[~known], z[~known])
+def record_updates(n_steps: int = 3000) -> list:
+    """(filter before the update, slots, stacked z) of every update with k > 0 that the env's own
+    filter makes in ``n_steps`` circuit steps: ``EKFSLAM._update`` is wrapped while they run."""
+    cases, original = [], EKFSLAM._update
+
+    def recording(self, slots, z):
+        if len(slots):
+            cases.append((copy.deepcopy(self), slots.copy(), z.copy()))
+        original(self, slots, z)
+
+    EKFSLAM._update = recording
+    try:
+        _run(gymnasium.make(ENV_IDS["circuit"]), _policy(360, 0), n_steps, seed=0)
+    finally:
+        EKFSLAM._update = original
+    return cases
+
+
+cases = record_updates()
 print(len(cases), "updates, k =", sorted({len(s) for _, s, _ in cases}), "d up to", max(f.P.shape[0] for f, _, _ in cases))
-f0, s0, z0 = cases[0]; sparse_update(f0.x[:, 0].copy(), f0.P.copy(), s0, z0, f0._stacked_R.get(len(s0), np.kron(np.eye(len(s0)), f0.R)))
 drift_x, drift_p, t_np, t_nb = 0.0, 0.0, 0.0, 0.0
-for f, slots, z in cases:
-    R = np.kron(np.eye(len(slots)), f.R)
-    a = copy.deepcopy(f); b = copy.deepcopy(f)
-    t = time.perf_counter(); a._update(slots, z); t_np += time.perf_counter() - t
+for i, (f, slots, z) in enumerate(cases):
+    a, b = copy.deepcopy(f), copy.deepcopy(f)
+    t = time.perf_counter()
+    a._update(slots, z)
+    t_np += time.perf_counter() - t
+    R = a._stacked_R[len(slots)]  # the block-diagonal R the library's update built
     xb, Pb = b.x[:, 0].copy(), b.P.copy()
-    t = time.perf_counter(); nis = sparse_update(xb, Pb, slots, z, R); t_nb += time.perf_counter() - t
+    if i == 0:
+        sparse_update(xb.copy(), Pb.copy(), slots, z, R)  # compile (or load the cache) outside the clock
+    t = time.perf_counter()
+    sparse_update(xb, Pb, slots, z, R)
+    t_nb += time.perf_counter() - t
     drift_x = max(drift_x, float(np.max(np.abs(xb - a.x[:, 0]))))
     drift_p = max(drift_p, float(np.max(np.abs(Pb - a.P) / np.maximum(np.abs(a.P), 1e-300))))
 n = len(cases)
