@@ -168,7 +168,8 @@ class TurtleBotEnv(gymnasium.Env):
         # Odometry covariances per action: the truth draws with these, the filter assumes a scaled copy.
         self._actions = [(float(v), float(w)) for v, w in ACTIONS]
         self._odom_cov = [odometry_cov(v, w, DT, self.odometry_scale) for v, w in ACTIONS]
-        self._odom_chol = [np.linalg.cholesky(m) for m in self._odom_cov]
+        # odometry_cov is diagonal (independent components): the noise is σ_i · N(0, 1) per component
+        self._odom_sigma = [np.sqrt(np.diag(m)).tolist() for m in self._odom_cov]
         self._odom_cov_filter = [m * self.filter_noise_scale[0] ** 2 for m in self._odom_cov]
         self.map: Map | None = None
         self._static_map: Map | None = None
@@ -237,14 +238,16 @@ class TurtleBotEnv(gymnasium.Env):
         rng = self.np_random
         v, w = self._actions[a]
         physics = self.physics
-        pose0 = physics.pose
+        pose0 = self._trajectory[-1]  # where the last step (or reset) left the body: physics.pose, already read
         physics.step(v, w)
         pose = physics.pose
-        delta = true_increment(pose0, pose) + self._odom_chol[a] @ rng.standard_normal(3)
+        noise = [sd * e for sd, e in zip(self._odom_sigma[a], rng.standard_normal(3).tolist())]
+        delta = true_increment(pose0, pose, noise)
         # Clearance is 1-Lipschitz in position: it drops by at most the distance moved, so the
         # exact point-to-wall distances are needed only once this lower bound nears the margin.
-        x, y = pose[0], pose[1]
-        self._clear_lb -= math.hypot(x - pose0[0], y - pose0[1])
+        x0, y0, _ = pose0.tolist()
+        x, y, _ = pose.tolist()
+        self._clear_lb -= math.hypot(x - x0, y - y0)
         limit = RADIUS + self.collision_margin
         if self._clear_lb < limit:
             self._clear_lb = self.scene.clearance(pose[:2])
@@ -299,20 +302,19 @@ class TurtleBotEnv(gymnasium.Env):
         landmark readings ``(ids, z)``. The landmarks' line-of-sight rays ride along in the LiDAR's
         cast (one numpy pass instead of two). Noise is drawn in a fixed order: ranges, then landmarks."""
         rng = self.np_random
-        cand, dx, dy, dist = self.detector.candidates(pose)
-        k = len(cand)
         if self.depth is None:
             lidar = self.lidar
             n = lidar.n_beams
             rays = self._rays  # [2, n + L]: the beams, then the landmark candidates' directions
+            cand, dx, dy, dist = self.detector.candidates(pose, rays[:, n:])
+            k = len(cand)
             lidar.directions(pose[2], out=rays[:, :n])
-            np.divide(dx, dist, out=rays[0, n : n + k])
-            np.divide(dy, dist, out=rays[1, n : n + k])
             hit = self.scene.cast(pose[:2], rays[:, : n + k].T)
             r, los = hit[:n], hit[n:]
-            np.putmask(r, r > lidar.range_max, np.inf)  # beyond range: no return
-            ranges = lidar.add_noise(r, rng)
+            ranges = lidar.add_noise(r, rng)  # beyond range_max: no return, reads range_max
         else:
+            cand, dx, dy, dist = self.detector.candidates(pose)
+            k = len(cand)
             ranges = self.depth.depths(self.scene, pose, rng)
             los = self.scene.cast(pose[:2], np.stack([dx / dist, dy / dist]).T) if k else dist
         ids, z = self.detector.select(cand, dx, dy, dist, los, pose, rng)

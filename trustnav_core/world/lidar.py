@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from trustnav_core.world.geometry import Scene
 
@@ -87,10 +88,10 @@ class Lidar:
         that no return and hits beyond ``range_max`` read exactly ``range_max``."""
         if rng is not None and self.sigma > 0:
             noise = rng.standard_normal(out=self._tmp)  # the same draws as standard_normal(n_beams)
-            noise *= self.sigma
-            r += noise
-        np.minimum(r, self.range_max, out=r)  # inf + noise = inf: no return reads range_max
-        np.maximum(r, self.range_min, out=r)
+            _noisy_reading(r, noise, self.sigma, self.range_min, self.range_max)
+        else:
+            np.minimum(r, self.range_max, out=r)
+            np.maximum(r, self.range_min, out=r)
         return r
 
     def true_ranges(self, scene: Scene, pose: np.ndarray) -> np.ndarray:
@@ -103,3 +104,17 @@ class Lidar:
         Noise is drawn from ``rng`` (the env's ``np_random``); ``rng=None`` gives the noise-free scan.
         """
         return self.add_noise(self.true_ranges(scene, pose), rng)
+
+
+@njit(cache=True)
+def _noisy_reading(r, noise, sigma, range_min, range_max):
+    """In place: ``r ← max(min(r + σ·noise, range_max), range_min)``, and ``range_max`` where
+    ``r > range_max`` (no return, or a hit out of range: no noise can bring it back in). One
+    compiled pass instead of five numpy calls, with the same roundings (σ·noise, then the sum)."""
+    for i in range(r.shape[0]):
+        v = r[i]
+        if v > range_max:
+            r[i] = range_max
+        else:
+            v = v + noise[i] * sigma
+            r[i] = max(min(v, range_max), range_min)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from trustnav_core.world.geometry import Scene
 from trustnav_core.world.lidar import RANGE_MAX, RANGE_MIN
@@ -48,13 +49,17 @@ def odometry_cov(v: float, omega: float, dt: float, scale: float = 1.0) -> np.nd
     return np.diag(np.array([sx, ODOM_LATERAL, sth]) ** 2) * scale**2
 
 
-def true_increment(pose0: np.ndarray, pose1: np.ndarray) -> np.ndarray:
-    """Robot-frame increment ``[3]`` from ``pose0`` to ``pose1`` (θ continuous, not wrapped)."""
+def true_increment(pose0: np.ndarray, pose1: np.ndarray, noise=None) -> np.ndarray:
+    """Robot-frame increment ``[3]`` from ``pose0`` to ``pose1`` (θ continuous, not wrapped), plus
+    ``noise`` (a sequence of 3 floats: the odometry's error in the robot frame) when given."""
     x0, y0, th0 = np.asarray(pose0, dtype=np.float64).tolist()
     x1, y1, th1 = np.asarray(pose1, dtype=np.float64).tolist()
     c, s = math.cos(th0), math.sin(th0)  # one pose: scalar math, no numpy call overhead
     dx, dy = x1 - x0, y1 - y0
-    return np.array([c * dx + s * dy, -s * dx + c * dy, th1 - th0])
+    if noise is None:
+        return np.array([c * dx + s * dy, -s * dx + c * dy, th1 - th0])
+    e0, e1, e2 = noise
+    return np.array([c * dx + s * dy + e0, -s * dx + c * dy + e1, th1 - th0 + e2])
 
 
 class LandmarkDetector:
@@ -80,31 +85,20 @@ class LandmarkDetector:
         """Reading covariance ``R`` ``[2, 2]`` ([m²], [rad²])."""
         return np.diag(self.sigma**2)
 
-    def candidates(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def candidates(self, pose: np.ndarray, directions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Landmarks within ``[range_min, range_max]`` of ``pose``: ids ``[k]``, offsets ``dx, dy``
         ``[k]`` [m] and distances ``[k]`` [m]. Their line of sight is tested by a cast along
-        ``(dx, dy) / dist`` (:meth:`select`), which the env folds into the LiDAR's cast."""
-        dx = self._lx - pose[0]
-        dy = self._ly - pose[1]
-        dist = np.sqrt(dx * dx + dy * dy)
-        cand = ((dist >= self.range_min) & (dist <= self.range_max)).nonzero()[0]
-        return cand, dx[cand], dy[cand], dist[cand]
+        ``(dx, dy) / dist`` (:meth:`select`), which the env folds into the LiDAR's cast:
+        ``directions`` (a ``[2, ≥ L]`` array, L landmarks), when given, receives those unit vectors
+        in its first k columns."""
+        out = _NO_DIRECTIONS if directions is None else directions
+        return _candidates(self._lx, self._ly, float(pose[0]), float(pose[1]), self.range_min, self.range_max, out)
 
     def select(self, cand, dx, dy, dist, hit, pose, rng):
         """Keeps the candidates whose ray ``hit`` ``[k]`` (first-hit distance towards them) does not
         stop more than the landmark's slack before them, and reads them: ``(ids [k'], z [k', 2])``."""
-        seen = hit >= dist - self.slack[cand]
-        if not seen.all():  # usually every candidate is in sight: then nothing needs selecting
-            cand, dx, dy, dist = cand[seen], dx[seen], dy[seen], dist[seen]
-        ids = cand
-        z = np.empty((len(ids), 2))
-        z[:, 0] = dist
-        b = np.arctan2(dy, dx)  # the bearing, wrapped to [−π, π) in place
-        b -= pose[2]
-        b += np.pi
-        b %= 2 * np.pi
-        b -= np.pi
-        z[:, 1] = b
+        bearing = np.arctan2(dy, dx)  # numpy's own arctan2 (SIMD on some CPUs: not libm's last bit)
+        ids, z = _read(cand, dist, hit, self.slack, bearing, float(pose[2]))
         if rng is not None and len(ids):
             z += self.sigma * rng.standard_normal((len(ids), 2))
         return ids, z
@@ -117,10 +111,58 @@ class LandmarkDetector:
         """``(ids [k], z [k, 2])``: visible landmarks and their noisy (range [m], bearing [rad]);
         noise-free when ``rng`` is None. Bearings are wrapped to [−π, π) before the noise is added.
         Equal to :func:`trustnav_core.slam.models.observe` on the visible landmarks plus noise."""
-        cand, dx, dy, dist = self.candidates(pose)
-        if len(cand):
-            dirs = np.stack([dx / dist, dy / dist])  # [2, k]
-            hit = scene.cast(pose[:2], dirs.T)
-        else:
-            hit = dist
+        dirs = np.empty((2, len(self.landmarks)))
+        cand, dx, dy, dist = self.candidates(pose, dirs)
+        hit = scene.cast(pose[:2], dirs[:, : len(cand)].T) if len(cand) else dist
         return self.select(cand, dx, dy, dist, hit, pose, rng)
+
+
+# The two kernels below run every env step on a handful of landmarks, where numpy's cost per call
+# (about a microsecond, a dozen calls) was most of the work; numba compiles them once (cached on
+# disk). They do the same IEEE operations in the same order as the array expressions in their
+# docstrings, so the readings are the same to the last bit as those expressions'. The bearing's
+# arctan2 stays numpy's: on CPUs with AVX-512 numpy takes a SIMD arctan2 that differs from libm's
+# (which a kernel would call) in the last bit of some 8 % of angles.
+
+
+_NO_DIRECTIONS = np.empty((2, 0))  # "no output wanted" for _candidates (a typed array, not None)
+
+
+@njit(cache=True)
+def _candidates(lx, ly, px, py, range_min, range_max, directions):
+    """``dx = lx − px``, ``dy = ly − py``, ``dist = √(dx² + dy²)`` and the ids with
+    ``range_min ≤ dist ≤ range_max``; returns ``(ids, dx, dy, dist)`` of those, each ``[k]``, and
+    writes ``(dx, dy) / dist`` into the first k columns of ``directions`` unless it has none."""
+    n = lx.shape[0]
+    ids = np.empty(n, np.intp)
+    dxs, dys, dists = np.empty(n), np.empty(n), np.empty(n)
+    k = 0
+    for i in range(n):
+        dx, dy = lx[i] - px, ly[i] - py
+        dist = math.sqrt(dx * dx + dy * dy)
+        if dist >= range_min and dist <= range_max:
+            ids[k], dxs[k], dys[k], dists[k] = i, dx, dy, dist
+            if directions.shape[1]:
+                directions[0, k], directions[1, k] = dx / dist, dy / dist
+            k += 1
+    return ids[:k], dxs[:k], dys[:k], dists[:k]
+
+
+@njit(cache=True)
+def _read(cand, dist, hit, slack, bearing, theta):
+    """The candidates in sight (``hit ≥ dist − slack[cand]``) and their noise-free readings
+    ``z = (dist, wrap(bearing − θ))``, bearings wrapped to [−π, π) as ``(b + π) mod 2π − π``."""
+    k = cand.shape[0]
+    ids = np.empty(k, np.intp)
+    z = np.empty((k, 2))
+    m = 0
+    for i in range(k):
+        if hit[i] >= dist[i] - slack[cand[i]]:
+            ids[m] = cand[i]
+            z[m, 0] = dist[i]
+            b = bearing[i] - theta
+            b += math.pi
+            b %= 2 * math.pi
+            z[m, 1] = b - math.pi
+            m += 1
+    return ids[:m], z[:m].copy()
