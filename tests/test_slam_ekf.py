@@ -120,6 +120,17 @@ def test_update_equals_filterpys_extended_kalman_filter_update(sparse_update, rn
     assert np.all(np.linalg.eigvalsh(f.P) > 0)
 
 
+def test_update_refuses_an_innovation_covariance_that_is_not_positive_definite():
+    # A filter certain of everything, with noise-free readings: S = H P Hᵀ + R = 0. The update must
+    # raise before it writes anything (the kernel checks every pivot before its first write).
+    f = EKFSLAM(POSE, np.zeros((3, 3)), np.zeros((2, 2)))
+    f.add_landmarks(np.array([4, 7]), observe(POSE, LANDMARKS[:2]))
+    x, P = f.x.copy(), f.P.copy()
+    with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
+        f.update_landmarks(np.array([7, 4]), observe(POSE, LANDMARKS[1::-1]))
+    assert np.array_equal(f.x, x) and np.array_equal(f.P, P)
+
+
 def test_update_refuses_landmarks_that_are_not_mapped():
     f = _filter_with_landmarks()
     with pytest.raises(ValueError, match="not mapped"):

@@ -31,13 +31,18 @@ and grows as landmarks are first seen. Each env step runs
    *and* with every mapped landmark, through the pose). The reading that initialises a landmark is
    not used again in an update (it would be counted twice).
 
-Why not filterpy's update in the env: measured by ``python -m trustnav_core.bench env`` (CPU
-time, a loaded 2-core machine), one update of 6 landmarks in a 43-dim state costs 49–50 µs here
-against 121–140 µs for filterpy's (dense Joseph form, ``scipy.linalg.inv``), and the whole EKF
-step of the circuit, replayed, 61–72 µs against 119–125 µs for the filter that subclassed
-filterpy — the largest share of an env step after the LiDAR cast. filterpy stays the reference
-the tests hold this filter to, through its documented interface; nothing here subclasses it or
-writes its fields.
+**Compiled, not numpy.** Step 1 and step 2 run as two numba kernels of plain loops
+(:func:`_block_predict`, :func:`_cholesky_update`, compiled once and cached on disk): on the few
+dozen numbers of a step, numpy's cost per call (about a microsecond, some forty calls per step) was
+most of the work. They compute the expressions above in another summation order than BLAS/LAPACK
+did, so they agree with the matrix form to round-off, not to the last bit. Measured by
+``python -m trustnav_core.bench env`` (one core, AMD EPYC Zen 5, quiet hour), one update of 6
+landmarks in a 43-dim state takes 8–9 µs, against 23–24 µs for the same update in numpy/LAPACK
+calls (the library's until this change) and 57–58 µs for filterpy's ``ExtendedKalmanFilter.update``
+(dense Joseph form, ``scipy.linalg.inv``); the whole filter step of a circuit step, replayed, 7 µs
+(28–32 µs before). filterpy stays the reference the tests hold this filter to, through its
+documented interface (``block_predict=False``, ``sparse_update=False``); nothing here subclasses it
+or writes its fields.
 
 **Data association: known landmark ids.** The simulated landmark detector reports which landmark
 it saw (the row of ``Map.landmarks``); the filter trusts the id. A real system would need
@@ -47,8 +52,10 @@ reward, not association.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.linalg import blas, lapack
+from numba import njit
 
 from trustnav_core.slam.models import (
     inverse_observe,
@@ -113,8 +120,8 @@ class EKFSLAM:
         self.P = pose_cov.copy()
         self.R = obs_cov.copy()
         self.landmark_ids: list[int] = []
+        self._stacked_R: dict[int, np.ndarray] = {}  # k -> block-diagonal R [2k, 2k] (filterpy's update)
         self._slot_of = np.full(0, -1, dtype=np.intp)  # landmark id -> state index of its x coordinate, or -1
-        self._stacked_R: dict[int, np.ndarray] = {}
         self.nis = 0.0
         self.nis_dof = 0
         self._jacobians = (np.eye(3), np.eye(3))  # F_p and G, rewritten in place by every predict
@@ -181,22 +188,19 @@ class EKFSLAM:
         ``block_predict=False`` filterpy's ``kalman.predict`` forms the dense O(d³) product. Both
         give the same matrix (a test checks it); the block form is what keeps a 50-dim state cheap.
         """
+        if self.block_predict:
+            _block_predict(self.x[:, 0], self.P, np.asarray(delta, dtype=np.float64).reshape(3),
+                           np.asarray(M, dtype=np.float64))
+            return
+        from filterpy.kalman import predict
+
         pose = self.x[:3, 0]
         Fp, G = motion_jacobians(pose, delta, out=self._jacobians)
-        Qp = G @ M @ G.T
-        P = self.P
-        if self.block_predict:
-            P[:3, :] = Fp @ P[:3, :]
-            P[:, :3] = P[:, :3] @ Fp.T
-            P[:3, :3] += Qp
-        else:
-            from filterpy.kalman import predict
-
-            d = self.dim_x
-            F, Q = np.eye(d), np.zeros((d, d))
-            F[:3, :3] = Fp
-            Q[:3, :3] = Qp
-            _, self.P = predict(self.x, P, F, Q)  # its linear x = F x is discarded: the motion is not linear
+        d = self.dim_x
+        F, Q = np.eye(d), np.zeros((d, d))
+        F[:3, :3] = Fp
+        Q[:3, :3] = G @ M @ G.T
+        _, self.P = predict(self.x, self.P, F, Q)  # its linear x = F x is discarded: the motion is not linear
         self.x[:3, 0] = motion(pose, delta)
 
     def update_landmarks(self, ids: np.ndarray, z: np.ndarray) -> None:
@@ -213,39 +217,17 @@ class EKFSLAM:
         if k == 0:
             self.nis, self.nis_dof = 0.0, 0
             return
-        R = self._stacked_R.get(k)
-        if R is None:
-            R = self._stacked_R[k] = np.kron(np.eye(k), self.R)
         if self.sparse_update:
-            self._sparse_update(slots, z, R)
+            nis = _cholesky_update(self.x[:, 0], self.P, slots, z, self.R)
+            if nis < 0.0:
+                raise np.linalg.LinAlgError("innovation covariance is not positive definite")
+            self.nis = nis
         else:
+            R = self._stacked_R.get(k)
+            if R is None:
+                R = self._stacked_R[k] = np.kron(np.eye(k), self.R)
             self._filterpy_update(slots, z, R)
         self.nis_dof = 2 * k
-
-    def _sparse_update(self, slots: np.ndarray, z: np.ndarray, R: np.ndarray) -> None:
-        """The update of the module docstring (step 2) on the 3 + 2k columns ``c`` H touches."""
-        k = len(slots)
-        cols = [0, 1, 2]
-        for m in slots.tolist():
-            cols += (m, m + 1)
-        c = np.array(cols, dtype=np.intp)
-        x, P = self.x, self.P
-        # The observation model on the compact state (pose, observed landmarks) gives H_c directly.
-        hx, Hc = observe_stacked(x[c, 0], range(3, 3 + 2 * k, 2))
-        PHt = P[:, c] @ Hc.T  # [d, 2k]
-        S = Hc @ PHt[c] + R  # [2k, 2k]
-        L, info = lapack.dpotrf(S, lower=1)  # S = L Lᵀ
-        if info != 0:
-            raise np.linalg.LinAlgError(f"innovation covariance is not positive definite (LAPACK info {info})")
-        # BLAS triangular solves, not LAPACK's dtrtrs: the same kernel and bits, but OpenBLAS's dtrtrs
-        # wakes its thread pool even for 12×43, and on a busy machine the spinning threads cost
-        # 50× the solve (bench env, CPU time).
-        W = blas.dtrsm(1.0, L, PHt.T, lower=1)  # L⁻¹ (P Hᵀ)ᵀ [2k, d]; K = P Hᵀ S⁻¹ = Wᵀ L⁻¹
-        y = _residual(z, hx)
-        v = blas.dtrsv(L, y, lower=1)  # L⁻¹ y [2k]
-        x[:, 0] += W.T @ v  # K y
-        self.nis = float(v @ v)  # yᵀ S⁻¹ y
-        self.P = P - W.T @ W  # P − K S Kᵀ, symmetric by construction (one symmetric rank-2k product)
 
     def _filterpy_update(self, slots: np.ndarray, z: np.ndarray, R: np.ndarray) -> None:
         """filterpy's ``ExtendedKalmanFilter.update`` with the stacked model as its callables."""
@@ -306,3 +288,128 @@ class EKFSLAM:
             return
         self._update(slots[known], z[known].reshape(-1))
         self.add_landmarks(ids[~known], z[~known])
+
+
+# ---------------------------------------------------------------------- compiled kernels
+# Steps 1 and 2 of the module docstring as loops ("Compiled, not numpy" there says why). The tests
+# hold them to filterpy's dense filter to round-off.
+
+
+@njit(cache=True)
+def _block_predict(x, P, delta, M):
+    """Step 1 in place on ``x`` ``[d]`` and ``P`` ``[d, d]``. ``F_p`` is the identity but for
+    ``F[0, 2] = ∂x'/∂θ`` and ``F[1, 2] = ∂y'/∂θ`` (:func:`~trustnav_core.slam.models.motion_jacobians`),
+    so ``F_p P[:3, :]`` adds multiples of row 2 to rows 0 and 1, and ``P[:, :3] F_pᵀ`` the same
+    with columns; then ``P[:3, :3] += G M Gᵀ`` (G: the rotation by θ) and the pose moves by δ."""
+    th = x[2]
+    c, s = math.cos(th), math.sin(th)
+    dx, dy = delta[0], delta[1]
+    f02, f12 = -dx * s - dy * c, dx * c - dy * s
+    d = P.shape[0]
+    for j in range(d):
+        P[0, j] += f02 * P[2, j]
+        P[1, j] += f12 * P[2, j]
+    for i in range(d):
+        P[i, 0] += f02 * P[i, 2]
+        P[i, 1] += f12 * P[i, 2]
+    G = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    for i in range(3):
+        for j in range(3):
+            q = 0.0
+            for a in range(3):
+                for b in range(3):
+                    q += G[i, a] * M[a, b] * G[j, b]
+            P[i, j] += q
+    x[0] = x[0] + dx * c - dy * s
+    x[1] = x[1] + dx * s + dy * c
+    x[2] = th + delta[2]
+
+
+@njit(cache=True)
+def _cholesky_update(x, P, slots, z, R):
+    """Step 2 in place on ``x`` ``[d]`` and ``P`` ``[d, d]`` with the stacked readings ``z`` ``[2k]``
+    of the landmarks at state indices ``slots`` ``[k]`` and one reading's ``R`` ``[2, 2]``; returns
+    the NIS ``yᵀ S⁻¹ y``, or −1 (nothing changed) when ``S`` is not positive definite."""
+    k = slots.shape[0]
+    n = 2 * k
+    d = P.shape[0]
+    # H: row 2j (range) and 2j+1 (bearing) of landmark j have five entries, at the pose columns
+    # (0, 1, 2) and the landmark's (m, m+1) (models.observe_jacobians; the range row's θ entry is 0).
+    cols = np.empty((n, 5), np.intp)
+    vals = np.empty((n, 5))
+    hx = np.empty(n)
+    px, py, th = x[0], x[1], x[2]
+    for j in range(k):
+        m = slots[j]
+        dx, dy = x[m] - px, x[m + 1] - py
+        q = dx * dx + dy * dy
+        r = math.sqrt(q)
+        hx[2 * j], hx[2 * j + 1] = r, math.atan2(dy, dx) - th
+        cr, sr, cq, sq = dx / r, dy / r, dx / q, dy / q
+        for t, col in enumerate((0, 1, 2, m, m + 1)):
+            cols[2 * j, t] = col
+            cols[2 * j + 1, t] = col
+        vals[2 * j, 0], vals[2 * j, 1], vals[2 * j, 2], vals[2 * j, 3], vals[2 * j, 4] = -cr, -sr, 0.0, cr, sr
+        vals[2 * j + 1, 0], vals[2 * j + 1, 1], vals[2 * j + 1, 2] = sq, -cq, -1.0
+        vals[2 * j + 1, 3], vals[2 * j + 1, 4] = -sq, cq
+    PHt = np.zeros((d, n))  # P Hᵀ
+    for i in range(d):
+        for a in range(n):
+            acc = 0.0
+            for t in range(5):
+                acc += P[i, cols[a, t]] * vals[a, t]
+            PHt[i, a] = acc
+    L = np.zeros((n, n))  # S = H P Hᵀ + R = L Lᵀ, lower triangle only (S is symmetric)
+    for a in range(n):
+        for b in range(a + 1):
+            acc = R[a % 2, b % 2] if a // 2 == b // 2 else 0.0
+            for t in range(5):
+                acc += vals[a, t] * PHt[cols[a, t], b]
+            for e in range(b):
+                acc -= L[a, e] * L[b, e]
+            if a == b:
+                if not acc > 0.0:
+                    return -1.0
+                L[a, a] = math.sqrt(acc)
+            else:
+                L[a, b] = acc / L[b, b]
+    # W = L⁻¹ (P Hᵀ)ᵀ [2k, d] (the gain is K = Wᵀ L⁻¹), by forward substitution. Every loop below
+    # runs over the d columns innermost: independent sums the compiler can vectorise, each still
+    # accumulated in the order of the formula.
+    W = np.empty((n, d))
+    for a in range(n):
+        for i in range(d):
+            W[a, i] = PHt[i, a]
+        for e in range(a):
+            l_ae = L[a, e]
+            for i in range(d):
+                W[a, i] -= l_ae * W[e, i]
+        for i in range(d):
+            W[a, i] /= L[a, a]
+    v = np.empty(n)  # L⁻¹ y, y the residual with bearings wrapped to [−π, π)
+    nis = 0.0
+    for a in range(n):
+        y = z[a] - hx[a]
+        if a % 2 == 1:
+            y = (y + math.pi) % (2 * math.pi) - math.pi
+        for e in range(a):
+            y -= L[a, e] * v[e]
+        v[a] = y / L[a, a]
+        nis += v[a] * v[a]
+    dx_state = np.zeros(d)  # x ← x + Wᵀ v
+    for a in range(n):
+        for i in range(d):
+            dx_state[i] += W[a, i] * v[a]
+    for i in range(d):
+        x[i] += dx_state[i]
+    WtW = np.zeros(d)  # P ← P − Wᵀ W, row by row on the lower triangle, mirrored: P stays symmetric
+    for i in range(d):
+        WtW[: i + 1] = 0.0
+        for a in range(n):
+            w_ai = W[a, i]
+            for j in range(i + 1):
+                WtW[j] += w_ai * W[a, j]
+        for j in range(i + 1):
+            P[i, j] -= WtW[j]
+            P[j, i] = P[i, j]
+    return nis
