@@ -38,7 +38,7 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-DEFAULT_STUDIES = ("competence-tiebreak", "ch10b-agents")
+DEFAULT_STUDIES = ("book-agents", "ch10b-agents")
 
 
 # Trains the run of a committed checkpoint.pt (argv[1]) into argv[2] with the trustnav_core under
