@@ -120,3 +120,40 @@ def test_the_networks_and_the_sensor_agree_on_the_scan():
 
     assert architectures.N_BEAMS == lidar.N_BEAMS == networks.N_BEAMS
     assert networks.RANGE_MAX == lidar.RANGE_MAX
+
+
+def test_lidar_reading_is_the_clipped_noisy_range_and_range_max_beyond_range():
+    # The compiled reading against the array expression it replaced, bit for bit: no return and
+    # hits beyond range_max read range_max exactly; the rest is clip(r + σ·noise, range_min, range_max).
+    lidar = Lidar(n_beams=8)
+    r = np.array([0.05, 0.12, 1.0, 2.5, 3.4999, 3.5, 3.6, np.inf])
+    noise = np.random.default_rng(7).standard_normal(8)
+    expected = np.where(r > RANGE_MAX, RANGE_MAX, np.clip(r + noise * lidar.sigma, RANGE_MIN, RANGE_MAX))
+    got = lidar.add_noise(r.copy(), np.random.default_rng(7))
+    np.testing.assert_array_equal(got, expected)
+    assert got[-2:].tolist() == [RANGE_MAX, RANGE_MAX] and got[0] == RANGE_MIN
+    np.testing.assert_array_equal(lidar.add_noise(r.copy(), None), np.clip(r, RANGE_MIN, RANGE_MAX))
+
+
+def test_landmark_candidates_and_their_ray_directions():
+    rng = np.random.default_rng(3)
+    lms = rng.uniform(-5, 5, size=(30, 2))
+    det = LandmarkDetector(lms, np.full(30, 0.01))
+    pose = np.array([0.3, -0.2, 1.0])
+    d = lms - pose[:2]
+    dist = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    want = np.flatnonzero((dist >= RANGE_MIN) & (dist <= RANGE_MAX))
+    directions = np.full((2, 30), 7.0)
+    ids, dx, dy, got_dist = det.candidates(pose, directions)
+    k = len(ids)
+    assert 0 < k < 30 and ids.tolist() == want.tolist()
+    np.testing.assert_array_equal(np.stack([dx, dy, got_dist]), np.stack([d[want, 0], d[want, 1], dist[want]]))
+    np.testing.assert_array_equal(directions[:, :k], np.stack([dx / got_dist, dy / got_dist]))
+    assert (directions[:, k:] == 7.0).all()  # only the first k columns are written
+    assert [a.tolist() for a in det.candidates(pose)] == [a.tolist() for a in (ids, dx, dy, got_dist)]
+
+
+def test_odometry_noise_is_added_in_the_robot_frame():
+    p0, p1 = np.array([1.0, 2.0, 0.7]), np.array([1.03, 2.02, 0.75])
+    noise = (1e-3, -2e-3, 5e-4)
+    assert true_increment(p0, p1, noise).tolist() == (true_increment(p0, p1) + np.array(noise)).tolist()
