@@ -124,7 +124,6 @@ class EKFSLAM:
         self._slot_of = np.full(0, -1, dtype=np.intp)  # landmark id -> state index of its x coordinate, or -1
         self.nis = 0.0
         self.nis_dof = 0
-        self._jacobians = (np.eye(3), np.eye(3))  # F_p and G, rewritten in place by every predict
 
     # ------------------------------------------------------------------ state access
     @property
@@ -195,7 +194,7 @@ class EKFSLAM:
         from filterpy.kalman import predict
 
         pose = self.x[:3, 0]
-        Fp, G = motion_jacobians(pose, delta, out=self._jacobians)
+        Fp, G = motion_jacobians(pose, delta)
         d = self.dim_x
         F, Q = np.eye(d), np.zeros((d, d))
         F[:3, :3] = Fp

@@ -194,7 +194,7 @@ class TurtleBotEnv(gymnasium.Env):
         m = self.map
         self.scene = m.scene()
         self.detector = LandmarkDetector(m.landmarks, m.landmark_slack, *self.landmark_sigma)
-        self._rays = np.empty((2, self.lidar.n_beams + len(m.landmarks)))  # reused by every step's cast
+        self._rays = np.empty((2, self.lidar.n_beams + len(m.landmarks)))  # reused by every LiDAR step's cast
         options = options or {}
         if "pose" in options:
             pose = np.asarray(options["pose"], dtype=np.float64).reshape(3)
@@ -307,17 +307,13 @@ class TurtleBotEnv(gymnasium.Env):
             n = lidar.n_beams
             rays = self._rays  # [2, n + L]: the beams, then the landmark candidates' directions
             cand, dx, dy, dist = self.detector.candidates(pose, rays[:, n:])
-            k = len(cand)
             lidar.directions(pose[2], out=rays[:, :n])
-            hit = self.scene.cast(pose[:2], rays[:, : n + k].T)
-            r, los = hit[:n], hit[n:]
-            ranges = lidar.add_noise(r, rng)  # beyond range_max: no return, reads range_max
-        else:
-            cand, dx, dy, dist = self.detector.candidates(pose)
-            k = len(cand)
+            hit = self.scene.cast(pose[:2], rays[:, : n + len(cand)].T)
+            ranges = lidar.add_noise(hit[:n], rng)  # beyond range_max: no return, reads range_max
+            ids, z = self.detector.select(cand, dx, dy, dist, hit[n:], pose, rng)
+        else:  # the strip casts its own rays: the landmarks' lines of sight get a cast of their own
             ranges = self.depth.depths(self.scene, pose, rng)
-            los = self.scene.cast(pose[:2], np.stack([dx / dist, dy / dist]).T) if k else dist
-        ids, z = self.detector.select(cand, dx, dy, dist, los, pose, rng)
+            ids, z = self.detector.read(self.scene, pose, rng)
         self._last_ranges = ranges
         return ranges, ids, z
 

@@ -91,8 +91,9 @@ class LandmarkDetector:
         ``(dx, dy) / dist`` (:meth:`select`), which the env folds into the LiDAR's cast:
         ``directions`` (a ``[2, ≥ L]`` array, L landmarks), when given, receives those unit vectors
         in its first k columns."""
-        out = _NO_DIRECTIONS if directions is None else directions
-        return _candidates(self._lx, self._ly, float(pose[0]), float(pose[1]), self.range_min, self.range_max, out)
+        if directions is None:
+            directions = np.empty((2, len(self.landmarks)))
+        return _candidates(self._lx, self._ly, float(pose[0]), float(pose[1]), self.range_min, self.range_max, directions)
 
     def select(self, cand, dx, dy, dist, hit, pose, rng):
         """Keeps the candidates whose ray ``hit`` ``[k]`` (first-hit distance towards them) does not
@@ -125,14 +126,11 @@ class LandmarkDetector:
 # (which a kernel would call) in the last bit of some 8 % of angles.
 
 
-_NO_DIRECTIONS = np.empty((2, 0))  # "no output wanted" for _candidates (a typed array, not None)
-
-
 @njit(cache=True)
 def _candidates(lx, ly, px, py, range_min, range_max, directions):
     """``dx = lx − px``, ``dy = ly − py``, ``dist = √(dx² + dy²)`` and the ids with
     ``range_min ≤ dist ≤ range_max``; returns ``(ids, dx, dy, dist)`` of those, each ``[k]``, and
-    writes ``(dx, dy) / dist`` into the first k columns of ``directions`` unless it has none."""
+    writes ``(dx, dy) / dist`` into the first k columns of ``directions`` ``[2, ≥ n]``."""
     n = lx.shape[0]
     ids = np.empty(n, np.intp)
     dxs, dys, dists = np.empty(n), np.empty(n), np.empty(n)
@@ -142,8 +140,7 @@ def _candidates(lx, ly, px, py, range_min, range_max, directions):
         dist = math.sqrt(dx * dx + dy * dy)
         if dist >= range_min and dist <= range_max:
             ids[k], dxs[k], dys[k], dists[k] = i, dx, dy, dist
-            if directions.shape[1]:
-                directions[0, k], directions[1, k] = dx / dist, dy / dist
+            directions[0, k], directions[1, k] = dx / dist, dy / dist
             k += 1
     return ids[:k], dxs[:k], dys[:k], dists[:k]
 
