@@ -66,3 +66,24 @@ def test_train_runs_on_the_threads_it_is_given_and_restores_the_callers(tmp_path
         with pytest.raises(ValueError, match="threads must be a positive int"):
             training.train("det-nav", "smoke", 0, tmp_path / "bad", progress=False, threads=bad)
     assert not (tmp_path / "bad").exists()
+
+
+def test_interleaved_rounds_time_every_contender_in_every_round_both_ways():
+    """``call_by_call`` alternates the contenders call by call, and both modes return one time per
+    round and contender that is the cost of one call (a contender that sleeps 2 ms reads ≥ 2 ms)."""
+    import time
+
+    from trustnav_core.bench.moments import _interleaved_times
+
+    calls = []
+    fns = {"a": lambda: calls.append("a"), "slow": lambda: (calls.append("slow"), time.sleep(0.002))}
+    for call_by_call in (False, True):
+        calls.clear()
+        times = _interleaved_times(fns, 3, min_batch_s=0.01, call_by_call=call_by_call)
+        assert set(times) == {"a", "slow"} and all(len(v) == 3 for v in times.values())
+        assert min(times["slow"]) >= 0.002 > max(times["a"])
+        timed = calls[4:]  # after two warm-up calls each
+        if call_by_call:  # a, slow, slow, a, a, slow, …: neither always first
+            assert timed[:4] == ["a", "slow", "slow", "a"]
+        else:  # every cheap call of a round, then the slow one's
+            assert timed[:2] == ["a", "a"] and timed.count("slow") >= 3

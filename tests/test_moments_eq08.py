@@ -37,11 +37,20 @@ class SigmoidWithoutComplement(_Unfused, Sigmoid):
 
 
 class SoftmaxDiagonalJacobian(Softmax):
+    f_and_sandwich = MomentActivation.f_and_sandwich  # the unfused form, so the wrong Jacobian reaches the rule
+
     def jacobian(self, x):  # wrong: drops −p pᵀ
         return torch.diag_embed(torch.softmax(x, -1))
 
 
-@pytest.mark.parametrize("wrong", [TanhWithoutSquare, SigmoidWithoutComplement, SoftmaxDiagonalJacobian],
+class SoftmaxHalfSandwich(Softmax):
+    def f_and_sandwich(self, x, cov):  # wrong: Σ J instead of J Σ J (the fused backward applied once)
+        p = torch.softmax(x, -1)
+        half = torch.ops.aten._softmax_backward_data(cov, p.unsqueeze(-2).expand_as(cov), -1, cov.dtype)
+        return p, 0.5 * (half + half.transpose(-1, -2))
+
+
+@pytest.mark.parametrize("wrong", [TanhWithoutSquare, SigmoidWithoutComplement, SoftmaxDiagonalJacobian, SoftmaxHalfSandwich],
                          ids=lambda a: a.__name__)
 def test_eq08_small_noise_check_fails_with_a_wrong_jacobian(wrong):
     result = check_eq08_small_noise(wrong())
@@ -112,6 +121,24 @@ def test_eq08_fused_elu_derivative_matches_finite_differences(alpha):
     torch.testing.assert_close(scaled, var * fd**2, rtol=0, atol=1e-8)
     wrong = ELU(alpha=1.0).f_and_derivative(x)[1]  # α dropped from the derivative
     assert alpha == 1.0 or (wrong - fd).abs().max() > 1e-3
+
+
+def test_eq08_fused_softmax_sandwich_is_j_sigma_j_and_symmetric_to_the_last_bit():
+    """Softmax's ``f_and_sandwich`` (its fused backward, twice) against ``J Σ Jᵀ`` from the
+    autograd-checked Jacobian, batched, in both precisions; the Taylor rule's output is symmetric."""
+    gen = torch.Generator().manual_seed(7)
+    for dtype, tol in ((F64, 1e-15), (torch.float32, 1e-6)):
+        z = torch.randn(5, 4, generator=gen, dtype=F64).to(dtype)
+        cov = torch.stack([random_spd(4, gen) for _ in range(5)]).to(dtype)
+        p, out = Softmax().f_and_sandwich(z, cov)
+        jac = Softmax().jacobian(z)
+        torch.testing.assert_close(p, torch.softmax(z, -1), rtol=0, atol=0)
+        torch.testing.assert_close(out, jac @ cov @ jac.transpose(-1, -2), rtol=0, atol=tol * cov.abs().max().item())
+        g = Softmax()(Gaussian(z, cov))
+        assert torch.equal(g.cov, g.cov.transpose(-1, -2))
+        d = Softmax()(DiagGaussian(z, torch.diagonal(cov, dim1=-2, dim2=-1)))  # a diagonal input, through diag_embed
+        torch.testing.assert_close(d.cov, (jac * torch.diagonal(cov, dim1=-2, dim2=-1).unsqueeze(-2)) @ jac.transpose(-1, -2),
+                                   rtol=0, atol=tol * cov.abs().max().item())
 
 
 @pytest.mark.parametrize("act", [ReLU(), Tanh(), Sigmoid()], ids=lambda a: type(a).__name__)

@@ -21,9 +21,19 @@ CONV_SAMPLES = 100_000  # keeps the conv cases fast; SE √2 larger than at 2·1
 
 
 def _halve_linear_input_term(monkeypatch):
-    """The planted bug, in the library itself: every dense path halves μ_jᵀ Σ_x μ_j' before assembling."""
+    """The planted bug, in the library itself: every dense path halves μ_jᵀ Σ_x μ_j' — before
+    assembling, or (a diagonal input) in the v-columns of its feature map, μ_ji μ_j'i + δ σ_j."""
     assemble = VariationalLinear._assemble
     monkeypatch.setattr(VariationalLinear, "_assemble", lambda self, mean, mixed, noise: assemble(self, mean, 0.5 * mixed, noise))
+    diag_input_map = VariationalLinear._diag_input_map
+
+    def halved(self):
+        feature_map, const, full_index = diag_input_map(self)
+        d = self.in_features
+        noise = feature_map[:, d:d + 1]  # the μ² columns hold δ σ_j alone
+        return torch.cat([0.5 * (feature_map[:, :d] - noise) + noise, feature_map[:, d:]], 1), const, full_index
+
+    monkeypatch.setattr(VariationalLinear, "_diag_input_map", halved)
 
 
 # ----------------------------------------------------------------------------- dense layer

@@ -54,8 +54,8 @@ SAMPLE = [
     ("trustnav_core.attacks.fgsm", "fgsm_details", "1.0 if printed_sign else -1.0", "-1.0 if printed_sign else 1.0",
      [("test_attacks_eq19", "test_eq19_first_order_drop", {"name": "trust-nav", "eps": 1e-3})]),
     # issue 14's planted bug: the input-covariance term of the dense layer on a diagonal input halved
-    ("trustnav_core.moments.linear", "VariationalLinear._forward_diag", "self._assemble(mean, mixed, noise)",
-     "self._assemble(mean, 0.5 * mixed, noise)",
+    ("trustnav_core.moments.linear", "VariationalLinear._diag_input_map", "torch.cat([mixed + noise,",
+     "torch.cat([0.5 * mixed + noise,",
      [("test_moments_paths", "test_eq07_dense_layer_on_every_input_type_matches_monte_carlo",
        {"kind": "diag", "output_cov": "full"})]),
 ]

@@ -11,7 +11,9 @@ Subpackages (one concept each; each chapter of the book ends with the map paper 
 - :mod:`trustnav_core.checks`      Monte Carlo / finite-difference check results shared by book and tests.
 
 Importing the package registers the gymnasium environment ids (``trustnav/TurtleBot-v0`` …);
-registration is by entry-point string, so it does not import pymunk or torch.
+registration is by entry-point string, so it does not import pymunk or torch. It also raises
+glibc's malloc thresholds so that freed tensors stay in the process (:mod:`trustnav_core._malloc`
+says why and what it measured).
 """
 
 from trustnav_core._install import check_installation
@@ -19,5 +21,8 @@ from trustnav_core._install import check_installation
 __version__ = "0.1.0"
 
 from trustnav_core import _registration  # noqa: E402,F401  (side effect: gymnasium ids)
+from trustnav_core._malloc import keep_freed_memory  # noqa: E402
+
+keep_freed_memory()
 
 __all__ = ["check_installation", "__version__"]

@@ -18,8 +18,9 @@ extrapolated from N = 1000 as ``N* = 1000 (e_1000 / e_moment)²`` and its time a
 
 Targets: the moment forward (diag trunk, full 3×3 action covariance) ≤ 2.5× the deterministic
 forward at batch 1 and at batch 32 (``--batches``), robustly: the ratio is measured in each of
-``--repeats`` interleaved rounds (every contender once per round, so a load change hits all alike)
-and printed as min/median/max; MC needs ≥ 20× the moment pass's time to reach the same covariance
+``--repeats`` rounds that alternate the two call by call (so a load change hits both alike; every
+other contender is timed in rounds of its own beside the deterministic forward, a second or so
+of each at a time) and printed as min/median/max; MC needs ≥ 20× the moment pass's time to reach the same covariance
 error. Torch runs ``--threads`` threads (default 1) for the timed contenders; the reference is
 computed with all cores. The errors are measured on the ``--states`` states.
 
@@ -54,27 +55,44 @@ def synthetic_scans(n_states: int, n_beams: int, seed: int):
     return ranges, torch.rand(n_states, 3, generator=gen)
 
 
-def _interleaved_times(fns: dict, rounds: int, min_batch_s: float = 0.05) -> dict:
-    """Time per call of each function in every one of ``rounds`` interleaved rounds: ``{name: [s, ...]}``.
+def _interleaved_times(fns: dict, rounds: int, min_batch_s: float = 0.05, call_by_call: bool = False) -> dict:
+    """Time per call of each function in every one of ``rounds`` rounds: ``{name: [s, ...]}``.
 
-    Each round times every contender once (repeating a cheap call until ``min_batch_s`` has
-    passed), so a load change on a shared machine hits all contenders alike; ratios are taken
-    round by round.
+    Each round times every contender, so a load change on a shared machine hits all of them;
+    ratios are taken round by round. By default a round runs each contender in turn, repeating a
+    cheap call until ``min_batch_s`` has passed. ``call_by_call=True`` (for contenders of similar
+    cost) alternates them call by call instead, ``inner`` passes of one call each with the order
+    reversed on every other pass, so that even a load change of a few milliseconds hits them
+    alike; ``inner`` makes the slowest one run about ``min_batch_s`` per round. (Beside a
+    contender a thousand times slower, a cheap call would always start with cold caches.)
     """
-    inner = {}
+    one = {}
     for name, fn in fns.items():
         fn()  # warm-up (oneDNN primitive creation, cached weight moments)
         t = time.perf_counter()
         fn()
-        one = time.perf_counter() - t
-        inner[name] = max(1, int(min_batch_s / max(one, 1e-6)))
+        one[name] = max(time.perf_counter() - t, 1e-6)
     samples = {name: [] for name in fns}
+    items = list(fns.items())
+    clock = time.perf_counter
     for _ in range(rounds):
-        for name, fn in fns.items():
-            t = time.perf_counter()
-            for _ in range(inner[name]):
+        if call_by_call:
+            inner = max(1, int(min_batch_s / max(one.values())))
+            spent = dict.fromkeys(fns, 0.0)
+            for i in range(inner):
+                for name, fn in items if i % 2 == 0 else reversed(items):
+                    t = clock()
+                    fn()
+                    spent[name] += clock() - t
+            for name in fns:
+                samples[name].append(spent[name] / inner)
+            continue
+        for name, fn in items:
+            inner = max(1, int(min_batch_s / one[name]))
+            t = clock()
+            for _ in range(inner):
                 fn()
-            samples[name].append((time.perf_counter() - t) / inner[name])
+            samples[name].append((clock() - t) / inner)
     return samples
 
 
@@ -160,17 +178,23 @@ def main(argv: list[str] | None = None) -> int:
         for n in MC_SIZES:
             gen_mc = torch.Generator().manual_seed(args.seed + 100 + n)
             mc_err[n] = _cov_error(_sample_cov(net.sample_forward(x, n, extra=pose, generator=gen_mc, chunk_size=500)), ref)
-        # time at each batch size, all contenders interleaved round by round
-        times = {}
+        # time at each batch size: every contender in rounds of its own beside the deterministic
+        # forward, so that a slow contender's memory traffic cannot change the others' ratios; the
+        # target's pair (diag trunk), of similar cost, alternates call by call
+        times, det_times = {}, {}
         for b in args.batches:
             xb, pb = synthetic_scans(b, N_BEAMS, args.seed + b)
-            fns = {"det": lambda xb=xb, pb=pb: net.mean_forward(xb, pb)}
-            for trunk in trunks if b == args.batches[0] else ("diag", "lowrank"):  # the others cost seconds at B=32
-                fns[trunk] = (lambda t, xb=xb, pb=pb: lambda: nets[t](xb, extra=pb))(trunk)
+            fns = {trunk: (lambda t, xb=xb, pb=pb: lambda: nets[t](xb, extra=pb))(trunk)
+                   for trunk in (trunks if b == args.batches[0] else ("diag", "lowrank"))}  # the others cost seconds at B=32
             if b == args.batches[0]:
                 for n in MC_SIZES:
                     fns[n] = (lambda k, xb=xb, pb=pb: lambda: net.sample_forward(xb, k, extra=pb, chunk_size=500))(n)
-            times[b] = _interleaved_times(fns, args.repeats)
+            times[b], det_times[b] = {}, {}
+            for key, fn in fns.items():
+                pair = _interleaved_times({"det": lambda xb=xb, pb=pb: net.mean_forward(xb, pb), key: fn}, args.repeats,
+                                          call_by_call=key == "diag")
+                times[b][key], det_times[b][key] = pair[key], pair["det"]
+            times[b]["det"] = det_times[b]["det"] = det_times[b]["diag"]
 
     b0 = args.batches[0]
     cols = "".join(f" {'× det, B=' + str(b) + ' (min/med/max)':>30}" for b in args.batches)
@@ -183,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         cells = ""
         for b in args.batches:
             if key in times[b]:
-                ratio[b, key] = [t / d for t, d in zip(times[b][key], times[b]["det"])]
+                ratio[b, key] = [t / d for t, d in zip(times[b][key], det_times[b][key])]
                 cells += f" {_spread(ratio[b, key]):>30}"
             else:
                 cells += f" {'—':>30}"
@@ -204,7 +228,9 @@ def main(argv: list[str] | None = None) -> int:
         e_m = moment_err[trunk]
         n_star = MC_SIZES[-1] * (e_big / e_m) ** 2
         t_star = t_big * n_star / MC_SIZES[-1]
-        r = t_star / _median(times[b0][trunk])
+        # each contender against the deterministic forward of its own rounds: a slower hour during
+        # one contender's rounds cannot tilt the comparison
+        r = _median(ratio[b0, MC_SIZES[-1]]) * n_star / MC_SIZES[-1] / _median(ratio[b0, trunk])
         ok = r >= TARGET_MC_OVER_MOMENT
         report("moments", f"MC at the {trunk} trunk's error ({100 * e_m:.1f} %) / moment forward, B={b0}", [r],
                f">= {TARGET_MC_OVER_MOMENT:g}")

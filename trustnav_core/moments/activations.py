@@ -27,8 +27,9 @@ class MomentActivation(nn.Module):
     """Base class. Subclasses define ``f(x)`` and, if elementwise, ``derivative(x) = f'(x)``;
     vector maps define ``jacobian(x) [..., K, K]`` and set ``elementwise = False``.
 
-    The Taylor rule calls the fused forms :meth:`f_and_derivative` and :meth:`f_and_scaled_var`;
-    their defaults are built from ``f`` and ``derivative``. A subclass that overrides them (the
+    The Taylor rule calls the fused forms :meth:`f_and_derivative`, :meth:`f_and_scaled_var` and
+    (vector maps) :meth:`f_and_sandwich`; their defaults are built from ``f``, ``derivative`` and
+    ``jacobian``. A subclass that overrides them (the
     shipped activations do, for speed) must keep them equal to ``f`` and ``derivative``; the
     tests check each against autograd and finite differences."""
 
@@ -56,6 +57,12 @@ class MomentActivation(nn.Module):
         """``(f(x), var · f'(x)²)``: Eq. 8 on independent entries (a ``DiagGaussian``)."""
         y, d = self.f_and_derivative(x)
         return y, var * d.square()
+
+    def f_and_sandwich(self, x: torch.Tensor, cov: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(f(x), J cov Jᵀ)``, J the Jacobian at x: Eq. 8 for a vector map, symmetric to the last bit."""
+        y, jac = self.f_and_jacobian(x)
+        out = jac @ cov @ jac.transpose(-1, -2)
+        return y, torch.add(out, out.transpose(-1, -2)).mul_(0.5)
 
     def forward(self, x):
         """Tensor → ``f(x)``; a moment type → moments by ``self.rule`` (Eq. 8 by default)."""
@@ -113,10 +120,10 @@ class ELU(MomentActivation):
         return y, torch.where(x > 0, 1.0, y + self.alpha)  # α eˣ = f(x) + α for x ≤ 0
 
     def f_and_scaled_var(self, x, var):
-        y = torch.nn.functional.elu(x, alpha=self.alpha)
-        # elu_backward(g, ..., is_result=True, y) = g · f'(x), with f' = 1 (y > 0) or y + α: applied twice
-        scaled = _aten.elu_backward.default(var, self.alpha, 1.0, 1.0, True, y)
-        return y, _aten.elu_backward.default(scaled, self.alpha, 1.0, 1.0, True, y)
+        # f'(x)² = α² e^{2x} (x ≤ 0) is the derivative of an ELU with input scale 2 and α²/2, so
+        # elu_backward(var, α²/2, scale 1, input scale 2, x) is var · f'(x)² in one pass
+        return (torch.nn.functional.elu(x, alpha=self.alpha),
+                _aten.elu_backward.default(var, 0.5 * self.alpha ** 2, 1.0, 2.0, False, x))
 
     def extra_repr(self) -> str:
         return f"alpha={self.alpha:g}, rule={self.rule!r}"
@@ -174,6 +181,15 @@ class Softmax(MomentActivation):
     def jacobian(self, x):
         p = torch.softmax(x, dim=-1)
         return torch.diag_embed(p).sub_(p.unsqueeze(-1) * p.unsqueeze(-2))
+
+    def f_and_sandwich(self, x, cov):
+        p = torch.softmax(x, dim=-1)
+        rows = p.unsqueeze(-2).expand_as(cov)
+        # softmax's fused backward maps each row g to (J g)ᵀ = p ∘ (g − g·p) (J is symmetric):
+        # once gives Σ J, once more on its transpose J Σ J, without forming J
+        half = _aten._softmax_backward_data(cov, rows, -1, cov.dtype)
+        out = _aten._softmax_backward_data(half.transpose(-1, -2), rows, -1, cov.dtype)
+        return p, torch.add(out, out.transpose(-1, -2)).mul_(0.5)
 
 
 ACTIVATIONS: dict[str, type[MomentActivation]] = {"elu": ELU, "relu": ReLU, "tanh": Tanh, "sigmoid": Sigmoid}

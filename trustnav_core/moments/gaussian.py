@@ -233,8 +233,7 @@ class DiagGaussian(_MomentsBase):
     @classmethod
     def deterministic(cls, x: torch.Tensor) -> "DiagGaussian":
         """A point mass at ``x``: zero variance, same shape (layers may skip work for it)."""
-        _check_tensor("x", x)
-        g = cls(x, torch.zeros_like(x))
+        g = cls._trusted(_check_tensor("x", x), torch.zeros_like(x))  # a zeros_like needs no shape checks
         g.is_point = True
         return g
 
