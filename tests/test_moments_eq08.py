@@ -19,26 +19,19 @@ def test_eq08_taylor_matches_monte_carlo_in_the_small_noise_limit(act):
     assert result.passed, result.summary()
 
 
-class _Unfused:
-    """A wrong ``derivative`` must reach the rule: use the base class's unfused forms."""
-
-    f_and_derivative = MomentActivation.f_and_derivative
-    f_and_scaled_var = MomentActivation.f_and_scaled_var
-
-
-class TanhWithoutSquare(_Unfused, Tanh):
+# A subclass that redefines only ``derivative`` or ``jacobian`` runs the base class's unfused forms
+# (MomentActivation.__init_subclass__), so its wrong definition reaches the rule.
+class TanhWithoutSquare(Tanh):
     def derivative(self, x):  # wrong: 1 − tanh instead of 1 − tanh²
         return 1.0 - torch.tanh(x)
 
 
-class SigmoidWithoutComplement(_Unfused, Sigmoid):
+class SigmoidWithoutComplement(Sigmoid):
     def derivative(self, x):  # wrong: s instead of s (1 − s)
         return torch.sigmoid(x)
 
 
 class SoftmaxDiagonalJacobian(Softmax):
-    f_and_sandwich = MomentActivation.f_and_sandwich  # the unfused form, so the wrong Jacobian reaches the rule
-
     def jacobian(self, x):  # wrong: drops −p pᵀ
         return torch.diag_embed(torch.softmax(x, -1))
 

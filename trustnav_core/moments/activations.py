@@ -29,11 +29,24 @@ class MomentActivation(nn.Module):
 
     The Taylor rule calls the fused forms :meth:`f_and_derivative`, :meth:`f_and_scaled_var` and
     (vector maps) :meth:`f_and_sandwich`; their defaults are built from ``f``, ``derivative`` and
-    ``jacobian``. A subclass that overrides them (the
-    shipped activations do, for speed) must keep them equal to ``f`` and ``derivative``; the
-    tests check each against autograd and finite differences."""
+    ``jacobian``. A subclass that overrides them (the shipped activations do, for speed) must keep
+    them equal to ``f`` and ``derivative``; the tests check each against autograd and finite
+    differences. A subclass of a shipped activation that redefines only ``f``, ``derivative`` or
+    ``jacobian`` falls back to the unfused forms (:meth:`__init_subclass__`)."""
 
     elementwise = True
+    _DEFINITIONS = ("f", "derivative", "jacobian")
+    _FUSED = ("f_and_derivative", "f_and_scaled_var", "f_and_jacobian", "f_and_sandwich")
+
+    def __init_subclass__(cls, **kwargs):
+        """A subclass that redefines ``f``, ``derivative`` or ``jacobian`` but inherits a fused form
+        gets this base class's unfused one instead, so that its own definition reaches the rule
+        (``class MySoftmax(Softmax): def jacobian ...`` must not run Softmax's fused sandwich)."""
+        super().__init_subclass__(**kwargs)
+        if any(name in cls.__dict__ for name in cls._DEFINITIONS):
+            for fused in cls._FUSED:
+                if fused not in cls.__dict__:
+                    setattr(cls, fused, getattr(MomentActivation, fused))
 
     def __init__(self, rule="taylor"):
         super().__init__()
