@@ -3,11 +3,14 @@
 CPU torch allocates every tensor with ``malloc``. glibc serves a block above its *mmap threshold*
 with a fresh ``mmap`` and gives memory above its *trim threshold* back to the OS when it is freed,
 so the next forward page-faults the same pages back in, zero-filled by the kernel. A policy forward
-at batch 32 makes and frees maps of 0.1–0.7 MB in every layer (the moment forward twice as many as
-the deterministic one), and paid that again in every call: ``bench moments`` measured the
-deterministic forward at batch 32 about a third faster with the thresholds below (1.8 against
-2.8 ms, same machine, same minutes), and the moment forward's ratio to it 2.28 against 2.46.
+at batch 32 makes and frees maps of 0.1–0.7 MB in every layer, and paid that again in every call:
+on the book's 2-core AMD EPYC the deterministic forward at batch 32 took 2.2–2.4 ms with the
+thresholds below against 3.3 ms without (two processes of each, alternated, same minutes), and the
+moment forward gained about as much, so their ratio barely moved (2.24–2.28 against 2.17–2.23).
 Results are bit for bit the same; the process keeps up to ``TRIM_THRESHOLD_BYTES`` of freed memory.
+With glibc's dynamic thresholds, one call with huge buffers (the low-rank trunk at batch 32) also
+changed the time of every call after it: the moment forward read 1.7× the deterministic one in
+rounds beside it and 2.4× in rounds of its own; with these thresholds, 2.3× in both.
 
 A user who set glibc's own ``MALLOC_*_`` variables keeps them: we change nothing then.
 """
