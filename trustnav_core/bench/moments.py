@@ -72,12 +72,12 @@ def _interleaved_times(fns: dict, rounds: int, min_batch_s: float = 0.05, call_b
         t = time.perf_counter()
         fn()
         one[name] = max(time.perf_counter() - t, 1e-6)
-    samples = {name: [] for name in fns}
     items = list(fns.items())
     clock = time.perf_counter
-    for _ in range(rounds):
-        if call_by_call:
-            inner = max(1, int(min_batch_s / max(one.values())))
+    samples = {name: [] for name in fns}
+    if call_by_call:
+        inner = max(1, int(min_batch_s / max(one.values())))
+        for _ in range(rounds):
             spent = dict.fromkeys(fns, 0.0)
             for i in range(inner):
                 for name, fn in items if i % 2 == 0 else reversed(items):
@@ -86,13 +86,14 @@ def _interleaved_times(fns: dict, rounds: int, min_batch_s: float = 0.05, call_b
                     spent[name] += clock() - t
             for name in fns:
                 samples[name].append(spent[name] / inner)
-            continue
+        return samples
+    inner = {name: max(1, int(min_batch_s / one[name])) for name in fns}
+    for _ in range(rounds):
         for name, fn in items:
-            inner = max(1, int(min_batch_s / one[name]))
             t = clock()
-            for _ in range(inner):
+            for _ in range(inner[name]):
                 fn()
-            samples[name].append((clock() - t) / inner)
+            samples[name].append((clock() - t) / inner[name])
     return samples
 
 

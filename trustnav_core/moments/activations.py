@@ -72,10 +72,9 @@ class MomentActivation(nn.Module):
         return y, var * d.square()
 
     def f_and_sandwich(self, x: torch.Tensor, cov: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(f(x), J cov Jᵀ)``, J the Jacobian at x: Eq. 8 for a vector map, symmetric to the last bit."""
+        """``(f(x), J cov Jᵀ)``, J the Jacobian at x: Eq. 8 for a vector map (the rule symmetrises it)."""
         y, jac = self.f_and_jacobian(x)
-        out = jac @ cov @ jac.transpose(-1, -2)
-        return y, torch.add(out, out.transpose(-1, -2)).mul_(0.5)
+        return y, jac @ cov @ jac.transpose(-1, -2)
 
     def forward(self, x):
         """Tensor → ``f(x)``; a moment type → moments by ``self.rule`` (Eq. 8 by default)."""
@@ -201,8 +200,7 @@ class Softmax(MomentActivation):
         # softmax's fused backward maps each row g to (J g)ᵀ = p ∘ (g − g·p) (J is symmetric):
         # once gives Σ J, once more on its transpose J Σ J, without forming J
         half = _aten._softmax_backward_data(cov, rows, -1, cov.dtype)
-        out = _aten._softmax_backward_data(half.transpose(-1, -2), rows, -1, cov.dtype)
-        return p, torch.add(out, out.transpose(-1, -2)).mul_(0.5)
+        return p, _aten._softmax_backward_data(half.transpose(-1, -2), rows, -1, cov.dtype)
 
 
 ACTIVATIONS: dict[str, type[MomentActivation]] = {"elu": ELU, "relu": ReLU, "tanh": Tanh, "sigmoid": Sigmoid}

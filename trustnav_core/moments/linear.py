@@ -118,8 +118,9 @@ class VariationalLinear(VariationalLayer):
 
         so ``F.linear([v, μ²], M, c)`` holds them all in one matrix product (M is stored as a
         ``Linear`` weight, one row per pair: MKL's product is 1.6× faster that way round than
-        ``[v, μ²] @ Mᵀ`` at batch 32). Its P rows are the pairs ``j ≤ j'`` (``output_cov="full"``; ``full_index`` reads the m×m matrix from them, so it is
-        symmetric by construction) or ``j = j'`` (``"diag"``). ``c`` is the bias's own variance σ_j
+        ``[v, μ²] @ Mᵀ`` at batch 32). Its P rows are the pairs ``j ≤ j'`` (``output_cov="full"``;
+        ``full_index`` reads the m×m matrix from them, so it is symmetric by construction) or
+        ``j = j'`` (``"diag"``). ``c`` is the bias's own variance σ_j
         on the ``(j, j)`` pairs (zero without a bias)."""
         def compute():
             m_w, m = self.weight_mean, self.out_features

@@ -56,8 +56,8 @@ class TaylorRule(MomentRule):
     def vector(self, act, g):
         if not isinstance(g, (DiagGaussian, Gaussian)):
             raise TypeError(f"{type(act).__name__} needs a Gaussian or DiagGaussian over the last dim, got {type(g).__name__}")
-        cov = torch.diag_embed(g.var) if isinstance(g, DiagGaussian) else g.cov
-        return Gaussian._trusted(*act.f_and_sandwich(g.mean, cov))  # J Σ Jᵀ, J the Jacobian at μ
+        mean, cov = act.f_and_sandwich(g.mean, torch.diag_embed(g.var) if isinstance(g, DiagGaussian) else g.cov)
+        return Gaussian._trusted(mean, torch.add(cov, cov.transpose(-1, -2)).mul_(0.5))  # J Σ Jᵀ, symmetric to the last bit
 
 
 def _sample_cov(x: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
