@@ -192,3 +192,36 @@ def test_replay_memory_ring_and_state_round_trip():
     assert batch["obs"].shape == (8, 4) and set(batch["reward"]) <= {2.0, 3.0, 4.0, 5.0, 6.0}
     with pytest.raises(ValueError, match="empty"):
         ReplayMemory(3, 4).sample(1, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("agent", ["trust-nav", "det-nav"])
+def test_learner_update_leaves_no_stale_weight_cache(agent):
+    """After an update (fused Adam), the acting forward — no gradients, cached weight-derived maps —
+    equals the forward with gradients on, bit for bit: the learner bumps the parameters' versions
+    that the fused kernel leaves as they were."""
+    from trustnav_core.agents import get_preset
+    from trustnav_core.agents.checkpoint import make_agent
+    from trustnav_core.agents.learner import Batch, Learner
+
+    torch.manual_seed(0)
+    cfg = get_preset("paper", agent)
+    a = make_agent(agent, cfg)
+    learner = Learner(a, cfg)
+    rng = np.random.default_rng(0)
+    n = 4
+    batch = Batch.from_arrays(dict(obs=rng.random((n, 363), dtype=np.float32), action=rng.integers(0, 3, n),
+                                   target=np.eye(3, dtype=np.float32)[rng.integers(0, 3, n)],
+                                   reward=rng.standard_normal(n).astype(np.float32),
+                                   next_obs=rng.random((n, 363), dtype=np.float32), terminated=np.zeros(n, np.float32),
+                                   from_policy=np.ones(n, np.float32)), consecutive=False)
+    obs = torch.as_tensor(rng.random((3, 363), dtype=np.float32))
+    for _ in range(2):
+        with torch.no_grad():
+            before = a.policy(obs)  # fills the caches
+        learner.update(batch)
+        with torch.no_grad():
+            cached = a.policy(obs)
+        fresh = a.policy(obs)
+        assert not torch.equal(before.mean, cached.mean)  # the update moved the policy
+        assert torch.equal(cached.mean, fresh.mean.detach())
+        assert (cached.cov is None and fresh.cov is None) or torch.equal(cached.cov, fresh.cov.detach())

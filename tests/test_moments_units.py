@@ -177,3 +177,42 @@ def test_conv_padding_same_keeps_the_length_and_needs_stride_one_and_an_odd_kern
     for kwargs in ({"kernel_size": 3, "stride": 2}, {"kernel_size": 4}):
         with pytest.raises(ValueError, match="padding='same' needs stride 1 and an odd kernel_size"):
             VariationalConv1d(2, 3, padding="same", **kwargs)
+
+
+def test_weight_derived_maps_are_recomputed_after_every_kind_of_weight_change():
+    """The no-grad forward reuses maps derived from the weights (``VariationalLayer.derived``) until a
+    weight changes: after an in-place edit, ``load_state_dict``, a default optimizer step and a
+    fused one followed by ``increment_version``, it equals the forward with gradients on (which
+    never reads the cache) bit for bit; a fused step alone leaves the version counter unchanged,
+    which is why the agents' learner bumps it."""
+    from trustnav_core.agents.networks import build_actor
+
+    torch.manual_seed(3)
+    net = build_actor("trust-nav")
+    x, pose = torch.rand(2, 1, 360), torch.rand(2, 3)
+
+    def agrees() -> bool:
+        with torch.no_grad():
+            cached = net(x, extra=pose)
+        fresh = net(x, extra=pose)  # gradients on: computed afresh
+        return torch.equal(cached.mean, fresh.mean.detach()) and torch.equal(cached.cov, fresh.cov.detach())
+
+    assert agrees()
+    head = net.variational_layers()[-1]
+    with torch.no_grad():
+        head.weight_mean.mul_(1.5)
+    assert agrees()
+    state = {k: v + 0.01 for k, v in net.state_dict().items()}
+    net.load_state_dict(state)
+    assert agrees()
+    params = list(net.parameters())
+    for fused in (False, True):
+        for p in params:
+            p.grad = torch.full_like(p, 0.3)
+        versions = [p._version for p in params]
+        torch.optim.Adam(params, lr=0.05, fused=fused).step()
+        assert ([p._version for p in params] == versions) == fused  # a fused step does not bump them
+        if fused:
+            assert not agrees()  # so the cache is stale ...
+            torch.autograd.graph.increment_version(params)
+        assert agrees()  # ... until they are bumped

@@ -31,6 +31,18 @@ def _second_thread():
     return _POOL
 
 
+def _fused_adam(params, lr: float, eps: float) -> torch.optim.Adam:
+    """Adam with its fused kernel: every tensor's update in one pass instead of a dozen small
+    kernels per tensor (about 4× faster a step for these networks' ~40 tensors; Adam's arithmetic,
+    rounded differently). The fused kernel writes the parameters without bumping their in-place
+    version counters, which the layers' caches of weight-derived maps key on
+    (:meth:`~trustnav_core.moments.base.VariationalLayer.derived`): a post-step hook bumps them."""
+    params = list(params)
+    optimizer = torch.optim.Adam(params, lr=lr, eps=eps, fused=True)
+    optimizer.register_step_post_hook(lambda *_: torch.autograd.graph.increment_version(params))
+    return optimizer
+
+
 @dataclass
 class Batch:
     """Transitions for one update (tensors ``[B, ...]``).
@@ -65,8 +77,8 @@ class Learner:
     def __init__(self, agent, config: TrainConfig):
         self.agent = agent
         self.config = config
-        self.opt_critic = torch.optim.Adam(agent.critic.parameters(), lr=config.lr_critic, eps=config.adam_eps)
-        self.opt_actor = torch.optim.Adam(agent.actor.parameters(), lr=config.lr_actor, eps=config.adam_eps)
+        self.opt_critic = _fused_adam(agent.critic.parameters(), config.lr_critic, config.adam_eps)
+        self.opt_actor = _fused_adam(agent.actor.parameters(), config.lr_actor, config.adam_eps)
         self.is_trust = agent.variational  # has a KL term (Trust-Nav, BBB)
         self.actor_active = config.actor_starts == 0
         self.entropy_coef = config.entropy_coef  # current bonus weight (entropy_anneal decays it)
@@ -109,11 +121,15 @@ class Learner:
         # is already among the V(s_t) except at episode ends and after the last step: one extra small forward.
         if b.consecutive:
             v, v_next = self._rollout_values(b)
+            if cfg.critic_gradient == "semi":
+                v_next = v_next.detach()
+        elif cfg.critic_gradient == "semi":  # the target is held fixed: V(s') needs no graph, and the
+            v = agent.value(b.obs)            # backward runs over the n states instead of 2n
+            with torch.no_grad():
+                v_next = agent.value(b.next_obs)
         else:
             v_all = agent.value(torch.cat([b.obs, b.next_obs]))
             v, v_next = v_all[:n], v_all[n:]
-        if cfg.critic_gradient == "semi":
-            v_next = v_next.detach()
         delta = losses.td_error(b.reward * cfg.reward_scale, v, v_next, b.terminated, cfg.gamma)
         # Step 10: critic loss. λ = 0: ½δ² (Eq. 15); λ > 0: ½(G^λ − V)² with G^λ = A^λ + V.
         adv = losses.lambda_advantages(delta, b.episode_end, cfg.gamma, cfg.gae_lambda)  # = δ for λ = 0
@@ -252,5 +268,7 @@ class Learner:
     def load_state_dict(self, d: dict) -> None:
         self.opt_actor.load_state_dict(d["actor_optimizer"])
         self.opt_critic.load_state_dict(d["critic_optimizer"])
+        for group in self.opt_actor.param_groups + self.opt_critic.param_groups:
+            group["fused"] = True  # a checkpoint saved before the update was fused resumes fused as well
         stats = d.get("advantage_stats") or {"var": torch.zeros((), dtype=torch.float64), "count": 0}
         self.adv_var, self.adv_count = stats["var"].clone().double(), int(stats["count"])

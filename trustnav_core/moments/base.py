@@ -22,9 +22,14 @@ from torch import nn
 
 from trustnav_core.moments.kl import kl_isotropic
 
-__all__ = ["VariationalLayer", "VAR_FLOOR", "inverse_softplus"]
+__all__ = ["VariationalLayer", "VAR_FLOOR", "inverse_softplus", "weight_variance"]
 
 VAR_FLOOR = 1e-12  # smallest weight variance [weight units²]; keeps log σ_j finite in the KL
+
+
+def weight_variance(rho: torch.Tensor) -> torch.Tensor:
+    """σ = softplus(ρ) + VAR_FLOOR, elementwise: the variance a parameter ρ stands for."""
+    return F.softplus(rho) + VAR_FLOOR
 
 
 def inverse_softplus(y: torch.Tensor) -> torch.Tensor:
@@ -94,7 +99,7 @@ class VariationalLayer(nn.Module):
     @property
     def weight_var(self) -> torch.Tensor:
         """σ_j, ``[out]``, positive: the variance of every entry of ``[w_j; b_j]``."""
-        return F.softplus(self.weight_rho) + VAR_FLOOR
+        return weight_variance(self.weight_rho)
 
     @property
     def dim_per_output(self) -> int:
@@ -105,9 +110,12 @@ class VariationalLayer(nn.Module):
         """``compute()``, a function of this layer's weights, reused between calls while autograd
         is off (acting, evaluation) and no weight changed since.
 
-        The key is each parameter's storage and in-place version counter, which every optimizer
-        step, ``load_state_dict`` and ``copy_`` bumps. With gradients on, or while tracing, it is
-        computed afresh so that gradients reach the parameters.
+        The key is each parameter's storage and in-place version counter, which every in-place
+        torch op bumps: ``load_state_dict``, ``copy_``, and the optimizers' default steps. A *fused*
+        optimizer kernel writes the parameters without bumping it; call
+        ``torch.autograd.graph.increment_version(params)`` after such a step, as the agents' learner
+        does. With gradients on, or while tracing, it is computed afresh so that gradients reach the
+        parameters.
         """
         p = self._parameters  # read once: this runs about ten times per policy forward
         wm, rho, bias = p["weight_mean"], p["weight_rho"], p["bias_mean"]

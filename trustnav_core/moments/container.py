@@ -13,8 +13,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from trustnav_core.moments.base import VariationalLayer
+from trustnav_core.moments.base import VariationalLayer, weight_variance
 from trustnav_core.moments.gaussian import as_moments, is_moments
+from trustnav_core.moments.kl import kl_isotropic
 from trustnav_core.moments.reshape import ConcatExtra
 
 __all__ = ["MomentSequential", "MODES"]
@@ -103,11 +104,45 @@ class MomentSequential(nn.Sequential):
         return [m for m in self.modules() if isinstance(m, VariationalLayer)]
 
     def kl(self) -> torch.Tensor:
-        """Σ over variational layers of the exact KL[q ‖ N(0, c I)] (Eq. 4, corrected) [nats]."""
+        """Σ over variational layers of the exact KL[q ‖ N(0, c I)] (Eq. 4, corrected) [nats].
+
+        Equal to ``Σ layer.kl()`` (to float rounding), evaluated as one :func:`kl_isotropic` over
+        the neurons of all layers at once: every weight and bias mean in one vector, squared and
+        summed into its neuron's ‖μ_i‖² by one ``index_add``. That is a few kernels for the whole
+        network instead of a dozen per layer, forward and backward; Table 1's preset evaluates it
+        at every update."""
         layers = self.variational_layers()
         if not layers:
             raise ValueError("this container has no variational layers")
-        return torch.stack([layer.kl() for layer in layers]).sum()
+        neuron_of_entry, dim, prior_var = self._kl_layout(layers)
+        means = torch.cat([t.reshape(-1) for layer in layers
+                           for t in (layer.weight_mean, layer.bias_mean) if t is not None])
+        mean_sq_norm = means.new_zeros(dim.shape).index_add(0, neuron_of_entry, means.square())
+        var = weight_variance(torch.cat([layer.weight_rho for layer in layers]))
+        return kl_isotropic(mean_sq_norm, var, dim, prior_var)
+
+    def _kl_layout(self, layers: list[VariationalLayer]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(neuron of each mean entry [E] long, D per neuron [H], c per neuron [H])`` for :meth:`kl`,
+        in the order the layers' ``weight_mean`` (one row per neuron) and ``bias_mean`` are
+        concatenated there. Kept while the layers' shapes, biases, priors, dtype and device stay."""
+        ref = layers[0].weight_mean
+        key = (ref.dtype, ref.device, *((tuple(l.weight_mean.shape), l.has_bias, l.prior_var) for l in layers))
+        cached = self.__dict__.get("_kl_layout_cache")
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        owners, dims, priors, first = [], [], [], 0
+        for layer in layers:
+            n_out = layer.weight_mean.shape[0]
+            neurons = torch.arange(first, first + n_out, device=ref.device)
+            owners.append(neurons.repeat_interleave(layer.weight_mean[0].numel()))
+            if layer.has_bias:
+                owners.append(neurons)
+            dims.append(torch.full((n_out,), float(layer.dim_per_output), dtype=ref.dtype, device=ref.device))
+            priors.append(torch.full((n_out,), float(layer.prior_var), dtype=ref.dtype, device=ref.device))
+            first += n_out
+        layout = (torch.cat(owners), torch.cat(dims), torch.cat(priors))
+        self.__dict__["_kl_layout_cache"] = (key, layout)
+        return layout
 
     def sampled(self, x, generator=None):
         """Nesting support: run the chain on samples ``[S, ...]`` (no ConcatExtra inside)."""

@@ -17,21 +17,28 @@ import torch
 __all__ = ["kl_isotropic"]
 
 
-def kl_isotropic(mean_sq_norm: torch.Tensor, var: torch.Tensor, dim: int, prior_var: float) -> torch.Tensor:
+def kl_isotropic(mean_sq_norm: torch.Tensor, var: torch.Tensor, dim, prior_var) -> torch.Tensor:
     """Σ_i KL[N(μ_i, σ_i I_D) ‖ N(0, c I_D)] — Eq. 4 (corrected), summed over neurons ``i``.
 
     Parameters
     ----------
     mean_sq_norm : ``[H]`` — ``‖μ_i‖²`` per output neuron / filter.
     var : ``[H]`` — σ_i > 0.
-    dim : D, entries per weight vector.
-    prior_var : c > 0.
+    dim : D, entries per weight vector: an int, or a tensor ``[H]`` of one D per neuron (neurons of
+        several layers at once, :meth:`MomentSequential.kl`).
+    prior_var : c > 0: a number, or a tensor ``[H]`` of one c per neuron.
 
     Returns a scalar tensor [nats].
     """
-    if not (isinstance(prior_var, (int, float)) and prior_var > 0):
+    if isinstance(prior_var, torch.Tensor):
+        if prior_var.shape != var.shape or not bool((prior_var > 0).all()):
+            raise ValueError(f"prior_var must be positive, one per neuron {tuple(var.shape)}, got {tuple(prior_var.shape)}")
+    elif not (isinstance(prior_var, (int, float)) and prior_var > 0):
         raise ValueError(f"prior_var must be a positive number, got {prior_var!r}")
-    if int(dim) != dim or dim < 1:
+    if isinstance(dim, torch.Tensor):
+        if dim.shape != var.shape or not bool((dim >= 1).all()):
+            raise ValueError(f"dim must be positive integers, one per neuron {tuple(var.shape)}, got {tuple(dim.shape)}")
+    elif int(dim) != dim or dim < 1:
         raise ValueError(f"dim must be a positive integer, got {dim!r}")
     if mean_sq_norm.shape != var.shape:
         raise ValueError(f"mean_sq_norm {tuple(mean_sq_norm.shape)} and var {tuple(var.shape)} must match")
