@@ -11,6 +11,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 
 from trustnav_core.slam.ekf import EKFSLAM
 from trustnav_core.slam.optimality import d_optimality
@@ -319,15 +320,9 @@ class TurtleBotEnv(gymnasium.Env):
 
     def _observation(self, ranges: np.ndarray) -> np.ndarray:
         """``obs`` = (ranges / max range, normalised EKF pose estimate), float32 ``[n + 3]``."""
-        n = self.n_ranges
-        obs = np.empty(n + 3, dtype=np.float32)
-        np.divide(ranges, self.lidar.range_max if self.depth is None else DEPTH_MAX, out=obs[:n])
-        x, y, th = self.slam.x[:3, 0].tolist()
-        xmin, ymin, xmax, ymax = self.map.bounds
-        # Ranges are in [0, 1] by construction; only the pose estimate can leave its box.
-        obs[n] = min(max((x - xmin) / (xmax - xmin), 0.0), 1.0)
-        obs[n + 1] = min(max((y - ymin) / (ymax - ymin), 0.0), 1.0)
-        obs[n + 2] = ((th + math.pi) % (2 * math.pi)) / (2 * math.pi)
+        obs = np.empty(self.n_ranges + 3, dtype=np.float32)
+        scale = self.lidar.range_max if self.depth is None else DEPTH_MAX
+        _fill_observation(ranges, scale, self.slam.x, *self.map.bounds, obs)
         return obs
 
     def _f_d(self) -> float:
@@ -379,3 +374,25 @@ class TurtleBotEnv(gymnasium.Env):
         if self.bonus == "info_gain":
             out["info_gain"] = info_gain
         return out
+
+
+# A step's observation is 363 numbers; numpy's float64 → float32 division into a slice and the
+# scalar pose writes cost some 3 µs of call overhead, the loop below a fraction of that. It does the
+# same IEEE operations as the expressions in its docstring (the division in float64, then rounding
+# to float32), so the observation is the same to the last bit.
+
+
+@njit(cache=True)
+def _fill_observation(ranges, scale, x, xmin, ymin, xmax, ymax, out):
+    """Writes the observation into ``out`` float32 ``[n + 3]``: ``ranges [n] / scale``, then the
+    pose estimate ``x[:3, 0]`` (x̂, ŷ, θ̂) as ``clip((x̂ − xmin) / (xmax − xmin), 0, 1)``, the same
+    for ŷ, and ``((θ̂ + π) mod 2π) / 2π``. Ranges are in [0, 1] by construction; only the pose
+    estimate can leave its box, so only it is clipped."""
+    n = ranges.shape[0]
+    for i in range(n):
+        out[i] = ranges[i] / scale
+    u = (x[0, 0] - xmin) / (xmax - xmin)
+    v = (x[1, 0] - ymin) / (ymax - ymin)
+    out[n] = 1.0 if u > 1.0 else (0.0 if u < 0.0 else u)  # min(max(u, 0), 1), NaN passing through
+    out[n + 1] = 1.0 if v > 1.0 else (0.0 if v < 0.0 else v)
+    out[n + 2] = ((x[2, 0] + math.pi) % (2 * math.pi)) / (2 * math.pi)
