@@ -345,18 +345,12 @@ class TurtleBotEnv(gymnasium.Env):
         slam = self.slam
         n_lm = len(self.map.landmarks)
         visible = np.zeros(n_lm, dtype=bool)
-        visible[self._visible] = True
         mapped = np.zeros(n_lm, dtype=bool)
         estimates = np.zeros((n_lm, 2))
-        if slam.landmark_ids:
-            if len(self._mapped_ids) != slam.n_landmarks:  # the map grew: refresh the id array
-                self._mapped_ids = np.array(slam.landmark_ids, dtype=np.intp)
-            mapped[self._mapped_ids] = True
-            estimates[self._mapped_ids] = slam.x[3:, 0].reshape(-1, 2)
-        x, y, th = slam.x[:3, 0].tolist()
-        est = np.array([x, y, (th + math.pi) % (2 * math.pi) - math.pi])
-        x, y, th = pose.tolist()
-        true = np.array([x, y, (th + math.pi) % (2 * math.pi) - math.pi])
+        if len(self._mapped_ids) != slam.n_landmarks:  # the map grew: refresh the id array
+            self._mapped_ids = np.array(slam.landmark_ids, dtype=np.intp)
+        est, true = np.empty(3), np.empty(3)
+        _fill_info(self._visible, self._mapped_ids, slam.x, pose, visible, mapped, estimates, est, true)
         out = {
             "collision": collision,
             "pose": true,
@@ -396,3 +390,25 @@ def _fill_observation(ranges, scale, x, xmin, ymin, xmax, ymax, out):
     out[n] = 1.0 if u > 1.0 else (0.0 if u < 0.0 else u)  # min(max(u, 0), 1), NaN passing through
     out[n + 1] = 1.0 if v > 1.0 else (0.0 if v < 0.0 else v)
     out[n + 2] = ((x[2, 0] + math.pi) % (2 * math.pi)) / (2 * math.pi)
+
+
+# The info's arrays are a dozen small numpy calls (scatters by landmark id above all) that cost
+# about 3 µs a step; this loop writes the same values.
+
+
+@njit(cache=True)
+def _fill_info(visible_ids, mapped_ids, x, pose, visible, mapped, estimates, est, true):
+    """Writes the info arrays in place: ``visible[visible_ids] = True``, ``mapped[mapped_ids] =
+    True``, ``estimates[mapped_ids[j]] = x[3 + 2j : 5 + 2j, 0]`` (the EKF state ``x`` ``[d, 1]``
+    holds the mapped landmarks in the order of ``mapped_ids``), and the EKF and true poses ``est``,
+    ``true`` ``[3]`` from ``x[:3, 0]`` and ``pose`` with θ wrapped to [−π, π) as ``(θ + π) mod 2π − π``."""
+    for i in visible_ids:
+        visible[i] = True
+    for j in range(mapped_ids.shape[0]):
+        mapped[mapped_ids[j]] = True
+        estimates[mapped_ids[j], 0] = x[3 + 2 * j, 0]
+        estimates[mapped_ids[j], 1] = x[4 + 2 * j, 0]
+    est[0], est[1] = x[0, 0], x[1, 0]
+    est[2] = (x[2, 0] + math.pi) % (2 * math.pi) - math.pi
+    true[0], true[1] = pose[0], pose[1]
+    true[2] = (pose[2] + math.pi) % (2 * math.pi) - math.pi
