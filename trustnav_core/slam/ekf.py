@@ -281,10 +281,12 @@ class EKFSLAM:
         ids = np.asarray(ids, dtype=np.intp).reshape(-1)
         z = np.asarray(z, dtype=np.float64).reshape(-1, 2)
         slots = self.slots(ids)
-        known = slots >= 0
-        if known.all():
+        # Most steps map nothing new. Python's min over the few slots decides that for a fraction of
+        # the cost of numpy's comparison and reduction (about 1.5 µs on a handful of entries).
+        if min(slots.tolist(), default=0) >= 0:
             self._update(slots, z.reshape(-1))
             return
+        known = slots >= 0
         self._update(slots[known], z[known].reshape(-1))
         self.add_landmarks(ids[~known], z[~known])
 
