@@ -14,7 +14,10 @@ beams (``python -m trustnav_core.bench env`` prints both). See book chapter 5, "
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 __all__ = ["Scene", "cast_pymunk"]
 
@@ -117,20 +120,11 @@ class Scene:
 
     def clearance(self, point: np.ndarray) -> float:
         """Distance [m] from ``point`` ``[2]`` to the nearest obstacle surface (negative inside a pole)."""
-        px, py = float(point[0]), float(point[1])
-        best = np.inf
-        if self._S:
-            wx = px - self._ax
-            wy = py - self._ay
-            s = (wx * self._ex + wy * self._ey) / self._elen2
-            np.clip(s, 0.0, 1.0, out=s)
-            qx = wx - s * self._ex
-            qy = wy - s * self._ey
-            best = float(np.min(qx * qx + qy * qy)) ** 0.5
-        if self._C:
-            dc = np.sqrt((self._cx - px) ** 2 + (self._cy - py) ** 2) - self._cr
-            best = min(best, float(dc.min()))
-        return best
+        seg2, pole = _nearest(float(point[0]), float(point[1]), self._ax, self._ay, self._ex, self._ey,
+                              self._elen2, self._cx, self._cy, self._cr)
+        # The square root stays Python's ``** 0.5`` (C's pow), as the segment distance always took
+        # it: a compiled one may become sqrt, which need not round the same. No walls: inf ** 0.5 = inf.
+        return min(seg2**0.5, pole)
 
     def line_of_sight(self, origin: np.ndarray, targets: np.ndarray, slack: np.ndarray | float = 0.01) -> tuple[np.ndarray, np.ndarray]:
         """Which ``targets`` ``[L, 2]`` are visible from ``origin``: nothing is hit more than ``slack``
@@ -159,3 +153,38 @@ def cast_pymunk(space, origin: np.ndarray, directions: np.ndarray, max_range: fl
         if hit is not None:
             out[i] = hit.alpha * max_range
     return out
+
+
+# The collision test asks for the clearance whenever the robot may be near a wall; in numpy it is
+# a dozen calls on [S] arrays (some 15 µs), compiled a single pass over the segments and poles.
+
+
+@njit(cache=True)
+def _nearest(px, py, ax, ay, ex, ey, elen2, cx, cy, cr):
+    """The squared distance [m²] from ``(px, py)`` to the nearest of the segments ``a + s e``,
+    ``s ∈ [0, 1]`` (``ax, ay, ex, ey, elen2 = |e|²`` ``[S]``), and the distance [m] to the nearest
+    pole surface (centres ``cx, cy``, radii ``cr`` ``[C]``; negative inside); ``inf`` for none.
+
+    Per segment, the closest point is at ``s = clip((w · e) / |e|², 0, 1)``, ``w = p − a``, and the
+    squared distance is ``|w − s e|²``; per pole, ``√((c_x − p_x)² + (c_y − p_y)²) − r``: the
+    operations, in the order, of the numpy expressions this replaces (a minimum is exact in any
+    order), so the clearance is the same to the last bit."""
+    seg2 = np.inf
+    for i in range(ax.shape[0]):
+        wx, wy = px - ax[i], py - ay[i]
+        s = (wx * ex[i] + wy * ey[i]) / elen2[i]
+        if s < 0.0:
+            s = 0.0
+        elif s > 1.0:
+            s = 1.0
+        qx, qy = wx - s * ex[i], wy - s * ey[i]
+        q = qx * qx + qy * qy
+        if q < seg2:
+            seg2 = q
+    pole = np.inf
+    for j in range(cx.shape[0]):
+        dx, dy = cx[j] - px, cy[j] - py
+        dc = math.sqrt(dx * dx + dy * dy) - cr[j]
+        if dc < pole:
+            pole = dc
+    return seg2, pole
