@@ -1,11 +1,12 @@
 """2D ray casting and distances against a static scene of wall segments and round poles.
 
 One concept: the geometry every sensor and the collision test share. A :class:`Scene` holds
-``S`` wall segments (zero thickness) and ``C`` poles (circles) and answers, vectorised in numpy,
+``S`` wall segments (zero thickness) and ``C`` poles (circles) and answers
 
-- :meth:`Scene.cast`: the first hit distance along ``N`` rays from one origin (the LiDAR, the depth
-  strip, landmark line-of-sight tests);
-- :meth:`Scene.clearance`: the distance from a point to the nearest obstacle surface (collision).
+- :meth:`Scene.cast` (vectorised in numpy): the first hit distance along ``N`` rays from one
+  origin (the LiDAR, the depth strip, landmark line-of-sight tests);
+- :meth:`Scene.clearance` (one compiled loop, :func:`_nearest`): the distance from a point to the
+  nearest obstacle surface (collision).
 
 :func:`cast_pymunk` does the same cast with pymunk's segment queries, so the two can be checked
 against each other; the numpy cast is the one the env uses because it is ~30–60× faster for 360
