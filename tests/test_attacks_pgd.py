@@ -170,3 +170,28 @@ def pd_concat(frames):
     import pandas as pd
 
     return pd.concat(frames, ignore_index=True)
+
+
+def test_pgd_shared_start_and_no_final_objective_change_nothing(frames):
+    """A clean-state gradient computed once (``start``, with the generator state it left restored) and
+    ``final_objective=False`` give the iterates of a fresh call, bit for bit, also for a sampled policy
+    (the attack audit shares one start across its ε)."""
+    from trustnav_core.agents import get_preset, make_agent
+
+    torch.manual_seed(0)
+    bbb = make_agent("bbb", get_preset("smoke", "bbb").replace(policy_head_gain=1.0, init_var=1e-3)).parameters_frozen()
+    action = bbb.action_distribution(frames).mean.argmax(-1).numpy()
+    bbb.reseed(3)
+    ell0, grad0, _ = expected_gradient(bbb, frames, action, 2)
+    state = bbb.generator.get_state()
+    for eps in (0.01, 0.05):
+        bbb.reseed(3)
+        fresh = pgd_details(bbb, frames, eps, steps=3, samples=2, action=action)
+        bbb.generator.set_state(state)
+        shared = pgd_details(bbb, frames, eps, steps=3, samples=2, action=action, start=(ell0, grad0),
+                             final_objective=False)
+        np.testing.assert_array_equal(shared.adversarial, fresh.adversarial)
+        np.testing.assert_array_equal(shared.trajectory[:-1], fresh.trajectory[:-1])
+        assert np.isnan(shared.trajectory[-1]).all()
+    with pytest.raises(ValueError):
+        pgd_details(bbb, frames, 0.05, start=(ell0, grad0))  # a start needs the action it was computed for

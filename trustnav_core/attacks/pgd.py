@@ -45,7 +45,7 @@ class PGDResult:
     - ``action [B]`` — the attacked clean greedy action a_t
     - ``objective [B]`` — ℓ_t(s; a_t) at the clean state (EOT: averaged over ``samples`` forwards)
     - ``trajectory [steps + 1, B]`` — ℓ_t(s_k; a_t) at every iterate s_0 … s_steps (EOT-averaged);
-      the last row is the final objective
+      the last row is the final objective (NaN when ``final_objective=False``)
     - ``eps [B]``, ``steps``, ``step_size [B]``, ``samples``, ``random_start``
     """
 
@@ -93,7 +93,8 @@ def attack_objective_values(agent, obs, action, samples: int = 1) -> np.ndarray:
 
 
 def pgd_details(agent, obs, eps, *, steps: int = 10, step_size=None, rng: np.random.Generator | None = None,
-                random_start: bool | None = None, samples: int = 1, action=None, part: str = "all") -> PGDResult:
+                random_start: bool | None = None, samples: int = 1, action=None, part: str = "all",
+                start=None, final_objective: bool = True) -> PGDResult:
     """PGD (``samples=1``) or EOT-PGD (``samples > 1``) on ``obs [n]`` or ``[B, n]``; see the module docstring.
 
     Parameters
@@ -106,6 +107,13 @@ def pgd_details(agent, obs, eps, *, steps: int = 10, step_size=None, rng: np.ran
     samples : forwards averaged per gradient (EOT); 1 = plain PGD.
     action : the attacked action(s) ``[B]`` (default: the clean greedy action, from the clean state).
     part : ``"all"`` or ``"ranges"`` (entries outside the part are never changed).
+    start : ``(objective [B], gradient [B, n])`` at the clean state for ``action``, as
+        :func:`expected_gradient` ``(agent, obs, action, samples)`` returns them: the first gradient,
+        computed once by a caller that attacks the same states at several ε (the attack audit) instead
+        of once per call. Needs ``action`` and no random start; a sampled agent's generator must be
+        where that gradient left it, for the iterates to draw what they would have drawn.
+    final_objective : ``False`` skips evaluating ℓ_t at the final iterate (``samples`` forwards) for a
+        caller that evaluates it its own way; the trajectory's last row is then NaN.
     """
     x, _ = _as_batch(obs)
     b = x.shape[0]
@@ -129,8 +137,15 @@ def pgd_details(agent, obs, eps, *, steps: int = 10, step_size=None, rng: np.ran
     mask = part_mask(x.shape[-1], part).astype(np.float64)
     clean = x.astype(np.float64)
     lo, hi = np.clip(clean - e[:, None], 0.0, 1.0), np.clip(clean + e[:, None], 0.0, 1.0)
-    # the clean objective and action (and, without random start, the first gradient: one forward fewer)
-    ell0, grad, action = expected_gradient(agent, clean, action, samples)
+    if start is None:
+        # the clean objective and action (and, without random start, the first gradient: one forward fewer)
+        ell0, grad, action = expected_gradient(agent, clean, action, samples)
+    else:
+        if action is None or random_start:
+            raise ValueError("start (the clean-state gradient) needs action and no random start")
+        ell0, grad = (np.asarray(v, dtype=np.float64) for v in start)
+        if ell0.shape != (b,) or grad.shape != x.shape:
+            raise ValueError(f"start must be (objective [{b}], gradient {list(x.shape)}), got {ell0.shape}, {grad.shape}")
     cur = clean
     if random_start:
         cur = np.clip(clean + mask * rng.uniform(-1.0, 1.0, clean.shape) * e[:, None], lo, hi)
@@ -143,7 +158,8 @@ def pgd_details(agent, obs, eps, *, steps: int = 10, step_size=None, rng: np.ran
         if k + 1 < steps:
             ell, grad, _ = expected_gradient(agent, cur, action, samples)
             traj.append(ell)
-    traj.append(attack_objective_values(agent, cur.astype(x.dtype), action, samples))
+    traj.append(attack_objective_values(agent, cur.astype(x.dtype), action, samples) if final_objective
+                else np.full(b, np.nan))
     return PGDResult(cur.astype(x.dtype), action, ell0, np.stack(traj), e, steps, alpha, samples, bool(random_start))
 
 

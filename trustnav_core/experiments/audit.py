@@ -41,7 +41,7 @@ def attack_audit(agent, frames: np.ndarray, eps_values=(0.01, 0.05, 0.1), *, ste
     import pandas as pd
 
     from trustnav_core.attacks.fgsm import fgsm_details
-    from trustnav_core.attacks.pgd import attack_objective_values, pgd_details
+    from trustnav_core.attacks.pgd import attack_objective_values, expected_gradient, pgd_details
 
     frames = np.asarray(frames, dtype=np.float32)
     if frames.ndim != 2:
@@ -57,16 +57,33 @@ def attack_audit(agent, frames: np.ndarray, eps_values=(0.01, 0.05, 0.1), *, ste
     floor = float(np.mean(_greedy(agent, frames, seed + 1) != clean_action)) if sampled else 0.0
     reseed(seed + 2)
     ell_clean = attack_objective_values(agent, frames, clean_action, eval_samples if sampled else 1)
+    # Every PGD / EOT attack starts with the same clean-state gradient at every ε (same states, action
+    # and reseed): computed once per number of samples, together with the generator state it leaves,
+    # which each attack restores — so the iterates draw exactly what a fresh computation would.
+    starts = {}
+
+    def start_of(samples: int):
+        if samples not in starts:
+            reseed(seed + 3)
+            ell0, grad0, _ = expected_gradient(agent, frames, clean_action, samples)
+            starts[samples] = (ell0, grad0, agent.generator.get_state() if sampled else None)
+        ell0, grad0, state = starts[samples]
+        if sampled:
+            agent.generator.set_state(state)
+        return ell0, grad0
+
     rows = []
     for eps in eps_values:
         for name in attacks:
-            reseed(seed + 3)
             if name == "fgsm":
+                reseed(seed + 3)
                 adv, grads = fgsm_details(agent, frames, eps, action=clean_action).adversarial, 1
             else:
                 n_steps = 1 if name == "eot-fgsm" else steps
                 samples = eot_samples if name.startswith("eot") else 1
-                adv = pgd_details(agent, frames, eps, steps=n_steps, samples=samples, action=clean_action).adversarial
+                # ℓ_t at the result is measured below with its own reseed: PGD's own final objective is not needed
+                adv = pgd_details(agent, frames, eps, steps=n_steps, samples=samples, action=clean_action,
+                                  start=start_of(samples), final_objective=False).adversarial
                 grads = n_steps * samples
             reseed(seed + 2)
             ell = attack_objective_values(agent, adv, clean_action, eval_samples if sampled else 1)
