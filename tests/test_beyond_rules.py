@@ -147,3 +147,23 @@ def test_every_new_rule_is_registered_and_chosen_by_name_in_build_policy():
                 assert all(torch.isfinite(p.grad).all() for p in net.parameters() if p.grad is not None), (name, trunk)
     net = build_policy(n_beams=40, rule="unscented")  # the default ELU activation works with the unscented rule
     assert torch.isfinite(net(x, extra=pose).cov).all()
+
+
+def test_depth_references_shared_across_rules_change_nothing():
+    """``taylor_error_vs_depth(..., references=d)`` (chapter 10 shares one MC draw per depth across its
+    rules) gives the reports of separate calls, bit for bit, and draws each depth's reference once."""
+    from trustnav_core.checks.moments import taylor_error_vs_depth
+    from trustnav_core.moments import ReLU
+
+    kw = dict(activation=ReLU, weight_var=0.03, n_samples=500, gain=math.sqrt(2))
+    refs = {}
+    for rule in ("taylor", "unscented"):
+        shared = taylor_error_vs_depth([1, 3], rule=rule, references=refs, **kw)
+        alone = taylor_error_vs_depth([1, 3], rule=rule, **kw)
+        for a, b in zip(shared, alone):
+            np.testing.assert_array_equal(a.reference, b.reference)
+            np.testing.assert_array_equal(a.approx, b.approx)
+            assert a.extra == b.extra
+    assert len(refs) == 2  # one per depth, not per (rule, depth)
+    other = taylor_error_vs_depth([1], rule="taylor", references=refs, **{**kw, "n_samples": 600})
+    assert len(refs) == 3 and other[0].reference is not refs[next(iter(refs))][0]  # other settings: another draw

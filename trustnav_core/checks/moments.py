@@ -47,7 +47,7 @@ __all__ = [
     "BoundResult", "random_spd", "random_correlated_rows",
     "check_eq07_product", "check_linear_layer", "printed_linear_moments", "check_conv_layer",
     "check_eq04_kl", "kl_torch_reference",
-    "check_eq08_small_noise", "report_eq08", "report_depth",
+    "check_eq08_small_noise", "report_eq08", "report_depth", "depth_reference",
     "check_eq16_plane_entropy", "small_policy", "ObservationModel", "likelihood_terms",
     "check_eq13_jensen", "check_eq16_direction", "check_eq02_evidence_bound",
     "taylor_error_vs_noise", "deep_net", "taylor_error_vs_depth", "eq07_z_by_class", "conv_via_product_moments",
@@ -340,14 +340,25 @@ def report_eq08(activation: MomentActivation, mean: torch.Tensor, cov: torch.Ten
 
 
 def report_depth(net: MomentSequential, x: torch.Tensor, n_samples: int = 20_000, seed: int = 6,
-                 regime: str = "") -> ApproximationReport:
-    """The whole network's first-order output covariance against weight-sampling MC."""
+                 regime: str = "", reference: tuple | None = None) -> ApproximationReport:
+    """The whole network's first-order output covariance against weight-sampling MC.
+
+    ``reference``: ``(cov, cov_se)`` that :func:`depth_reference` returned for a net with the same
+    weights, ``n_samples`` and ``seed`` (the MC part does not depend on the activations' rule)."""
     with torch.no_grad():
         out = net.moment_forward(x).to_full()
+    cov, cov_se = reference if reference is not None else depth_reference(net, x, n_samples, seed)
+    return ApproximationReport(f"depth {len(net.variational_layers())} output covariance", out.cov.reshape(cov.shape).numpy(),
+                               cov, cov_se, regime=regime)
+
+
+def depth_reference(net: MomentSequential, x: torch.Tensor, n_samples: int = 20_000, seed: int = 6) -> tuple:
+    """``(cov [n, n], cov_se [n, n])``: the sample covariance of ``n_samples`` weight draws of ``net``
+    at ``x`` (generator seeded with ``seed``) and its standard errors — :func:`report_depth`'s reference."""
+    with torch.no_grad():
         ys = net.sample_forward(x, n_samples, generator=_gen(seed))
     m = sample_moments(ys.reshape(n_samples, -1).numpy())
-    return ApproximationReport(f"depth {len(net.variational_layers())} output covariance", out.cov.reshape(m["cov"].shape).numpy(),
-                               m["cov"], m["cov_se"], regime=regime)
+    return m["cov"], m["cov_se"]
 
 
 # --------------------------------------------------------------------------- Eq. 16
@@ -564,20 +575,30 @@ def deep_net(depth: int, width: int = 16, activation=Tanh, weight_var: float = 0
 
 def taylor_error_vs_depth(depths, width: int = 16, activation=Tanh, weight_var: float = 0.01, n_samples: int = 20_000,
                           seed: int = 13, input_scale: float = 1.0, rule="taylor",
-                          gain: float = 1.0) -> list[ApproximationReport]:
+                          gain: float = 1.0, references: dict | None = None) -> list[ApproximationReport]:
     """First-order output covariance of nets of growing depth (same weights, truncated) vs MC.
 
     Each report's ``extra['rel_fro']`` is ``‖Σ_taylor − Σ_mc‖_F / ‖Σ_mc‖_F`` and ``extra['noise_fro']``
     the same norm of the MC standard errors relative to ``‖Σ_mc‖_F`` (the resolution).
     ``rule`` and ``gain`` (weight-mean scale) measure other rules and nets (chapter 10); the MC
     reference does not depend on the rule, so equal seeds compare rules on the same samples.
+    ``references``: a dict shared by calls that differ only in ``rule`` (chapter 10 compares five):
+    each depth's MC reference — nearly all of the cost — is then drawn once, not once per rule.
     """
     full = deep_net(max(depths), width, activation, weight_var, seed, gain=gain, rule=rule)
     x = input_scale * torch.linspace(-1.0, 1.0, width, dtype=F64)
     reports = []
     for d in depths:
         net = MomentSequential(*list(full)[: 2 * d])
-        rep = report_depth(net, x, n_samples=n_samples, seed=seed + d, regime=f"depth {d}, σ_w = {weight_var:g}")
+        # everything the draws depend on (the weights follow from seed, gain, width, depth), not the rule
+        key = (d, width, activation.__name__, weight_var, n_samples, seed, input_scale, gain)
+        ref = references.get(key) if references is not None else None
+        if ref is None:
+            ref = depth_reference(net, x, n_samples, seed + d)
+            if references is not None:
+                references[key] = ref
+        rep = report_depth(net, x, n_samples=n_samples, seed=seed + d, regime=f"depth {d}, σ_w = {weight_var:g}",
+                           reference=ref)
         fro = np.linalg.norm(rep.reference)
         rep.extra.update(rel_fro=float(np.linalg.norm(rep.approx - rep.reference) / fro),
                          noise_fro=float(np.linalg.norm(rep.reference_stderr) / fro), depth=d)
