@@ -121,8 +121,6 @@ class Learner:
         # is already among the V(s_t) except at episode ends and after the last step: one extra small forward.
         if b.consecutive:
             v, v_next = self._rollout_values(b)
-            if cfg.critic_gradient == "semi":
-                v_next = v_next.detach()
         elif cfg.critic_gradient == "semi":  # the target is held fixed: V(s') needs no graph, and the
             v = agent.value(b.obs)            # backward runs over the n states instead of 2n
             with torch.no_grad():
@@ -130,6 +128,8 @@ class Learner:
         else:
             v_all = agent.value(torch.cat([b.obs, b.next_obs]))
             v, v_next = v_all[:n], v_all[n:]
+        if cfg.critic_gradient == "semi":
+            v_next = v_next.detach()
         delta = losses.td_error(b.reward * cfg.reward_scale, v, v_next, b.terminated, cfg.gamma)
         # Step 10: critic loss. λ = 0: ½δ² (Eq. 15); λ > 0: ½(G^λ − V)² with G^λ = A^λ + V.
         adv = losses.lambda_advantages(delta, b.episode_end, cfg.gamma, cfg.gae_lambda)  # = δ for λ = 0
@@ -268,7 +268,5 @@ class Learner:
     def load_state_dict(self, d: dict) -> None:
         self.opt_actor.load_state_dict(d["actor_optimizer"])
         self.opt_critic.load_state_dict(d["critic_optimizer"])
-        for group in self.opt_actor.param_groups + self.opt_critic.param_groups:
-            group["fused"] = True  # a checkpoint saved before the update was fused resumes fused as well
         stats = d.get("advantage_stats") or {"var": torch.zeros((), dtype=torch.float64), "count": 0}
         self.adv_var, self.adv_count = stats["var"].clone().double(), int(stats["count"])
