@@ -19,6 +19,9 @@ if "PYTEST_XDIST_WORKER" in os.environ:
 # Tests import the checkout they live in, even where another copy is installed.
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+# The reproducibility mode before any test module imports torch or numpy: importing the package sets
+# its variables, which every chapter kernel the tests start inherits.
+import trustnav_core  # noqa: E402,F401
 
 
 @pytest.fixture

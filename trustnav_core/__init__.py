@@ -16,7 +16,12 @@ glibc's malloc thresholds so that freed tensors stay in the process (:mod:`trust
 says why and what it measured).
 """
 
-from trustnav_core._install import check_installation
+# first: the reproducibility mode's variables must be set before torch, numpy and numba load
+from trustnav_core import reproducible as _reproducible
+
+_reproducible.apply()
+
+from trustnav_core._install import check_installation  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -42,6 +42,7 @@ import time
 import numpy as np
 import torch
 
+from trustnav_core import reproducible
 from trustnav_core.agents.buffers import ReplayMemory, RolloutBuffer
 from trustnav_core.agents.checkpoint import CheckpointError, agent_from_checkpoint, load_agent, load_checkpoint, make_agent
 from trustnav_core.agents.exploration import EpsilonSchedule
@@ -100,6 +101,7 @@ def train(agent: str = "trust-nav", preset: "str | TrainConfig" = "teaching", se
     if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
         raise ValueError(f"threads must be a positive int, got {threads!r}")
     cfg = resolve_config(agent, preset, overrides)
+    reproducible.warn_if_off("this training run")
     if tensorboard:
         require_tensorboard()
     out = pathlib.Path(out_dir)

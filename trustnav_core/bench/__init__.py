@@ -22,6 +22,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "baselines": ("trustnav_core.bench.baselines", "one action decision of Det-Nav, Trust-Nav (moments, TorchScript), MC dropout and BBB (k samples): ms and ratios"),
     "sb3": ("trustnav_core.bench.sb3", "PPO and DQN (stable-baselines3) trained briefly on our env and evaluated clean / noise / FGSM / PGD, for context"),
     "structures": ("trustnav_core.bench.structures", "conv-trunk covariance structures (diag, channel, low rank, full): time, memory, error vs layer size"),
+    "mode": ("trustnav_core.bench.mode", "the reproducibility mode's cost: train update, moment forward, env step with the mode on and off"),
     "all": ("trustnav_core.bench.all", "every benchmark above (--quick: short settings), one Markdown table of the ratios against their targets"),
 }
 

@@ -29,6 +29,7 @@ QUICK: dict[str, list[str]] = {
     "robustness": ["--episodes", "4", "--steps", "50", "--rounds", "1"],
     "rules": ["--quick", "--skip-policy"],
     "baselines": ["--rounds", "5"],
+    "mode": ["--rounds", "2", "--steps", "128"],
     "sb3": ["--steps", "1000", "--episodes", "1", "--max-steps", "100"],
     "structures": ["--quick", "--skip-policy"],
 }

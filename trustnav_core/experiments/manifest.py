@@ -5,6 +5,9 @@ configs (and their hashes), the command, the wall time, and the **platform finge
 torch and numpy builds, threads — because floating-point kernels differ between CPUs: the same
 training seed can train to another policy on another machine. :func:`same_platform` says whether a
 re-run here may be expected to reproduce stored rows bit for bit, or only within their spread.
+Results computed in the reproducibility mode (:mod:`trustnav_core.reproducible`, on by default)
+reproduce on every CPU with its baseline, so for them the CPU model no longer decides; the manifest
+records the mode's :func:`~trustnav_core.reproducible.status` under ``"reproducible"``.
 """
 
 from __future__ import annotations
@@ -18,11 +21,16 @@ import platform
 import subprocess
 import sys
 
-__all__ = ["platform_fingerprint", "git_commit", "source_hash", "config_hash", "write_manifest", "read_manifest", "same_platform"]
+from trustnav_core import reproducible
+
+__all__ = ["platform_fingerprint", "git_commit", "source_hash", "config_hash", "write_manifest", "read_manifest",
+           "same_platform", "in_mode"]
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 # the fields that decide whether float results can be bit-identical
 FINGERPRINT_KEYS = ("cpu", "machine", "torch", "numpy", "torch_threads", "mkldnn", "python")
+# ... and those that still decide when both results were computed in the reproducibility mode
+MODE_KEYS = ("machine", "torch", "numpy", "torch_threads", "mkldnn", "python")
 
 
 def _cpu_model() -> str:
@@ -101,7 +109,7 @@ def write_manifest(path, *, command: str, configs: dict, wall_s: float, extra: d
                 **git_commit(), "source_sha256": source_hash(), "command": command, "wall_s": round(float(wall_s), 1),
                 "configs": configs, "config_hashes": {k: config_hash(v) for k, v in configs.items()},
                 "platform": {**platform_fingerprint(), **({"torch_threads": threads} if threads else {})},
-                **(extra or {})}
+                "reproducible": reproducible.status(), **(extra or {})}
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
@@ -112,9 +120,20 @@ def read_manifest(path) -> dict:
     return json.loads(pathlib.Path(path).read_text())
 
 
-def same_platform(manifest: dict, here: dict | None = None) -> bool:
-    """Whether this machine matches the manifest's platform in every field that decides float results."""
+def in_mode(manifest: dict) -> bool:
+    """Whether the manifest's result was computed in the reproducibility mode."""
+    return bool(manifest.get("reproducible", {}).get("on"))
+
+
+def same_platform(manifest: dict, here: dict | None = None, mode_here: bool | None = None) -> bool:
+    """Whether a re-run here can give the manifest's floats bit for bit: the same CPU model and builds
+    (every field of :data:`FINGERPRINT_KEYS` and the CPU flags), or — when the result and this
+    process are both in the reproducibility mode — the same builds and threads on any CPU
+    (:data:`MODE_KEYS`)."""
     here = here or platform_fingerprint()
     stored = manifest.get("platform", {})
+    mode_here = reproducible.status()["on"] if mode_here is None else mode_here
+    if in_mode(manifest) and mode_here:
+        return all(stored.get(k) == here.get(k) for k in MODE_KEYS)
     return all(stored.get(k) == here.get(k) for k in FINGERPRINT_KEYS) and \
         stored.get("cpu_flags_sha256") == here.get("cpu_flags_sha256")
