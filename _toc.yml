@@ -28,5 +28,6 @@ parts:
       - file: book/10b_baselines_attacks_deployment
   - caption: Appendix
     chapters:
+      - file: book/appendix_teaching_preset
       - file: book/appendix_errata
       - file: book/course
