@@ -21,7 +21,6 @@ parts:
     chapters:
       - file: book/08_noise_fgsm_snr
       - file: book/09_robustness
-      - file: book/09b_decisive_study
   - caption: Beyond the paper
     chapters:
       - file: book/10_beyond_the_paper
