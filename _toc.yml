@@ -21,12 +21,12 @@ parts:
     chapters:
       - file: book/08_noise_fgsm_snr
       - file: book/09_robustness
-      - file: book/09b_decisive_study
   - caption: Beyond the paper
     chapters:
       - file: book/10_beyond_the_paper
       - file: book/10b_baselines_attacks_deployment
   - caption: Appendix
     chapters:
+      - file: book/appendix_teaching_preset
       - file: book/appendix_errata
       - file: book/course
