@@ -38,6 +38,11 @@ parse:
     - deflist
     - substitution
 
+# References: {cite}`key` against this file (sphinxcontrib-bibtex, installed with Jupyter Book 1);
+# each chapter lists what it cites in its References section ({bibliography} filtered to the page).
+bibtex_bibfiles:
+  - references.bib
+
 html:
   use_issues_button: false
   use_repository_button: false
@@ -45,6 +50,7 @@ html:
 sphinx:
   local_extensions:
     paper_equation_numbers: _ext  # equations labelled eq-N are numbered N, as in the paper
+    notebook_downloads: _ext  # every chapter page links its .ipynb and its student edition (jupytext at build)
   # MathJax 3.2.2 served from the build (_static/mathjax/), not a CDN, so the math renders offline.
   # The files come from the pinned pip package sphinx-mathjax-offline (Apache-2.0, the MathJax
   # license); its extension copies them into _static/mathjax when the build finishes.
@@ -58,6 +64,7 @@ sphinx:
     nb_execution_raise_on_error: true
     nb_execution_show_tb: true
     numfig: true
+    bibtex_reference_style: author_year
     math_numfig: true
     math_eqref_format: "Eq. {number}"
     myst_heading_anchors: 3

@@ -29,4 +29,5 @@ parts:
   - caption: Appendix
     chapters:
       - file: book/appendix_errata
+      - file: book/glossary
       - file: book/course

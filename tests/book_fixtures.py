@@ -22,8 +22,10 @@ kernelspec:
 
 
 def book_skeleton(dst: pathlib.Path, toc: str) -> pathlib.Path:
-    """``dst`` with the repository's ``_config.yml`` and ``_ext/`` and the table of contents ``toc``."""
+    """``dst`` with the repository's ``_config.yml``, ``references.bib`` (the config names it) and
+    ``_ext/`` and the table of contents ``toc``."""
     shutil.copy(ROOT / "_config.yml", dst / "_config.yml")
+    shutil.copy(ROOT / "references.bib", dst / "references.bib")
     shutil.copytree(ROOT / "_ext", dst / "_ext")
     (dst / "_toc.yml").write_text(toc)
     return dst

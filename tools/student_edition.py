@@ -3,7 +3,7 @@
     python tools/student_edition.py                 # sources in _build/student, then its HTML
     python tools/student_edition.py --no-build      # only the stripped sources
 
-Copies ``_config.yml``, ``_toc.yml``, ``_ext/`` and ``book/`` into the output folder, drops every
+Copies ``_config.yml``, ``_toc.yml``, ``references.bib``, ``_ext/`` and ``book/`` into the output folder, drops every
 cell tagged ``solution`` from each chapter (jupytext, MyST format kept), and runs
 ``jupyter-book build`` there (``-W --keep-going``, as the README's book command). The executed
 chapters' cache of a previous full build (``_build/.jupyter_cache``) is copied along, so a chapter
@@ -37,7 +37,7 @@ def prepare(out: pathlib.Path) -> dict[str, int]:
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
-    for name in ("_config.yml", "_toc.yml"):
+    for name in ("_config.yml", "_toc.yml", "references.bib"):
         shutil.copy(ROOT / name, out / name)
     shutil.copytree(ROOT / "_ext", out / "_ext")
     shutil.copytree(ROOT / "book", out / "book")
