@@ -13,6 +13,11 @@ plain ``jupyter-book build``.
 A chapter whose cell raises fails the build: its traceback is printed and the tool exits 1 after
 the other chapters finished (as ``--keep-going`` does), without calling ``jupyter-book``.
 
+The HTML pages offer their chapters as notebooks: while ``jupyter-book build`` writes each page,
+the ``notebook_downloads`` extension (``_ext/``) converts the chapter's source with jupytext into
+``_build/html/_notebooks/<page>.ipynb`` and ``<page>_student.ipynb`` (solutions removed) and links
+both at the top of the page.
+
 Chapters that share trained agents (7b, 8, 9) may run at the same time:
 :func:`trustnav_core.experiments.runs.ensure_trained` locks a run directory while it trains, so the
 second chapter waits for the agent and then loads it instead of training it twice.
