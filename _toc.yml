@@ -29,4 +29,5 @@ parts:
     chapters:
       - file: book/appendix_teaching_preset
       - file: book/appendix_errata
+      - file: book/glossary
       - file: book/course
