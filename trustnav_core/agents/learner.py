@@ -15,6 +15,7 @@ import torch
 
 from trustnav_core.agents import losses
 from trustnav_core.agents.presets import TrainConfig
+from trustnav_core.moments.gaussian import portable_sqrt
 
 __all__ = ["Batch", "Learner"]
 
@@ -98,7 +99,7 @@ class Learner:
         self.adv_var = d * self.adv_var + (1 - d) * centred.detach().double().pow(2).mean()
         self.adv_count += 1
         var = self.adv_var / (1 - d ** self.adv_count)
-        return centred / (var.sqrt().to(adv.dtype) + 1e-8)
+        return centred / (portable_sqrt(var).to(adv.dtype) + 1e-8)
 
     def losses(self, b: Batch, actor_objective=losses.actor_objective) -> dict[str, torch.Tensor]:
         """Critic loss (Eq. 15 / λ-return), actor loss −(Eq. 14 + entropy bonus) and parts, with graphs.

@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from trustnav_core.moments.gaussian import portable_sqrt
 from trustnav_core.moments.kl import kl_isotropic
 
 __all__ = ["VariationalLayer", "VAR_FLOOR", "inverse_softplus", "weight_variance"]
@@ -161,7 +162,7 @@ class VariationalLayer(nn.Module):
             n_samples = int(n_samples)  # a traced shape: the export fixes the number of samples k
         if not isinstance(n_samples, int) or n_samples < 1:
             raise ValueError(f"n_samples must be a positive int, got {n_samples!r}")
-        std = self.weight_var.sqrt()
+        std = portable_sqrt(self.weight_var)
         shape = (n_samples, *self.weight_mean.shape)
         eps = torch.randn(shape, dtype=self.weight_mean.dtype, device=self.weight_mean.device, generator=generator)
         w = torch.addcmul(self.weight_mean, std.view(-1, *([1] * (self.weight_mean.ndim - 1))), eps)

@@ -37,7 +37,7 @@ from __future__ import annotations
 import torch
 
 __all__ = ["Gaussian", "DiagGaussian", "BlockGaussian", "LowRankGaussian", "GaussianLike", "STRUCTURES", "as_moments",
-           "is_moments"]
+           "is_moments", "portable_sqrt"]
 
 STRUCTURES = ("diag", "channel", "full", "lowrank")  # what convert() returns: variances, blocks, all, low rank
 
@@ -65,6 +65,18 @@ def _check_structure(structure: str) -> None:
         raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
 
 
+def portable_sqrt(x: torch.Tensor) -> torch.Tensor:
+    """√x, elementwise, with the same bits on every CPU: ``1 / rsqrt(x)``, from the IEEE square root and
+    division instructions (within 1.5 ulp of √x; √0 = 0).
+
+    ``torch.sqrt`` of this torch build runs through MKL's vector maths, whose code uses the CPU's
+    *approximate* reciprocal square root; its low bits are the vendor's own, so ``torch.sqrt`` gave
+    other bits on an emulated Intel CPU than on an AMD one (about 15 % of float32 elements), even on
+    MKL's COMPATIBLE branch (:mod:`trustnav_core.reproducible`; book chapter 7b).
+    """
+    return torch.reciprocal(torch.rsqrt(x))
+
+
 def _sqrt_psd(cov: torch.Tensor) -> torch.Tensor:
     """A factor ``A`` with ``A Aᵀ = cov`` for a PSD (possibly singular) ``cov [..., n, n]``.
 
@@ -73,7 +85,7 @@ def _sqrt_psd(cov: torch.Tensor) -> torch.Tensor:
     """
     c64 = 0.5 * (cov + cov.transpose(-1, -2)).to(torch.float64)
     evals, evecs = torch.linalg.eigh(c64)
-    return (evecs * evals.clamp_min(0.0).sqrt().unsqueeze(-2)).to(cov.dtype)
+    return (evecs * portable_sqrt(evals.clamp_min(0.0)).unsqueeze(-2)).to(cov.dtype)
 
 
 class _MomentsBase:
@@ -273,7 +285,7 @@ class DiagGaussian(_MomentsBase):
 
     def sample(self, n_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
         eps = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
-        return self.mean + self.var.clamp_min(0.0).sqrt() * eps
+        return self.mean + portable_sqrt(self.var.clamp_min(0.0)) * eps
 
     def to(self, dtype: torch.dtype) -> "DiagGaussian":
         return DiagGaussian(self.mean.to(dtype), self.var.to(dtype))
@@ -512,7 +524,7 @@ class LowRankGaussian(_MomentsBase):
         e_r = torch.randn(n_samples, *self.batch_shape, self.rank, dtype=self.dtype, device=self.device, generator=generator)
         e_d = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
         low = torch.einsum("s...r,...ri->s...i", e_r, self._flat_factor()).reshape(n_samples, *self.mean.shape)
-        return self.mean + low + self.diag.clamp_min(0.0).sqrt() * e_d
+        return self.mean + low + portable_sqrt(self.diag.clamp_min(0.0)) * e_d
 
     def to(self, dtype: torch.dtype) -> "LowRankGaussian":
         return LowRankGaussian(self.mean.to(dtype), self.factor.to(dtype), self.diag.to(dtype), self.event_ndim)

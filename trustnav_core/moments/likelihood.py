@@ -63,11 +63,13 @@ def _on_simplex_plane(target, mean, cov) -> bool:
     return bool((null <= tol * scale).all())
 
 
-def _cholesky_with_jitter(s: torch.Tensor, jitter: float) -> torch.Tensor:
+def _cholesky_with_jitter(s: torch.Tensor, jitter: float, precision: torch.dtype | None = None) -> torch.Tensor:
+    """Cholesky factor of ``s + j I``, ``j`` grown from ``jitter`` where the factorisation fails;
+    ``precision``: the dtype whose round-off sets the smallest nonzero jitter (default ``s``'s)."""
     eye = torch.eye(s.shape[-1], dtype=s.dtype, device=s.device)
     j = torch.full(s.shape[:-2], float(jitter), dtype=s.dtype, device=s.device)
     # floor for a zero jitter: round-off level of the matrix's own diagonal
-    floor = torch.finfo(s.dtype).eps * torch.diagonal(s, dim1=-2, dim2=-1).abs().mean(-1).detach()
+    floor = torch.finfo(precision or s.dtype).eps * torch.diagonal(s, dim1=-2, dim2=-1).abs().mean(-1).detach()
     for attempt in range(MAX_JITTER_TRIES + 1):
         chol, info = torch.linalg.cholesky_ex(s + j[..., None, None] * eye)
         bad = info > 0
@@ -116,7 +118,9 @@ def gaussian_log_likelihood(target: torch.Tensor, g, *, subspace: str = "auto",
     k = diff.shape[-1]
     batch = broadcast_shapes(diff.shape[:-1], cov.shape[:-2])
     diff = diff.expand(*batch, k)
-    chol = _cholesky_with_jitter(cov.expand(*batch, k, k), jitter)
-    white = torch.linalg.solve_triangular(chol, diff.unsqueeze(-1), upper=False).squeeze(-1)
+    # the factorisation in float64: LAPACK's float32 Cholesky (MKL) rounds its square roots the CPU
+    # vendor's way, its float64 one gave the same bits on every CPU tried (book chapter 7b)
+    chol = _cholesky_with_jitter(cov.expand(*batch, k, k).to(torch.float64), jitter, precision=g.dtype)
+    white = torch.linalg.solve_triangular(chol, diff.expand(*batch, k).to(torch.float64).unsqueeze(-1), upper=False).squeeze(-1)
     logdet = 2.0 * torch.log(torch.diagonal(chol, dim1=-2, dim2=-1)).sum(-1)
-    return -0.5 * (k * math.log(2.0 * math.pi) + logdet + white.pow(2).sum(-1))
+    return (-0.5 * (k * math.log(2.0 * math.pi) + logdet + white.pow(2).sum(-1))).to(g.dtype)
