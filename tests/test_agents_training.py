@@ -15,6 +15,7 @@ import torch
 from trustnav_core import cli
 from trustnav_core.agents import CheckpointError, load_agent, train
 from trustnav_core.agents.runfiles import METRIC_COLUMNS, REPRODUCIBLE_METRICS, VALIDATION_COLUMNS, run_differences
+from trustnav_core.records import folder_lock
 
 # every column but the wall clock must agree between runs that are meant to be identical
 REPRODUCIBLE = list(REPRODUCIBLE_METRICS)
@@ -222,7 +223,7 @@ def test_ensure_trained_waits_for_a_run_another_caller_is_training(tmp_path, mon
     monkeypatch.setattr(runs, "train", lambda agent, *a, **kw: (trained.append(agent), real_train(agent, *a, **kw)))
     out, loaded = tmp_path / "r", []
     waiter = threading.Thread(target=lambda: loaded.append(runs.ensure_trained("det-nav", "smoke", 3, out)))
-    with runs._locked(out):  # the first caller, mid-training
+    with folder_lock(out, wait=True):  # the first caller, mid-training
         waiter.start()
         waiter.join(1.0)
         assert waiter.is_alive() and not (out / "checkpoint.pt").exists()  # blocked, not training

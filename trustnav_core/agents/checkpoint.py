@@ -149,6 +149,29 @@ def kept_validation(run) -> dict:
     return load_checkpoint(run / "best.pt" if (run / "best.pt").is_file() else run / "checkpoint.pt")["validation"]
 
 
+def _check_belongs(best: pathlib.Path, ckpt: dict) -> None:
+    """Refuse a run directory's ``best.pt`` that is not a snapshot of the run the directory holds
+    (its ``run.json`` and ``checkpoint.pt``): e.g. one left by an earlier run in the same folder.
+    A run extended to a larger budget keeps a best.pt of the smaller one: ``total_steps`` may differ."""
+    from trustnav_core.records import read_record
+
+    run = best.parent
+    record = read_record(run) or {}
+    want = {k: record[k] for k in ("agent", "seed") if k in record}
+    last = run / "checkpoint.pt"
+    last_ckpt = load_checkpoint(last) if last.is_file() else None
+    if last_ckpt is not None:
+        want.update(agent=last_ckpt["agent"], seed=last_ckpt.get("seed"))
+    diff = [f"{k}: {ckpt.get(k)!r} in best.pt, {v!r} in the run" for k, v in want.items() if ckpt.get(k) != v]
+    if last_ckpt is not None:
+        a, b = (TrainConfig.from_dict(c["config"]).to_dict() for c in (ckpt, last_ckpt))
+        diff += [f"config {k}: {a[k]!r} in best.pt, {b[k]!r} in checkpoint.pt" for k in sorted(a)
+                 if k not in ("total_steps", "notes") and a[k] != b.get(k)]
+    if diff:
+        raise CheckpointError(f"{best} is not a snapshot of the run in {run} ({'; '.join(diff[:4])}): a file left by "
+                              "another run? Delete it, or retrain the run into an empty folder")
+
+
 def load_agent(path, which: str = "best"):
     """The agent saved in ``path``, parameters frozen.
 
@@ -159,6 +182,9 @@ def load_agent(path, which: str = "best"):
     :class:`~trustnav_core.agents.DetNavAgent` with ``act``, ``action_distribution``,
     ``action_variance``, ``attack_objective``, ``name``.
     """
+    is_run = pathlib.Path(path).is_dir()
     path = checkpoint_file(path, which)
-    agent = agent_from_checkpoint(load_checkpoint(path), str(path))
-    return agent.parameters_frozen()
+    ckpt = load_checkpoint(path)
+    if is_run and path.name == "best.pt":
+        _check_belongs(path, ckpt)
+    return agent_from_checkpoint(ckpt, str(path)).parameters_frozen()

@@ -1,5 +1,8 @@
 """The files of a training run (book chapter 7): what ``out_dir`` holds and how it is written.
 
+- ``run.json`` — what the folder holds: agent, preset, seed, config hash, code hash
+  (:mod:`trustnav_core.records`), written when the run starts and checked by every later writer
+  (:func:`open_run_folder`); ``.lock`` — held by the one process writing the folder;
 - ``config.json`` — the :class:`~trustnav_core.agents.presets.TrainConfig`;
 - ``metrics.csv`` — one row per finished training episode (:data:`METRIC_COLUMNS`), appended as
   episodes end and rebuilt from the checkpoint on resume;
@@ -17,15 +20,19 @@ import csv
 import io
 import os
 import pathlib
+import shutil
+import warnings
 
 import numpy as np
 
 from trustnav_core.agents.buffers import ReplayMemory
 from trustnav_core.agents.checkpoint import FORMAT, VERSION, CheckpointError, atomic_save, atomic_savez, load_checkpoint
 from trustnav_core.agents.presets import TrainConfig, get_preset
+from trustnav_core.records import (RecordError, append_rows, code_hash, read_record, read_table, remove_temporaries,
+                                   write_record)
 
 __all__ = ["METRIC_COLUMNS", "REPRODUCIBLE_METRICS", "VALIDATION_COLUMNS", "run_differences", "write_csv", "append_csv", "read_metrics", "read_validation",
-           "config_diff", "resolve_config", "save_best", "save_checkpoint", "load_replay", "tensorboard_writer",
+           "config_diff", "resolve_config", "open_run_folder", "record_run", "RUN_OUTPUTS", "save_best", "save_checkpoint", "load_replay", "tensorboard_writer",
            "require_tensorboard"]
 
 METRIC_COLUMNS = (
@@ -70,27 +77,85 @@ def write_csv(path: pathlib.Path, columns, rows: list[dict]) -> None:
 
 
 def append_csv(path: pathlib.Path, columns, row: dict) -> None:
-    with open(path, "a", newline="") as f:
-        csv.DictWriter(f, fieldnames=columns, lineterminator="\n", extrasaction="ignore").writerow(row)
+    """One row appended atomically (:func:`trustnav_core.records.append_rows`: one write, fsynced, checked)."""
+    append_rows(path, columns, [row], header=False)
 
 
-def _read(out_dir, name: str):
+def _read(out_dir, name: str, required):
     import pandas as pd
 
-    path = pathlib.Path(out_dir) / name
-    if not path.is_file():
-        raise FileNotFoundError(f"no {name} in {out_dir}")
-    return pd.read_csv(path)
+    # empty_nan: pandas writes NaN as an empty field (a run's files rewritten with to_csv)
+    header, rows = read_table(pathlib.Path(out_dir) / name, required=required, numeric=required, empty_nan=True)
+    return pd.DataFrame(rows, columns=header)
 
 
 def read_metrics(out_dir):
-    """``metrics.csv`` of a run as a pandas DataFrame (one row per training episode)."""
-    return _read(out_dir, "metrics.csv")
+    """``metrics.csv`` of a run as a pandas DataFrame (one row per training episode). Read strictly
+    (:func:`~trustnav_core.records.read_table`): a torn or malformed row is a
+    :class:`~trustnav_core.records.RecordError` naming the line, never a NaN."""
+    return _read(out_dir, "metrics.csv", METRIC_COLUMNS)
 
 
 def read_validation(out_dir):
-    """``validation.csv`` of a run as a pandas DataFrame (one row per validation)."""
-    return _read(out_dir, "validation.csv")
+    """``validation.csv`` of a run as a pandas DataFrame (one row per validation), read strictly."""
+    return _read(out_dir, "validation.csv", ("env_steps", "updates", "val_reward"))
+
+
+# what a training run writes into its folder (besides .lock): a fresh run needs a folder without them
+RUN_OUTPUTS = ("run.json", "config.json", "metrics.csv", "validation.csv", "checkpoint.pt", "best.pt", "replay.npz",
+               "tiebreak.csv", "tied")
+
+
+def record_run(out: pathlib.Path, cfg: TrainConfig, seed: int) -> dict:
+    """Write ``out/run.json``: agent, preset, seed, config hash, code hash of the run ``out`` holds."""
+    from trustnav_core.experiments.manifest import config_hash
+
+    return write_record(out, agent=cfg.agent, preset=cfg.preset, seed=seed, config_sha256=config_hash(cfg.to_dict()),
+                        source_sha256=code_hash())
+
+
+def open_run_folder(out: pathlib.Path, cfg: TrainConfig, seed: int, resume: bool) -> "pathlib.Path | None":
+    """Check that training (agent, ``cfg``, ``seed``) may write into ``out`` (the caller holds its
+    lock) and return the checkpoint to resume from, or ``None`` to start afresh. Raises
+    ``FileExistsError`` (a run is there and ``resume`` is off) or :class:`RecordError` (the folder
+    holds another run: its ``run.json`` names another agent, seed, config or code). A folder whose
+    checkpoint is gone while its record matches restarts from the beginning, with a warning (the run
+    is deterministic: the restart reproduces the episodes it drops). Removes the temporary files
+    a kill during an atomic write left behind."""
+    from trustnav_core.experiments.manifest import config_hash
+
+    ckpt = out / "checkpoint.pt"
+    present = [n for n in RUN_OUTPUTS if (out / n).exists()]
+    record = read_record(out)
+    if not resume:
+        if present:
+            what = "a run (checkpoint.pt)" if ckpt.exists() else f"files of a run ({', '.join(present)})"
+            raise FileExistsError(f"{out} already holds {what}; pass --resume to continue it, "
+                                  "or use another --out or delete the folder")
+        return None
+    # with a checkpoint, agent, seed and config are checked against it (a larger budget may extend it)
+    ours = {"source_sha256": code_hash()} if ckpt.exists() else {
+        "agent": cfg.agent, "seed": seed, "config_sha256": config_hash(cfg.to_dict()), "source_sha256": code_hash()}
+    diff = [f"{k}: {record.get(k)!r} there, {v!r} now" for k, v in ours.items() if record and record.get(k) != v]
+    if diff:
+        hint = (" (the code changed since the run started: a resumed run would mix two codes' episodes; finish it "
+                "with the code that started it, or retrain)") if any(d.startswith("source") for d in diff) else ""
+        raise RecordError(f"{out / 'run.json'} records another run than this one ({'; '.join(diff)}){hint}; "
+                          "use another --out or delete the folder")
+    if not ckpt.exists() and present:
+        if record is None:
+            raise RecordError(f"{out} holds files of a run ({', '.join(present)}) but neither checkpoint.pt nor run.json, "
+                              "so nothing says which run they belong to; use another --out or delete the folder")
+        episodes = max(len((out / "metrics.csv").read_bytes().splitlines()) - 1, 0) if (out / "metrics.csv").is_file() else 0
+        warnings.warn(f"{out} has no checkpoint.pt (killed before the first one, or deleted): the run restarts from "
+                      f"its first episode, and the {episodes} episode rows of metrics.csv are rewritten as it goes",
+                      stacklevel=3)
+        for name in present:
+            path = out / name
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+    for d in (out, out / "tied"):
+        remove_temporaries(d)
+    return ckpt if ckpt.exists() else None
 
 
 # how a run validates: fields that two runs which both validate nothing (eval_every = 0) never read

@@ -49,8 +49,9 @@ from trustnav_core.agents.learner import Batch, Learner
 from trustnav_core.agents.networks import OBS_DIM
 from trustnav_core.agents.presets import TrainConfig
 from trustnav_core.agents.runfiles import (METRIC_COLUMNS, VALIDATION_COLUMNS, append_csv, config_diff, is_extension,
-                                           load_replay, require_tensorboard, resolve_config, save_best, save_checkpoint,
-                                           tensorboard_writer, write_csv)
+                                           load_replay, open_run_folder, record_run, require_tensorboard, resolve_config,
+                                           save_best, save_checkpoint, tensorboard_writer, write_csv)
+from trustnav_core.records import folder_lock, read_record
 from trustnav_core.registry import AGENT_NAMES
 from trustnav_core.runtime import Decision, EpisodeRunner, LockstepEnvs, episode_specs, greedy_decider, run_episodes
 from trustnav_core.runtime.episodes import drives
@@ -103,20 +104,16 @@ def train(agent: str = "trust-nav", preset: "str | TrainConfig" = "teaching", se
     if tensorboard:
         require_tensorboard()
     out = pathlib.Path(out_dir)
-    ckpt_path = out / "checkpoint.pt"
-    if ckpt_path.exists() and not resume:
-        raise FileExistsError(f"{out} already holds a run (checkpoint.pt); pass --resume to continue it "
-                              "or choose another --out")
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"--out {out} exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
-    before = torch.get_num_threads()
-    torch.set_num_threads(threads)  # default 1: determinism (and no oversubscription of two cores)
-    try:
-        return _Run(cfg, seed, out, tensorboard, progress).go(ckpt_path if (resume and ckpt_path.exists()) else None,
-                                                               stop_after)
-    finally:
-        torch.set_num_threads(before)
+    with folder_lock(out):  # one writer per run folder: a second trainer fails here at once
+        resume_from = open_run_folder(out, cfg, seed, resume)
+        before = torch.get_num_threads()
+        torch.set_num_threads(threads)  # default 1: determinism (and no oversubscription of two cores)
+        try:
+            return _Run(cfg, seed, out, tensorboard, progress).go(resume_from, stop_after)
+        finally:
+            torch.set_num_threads(before)
 
 
 class _Run:
@@ -143,6 +140,8 @@ class _Run:
     def go(self, resume_from, stop_after: int | None) -> TrainResult:
         cfg, out = self.cfg, self.out
         ckpt = self._resume(resume_from) if resume_from is not None else None
+        if ckpt is None or self.extending or read_record(out) is None:  # (a folder from before run records: adopted)
+            record_run(out, cfg, self.seed)
         if ckpt is None or self.extending:  # an extended run is the run of the larger budget: its config says so
             (out / "config.json").write_text(json.dumps({"seed": self.seed, **cfg.to_dict()}, indent=2, sort_keys=True) + "\n")
         if ckpt is None:
@@ -265,7 +264,7 @@ class _Run:
                   "kl": float(self.agent.kl().detach()) if self.agent.variational else 0.0,
                   "wall_s": round(float(wall), 3)}
         self.metrics.append(metric)
-        append_csv(self.out / "metrics.csv", METRIC_COLUMNS, metric)
+        append_csv(self.out / "metrics.csv", METRIC_COLUMNS, metric)  # atomic: one write, fsynced
 
     # ------------------------------------------------------------------ validation (early stopping)
     def _validate(self, val_envs: LockstepEnvs) -> None:

@@ -10,7 +10,6 @@ it with the same config and seed — the same key as a cache — and ``TRUSTNAV_
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import json
 import os
@@ -20,11 +19,13 @@ import shutil
 from trustnav_core.agents.checkpoint import CheckpointError, load_agent, load_checkpoint
 from trustnav_core.agents.runfiles import config_diff, is_extension, resolve_config
 from trustnav_core.agents.training import train
+from trustnav_core.records import RECORD, RecordError, folder_lock, read_record
 
 __all__ = ["default_runs_dir", "run_dir", "committed_run", "ensure_trained", "reused_from", "LIVE_ENV"]
 
 REUSED = "reused.json"  # written into a run directory filled from a committed run: where from, which code
-RUN_FILES = ("checkpoint.pt", "metrics.csv", "validation.csv", "config.json", "replay.npz", "best.pt", REUSED)
+RUN_FILES = ("checkpoint.pt", "metrics.csv", "validation.csv", "config.json", "replay.npz", "best.pt", "tiebreak.csv",
+             RECORD, REUSED)
 LIVE_ENV = "TRUSTNAV_LIVE"  # "1": train even where a committed run could be reused (and retrain a reused one)
 
 
@@ -65,7 +66,7 @@ def ensure_trained(agent: str, preset, seed: int, out_dir, *, overrides: dict | 
         raise ValueError(f"on_mismatch must be 'error' or 'retrain', got {on_mismatch!r}")
     out = pathlib.Path(out_dir)
     cfg = resolve_config(agent, preset, overrides)
-    with _locked(out):  # two chapters executed side by side may ask for the same agent
+    with folder_lock(out, wait=True):  # two chapters executed side by side may ask for the same agent: one waits
         live = os.environ.get(LIVE_ENV) == "1"
         reused = reused_from(out)
         if reused is not None and (live or reused["source_sha256"] != _code()):  # a live run is asked for, or the code changed
@@ -132,44 +133,42 @@ def _finished_run_of(out: pathlib.Path, agent: str, cfg, seed: int) -> bool:
         return False
 
 
-@contextlib.contextmanager
-def _locked(out: pathlib.Path):
-    """Hold an exclusive lock on ``out/.lock`` (POSIX ``flock``; no lock where there is none): a
-    second process asking for the same run waits, then finds it finished and loads it."""
-    try:
-        import fcntl
-    except ImportError:  # Windows: no lock
-        yield
-        return
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / ".lock", "w") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
-
-
 def _load_or_train(agent, cfg, seed, out, progress, on_mismatch):
     ckpt_path = out / "checkpoint.pt"
     if ckpt_path.exists():
         try:
             ckpt = load_checkpoint(ckpt_path)
+            record = read_record(out)  # None for a run from before run records (or a committed one)
             ours = ckpt["agent"] == agent and ckpt.get("seed") == seed and "runner" in ckpt
             identical = ours and not config_diff(ckpt["config"], cfg.to_dict())
-            # the same config, or the same run under a larger step budget (it is continued, not retrained)
-            same = identical or (ours and is_extension(ckpt["config"], cfg, int(ckpt["env_steps"])))
-        except CheckpointError:
+            # code that may go on with it: a resumed or extended run must not mix two codes' episodes
+            continuable = record is None or record.get("source_sha256") == _code()
+            # the same finished run, or one to go on with: the same config, or a larger step budget
+            same = (identical and bool(ckpt.get("finished"))) or (continuable and (identical or (
+                ours and is_extension(ckpt["config"], cfg, int(ckpt["env_steps"])))))
+        except (CheckpointError, RecordError):
             if on_mismatch == "error":
                 raise
             same = identical = False
         if not same:
             if on_mismatch == "error":
-                raise CheckpointError(f"{out} holds another run than ({agent}, {cfg.preset}, seed {seed}); "
-                                      "delete it or pass on_mismatch='retrain'")
-            for name in RUN_FILES:
-                (out / name).unlink(missing_ok=True)
+                raise CheckpointError(f"{out} holds another run than ({agent}, {cfg.preset}, seed {seed}), or one "
+                                      "started by other code; delete it or pass on_mismatch='retrain'")
+            _clear(out)
         elif identical and ckpt.get("finished"):
             return load_agent(out)
-    train(agent, cfg, seed, out, resume=True, progress=progress)
+    try:
+        train(agent, cfg, seed, out, resume=True, progress=progress)
+    except RecordError:  # leftovers of another run without a checkpoint (run.json says whose)
+        if on_mismatch == "error":
+            raise
+        _clear(out)
+        train(agent, cfg, seed, out, resume=True, progress=progress)
     return load_agent(out)
+
+
+def _clear(out: pathlib.Path) -> None:
+    """Delete a run's files from ``out`` (the book's cache retraining another config there)."""
+    for name in RUN_FILES:
+        (out / name).unlink(missing_ok=True)
+    shutil.rmtree(out / "tied", ignore_errors=True)
