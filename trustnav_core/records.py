@@ -34,6 +34,8 @@ __all__ = ["code_hash", "RecordError", "FolderBusyError", "RECORD", "LOCK", "fol
 RECORD = "run.json"  # what a folder holds, written once by the writer that starts it
 LOCK = ".lock"  # the folder's lock file (kept: deleting a lock file others wait on races)
 FORMAT = "trustnav-record"
+# columns that hold text whatever they look like (a hash such as "1234e567..." parses as a number)
+TEXT_COLUMNS = ("agent", "arm", "preset", "snapshot", "perturbation", "config_sha256", "source_sha256")
 
 
 class RecordError(ValueError):
@@ -192,7 +194,7 @@ def read_table(path, *, required=(), numeric=(), integer=(), columns=None, torn_
     field of a number column is NaN, as pandas writes it — files a reader saved with ``to_csv``). A column of
     ``integer`` must hold integers, one of ``numeric`` numbers (``nan``/``inf`` are numbers). Each
     column is typed as a whole, as pandas would: int if every value is, else float if every value
-    is a number, else str. ``torn_tail="drop"``: a last line without its newline is dropped (the
+    is a number, else str (and always str for :data:`TEXT_COLUMNS`). ``torn_tail="drop"``: a last line without its newline is dropped (the
     writer's resume); ``"error"`` (readers): it is an error. ``missing_ok``: ``([], [])`` for a
     file that does not exist. :class:`RecordError` names the file, the row (1 = the header's line)
     and the field.
@@ -243,7 +245,7 @@ def read_table(path, *, required=(), numeric=(), integer=(), columns=None, torn_
                 frac = next((i for i, n in enumerate(nums) if not isinstance(n, int)), None)
                 if frac is not None:
                     raise RecordError(f"{path}, line {frac + 2}, field {col!r}: expected an integer, found {values[frac]!r}")
-        if bad is not None:
+        if bad is not None or col in TEXT_COLUMNS:
             typed[col] = values  # a text column
         elif any(isinstance(n, float) for n in nums):
             typed[col] = [float(n) for n in nums]

@@ -183,8 +183,27 @@ def is_extension(saved: dict, cfg: TrainConfig, env_steps: int) -> bool:
             and TrainConfig.from_dict(saved).total_steps > 0 and not (cfg.lr_anneal or cfg.entropy_anneal))
 
 
+# hyperparameters that only some agents read -> which (registry fields): a --set of one to an agent
+# that never reads it would do nothing, so it is refused rather than recorded as if it mattered
+APPLIES_TO = {"dropout": lambda spec: spec.name == "mc-dropout",
+              "mc_samples": lambda spec: spec.cost == "sampled",
+              "moment_rule": lambda spec: spec.cost == "moments", "trunk_cov": lambda spec: spec.cost == "moments",
+              "beta": lambda spec: spec.variational, "prior_var": lambda spec: spec.variational,
+              "init_var": lambda spec: spec.variational}
+
+
 def resolve_config(agent: str, preset: "str | TrainConfig", overrides: dict | None) -> TrainConfig:
-    """The config of (agent, preset name or config, ``--set`` overrides)."""
+    """The config of (agent, preset name or config, ``--set`` overrides). ``ValueError`` for an
+    override this agent never reads (:data:`APPLIES_TO`: ``dropout`` on Trust-Nav, ``moment_rule``
+    on Det-Nav …)."""
+    from trustnav_core.registry import REGISTRY
+
+    spec = REGISTRY.get(agent)
+    idle = sorted(k for k in (overrides or {}) if spec is not None and k in APPLIES_TO and not APPLIES_TO[k](spec))
+    if idle:
+        users = sorted(n for n, sp in REGISTRY.items() if all(APPLIES_TO[k](sp) for k in idle))
+        raise ValueError(f"--set {', '.join(idle)}: {agent} does not use {'it' if len(idle) == 1 else 'them'} "
+                         f"(only {', '.join(users) or 'no agent'}); drop the option or train another --agent")
     if isinstance(preset, TrainConfig):
         cfg = preset
         if cfg.agent != agent:

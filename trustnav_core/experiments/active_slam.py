@@ -255,12 +255,12 @@ def run_active_slam(runs_dir, results_dir, config: ActiveSlamConfig = FULL, *, w
                     engine: str = "local", progress: bool = True) -> list[dict]:
     """Every (arm, seed) of ``config`` trained in ``runs_dir`` and measured into ``results_dir``
     (``seeds.csv``, ``episodes.csv``, ``trajectories/``); units already in ``seeds.csv`` are skipped."""
-    from trustnav_core.experiments.engine import run_units
+    from trustnav_core.experiments.engine import resume_rows, run_units
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
     res.mkdir(parents=True, exist_ok=True)
     seeds_path, ep_path = res / "seeds.csv", res / "episodes.csv"
-    done = _read(seeds_path)
+    done = resume_rows(seeds_path, ep_path, ("arm", "seed"))
     have = {(r["arm"], int(r["seed"])) for r in done}
     tasks = [(a, int(s), config.to_dict(), str(runs)) for s in config.seeds for a in config.arms if (a, int(s)) not in have]
 

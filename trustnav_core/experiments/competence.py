@@ -37,7 +37,8 @@ __all__ = ["CRITERION", "MIN_DISTANCE_M", "EPISODES", "test_episodes", "MAX_STEP
 CRITERION = 0.8  # fraction of driving episodes a competent agent reaches
 EPISODES = 20  # greedy test episodes per trained agent
 MAX_STEPS = 1500  # their length [steps] (the env's limit, §4.1)
-COLUMNS = ("agent", "seed", "preset", "competent", "driving", "collision_free", "distance_mean", "reward_mean", "reward_std", "steps_mean",
+# a row is keyed on everything that made it: (agent, seed, config hash, code hash)
+COLUMNS = ("agent", "seed", "preset", "config_sha256", "source_sha256", "competent", "driving", "collision_free", "distance_mean", "reward_mean", "reward_std", "steps_mean",
            "forward_fraction", "train_env_steps", "train_wall_s", "best_val_reward", "best_val_env_steps",
            "last_driving", "last_collision_free", "eval_s")
 
@@ -88,6 +89,7 @@ def _unit(task: tuple) -> dict:
     episodes_n, max_steps = gate if gate else (EPISODES, MAX_STEPS)
     from trustnav_core.agents.checkpoint import kept_validation, load_agent, load_checkpoint
     from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.records import code_hash
 
     run = pathlib.Path(out) / f"{agent_name}-seed{seed}"
     t0 = time.perf_counter()
@@ -96,7 +98,8 @@ def _unit(task: tuple) -> dict:
     kept = kept_validation(run)
     episodes = {"best": test_episodes(best, seed, episodes_n, max_steps=max_steps),
                 "last": test_episodes(load_agent(run, which="last"), seed, episodes_n, max_steps=max_steps)}
-    row = {"agent": agent_name, "seed": seed, "preset": preset, **evaluate_competence(best, seed, rows=episodes["best"]),
+    row = {"agent": agent_name, "seed": seed, "preset": preset, "config_sha256": _config_sha(agent_name, preset, overrides),
+           "source_sha256": code_hash(), **evaluate_competence(best, seed, rows=episodes["best"]),
            "train_env_steps": int(ckpt["env_steps"]), "train_wall_s": round(float(ckpt["wall_s"]), 1),
            "best_val_reward": float(kept["reward"]),  # best.pt's own: the tie-break may keep another than the rule's
            "best_val_env_steps": int(kept["env_steps"])}
@@ -109,24 +112,61 @@ def _unit(task: tuple) -> dict:
     return row
 
 
+def _config_sha(agent: str, preset: str, overrides: dict | None) -> str:
+    from trustnav_core.agents.runfiles import resolve_config
+    from trustnav_core.experiments.manifest import config_hash
+
+    return config_hash(resolve_config(agent, preset, overrides).to_dict())
+
+
+def check_rows(path, rows: list[dict], wanted: dict[str, str], code: str) -> None:
+    """Refuse the rows of ``path`` that another config or other code made: a folder's rows must share,
+    per agent, the config hash ``wanted[agent]``, and all the code hash ``code``
+    (:class:`~trustnav_core.records.RecordError` naming the line, the field, both values)."""
+    from trustnav_core.records import RecordError
+
+    for i, r in enumerate(rows, start=2):
+        if "config_sha256" not in r or "source_sha256" not in r:
+            raise RecordError(f"{path} was written before rows carried their config and code hashes; "
+                              "use another --out (or move it away) to run the gate again")
+        for field, want in (("config_sha256", wanted.get(r["agent"])), ("source_sha256", code)):
+            if want is not None and r[field] != want:
+                raise RecordError(f"{path}, line {i} ({r['agent']} seed {r['seed']}): {field} {r[field]} there, {want} "
+                                  f"now — its rows were made with another {'config' if field[0] == 'c' else 'code'}; "
+                                  "use another --out, or the same --preset/--set and code")
+
+
 def run_competence(agents=PAPER_AGENTS, seeds=range(20), out_dir="runs/competence",
                    preset: str = "teaching", overrides: dict | None = None, workers: int = 2,
                    engine: str = "local", progress: bool = True, gate: tuple[int, int] | None = None) -> list[dict]:
     """Every (agent, seed) trained and measured; rows of ``DIR/competence.csv`` (existing ones kept).
-    ``gate``: ``(episodes, max_steps)`` of the test instead of the criterion's (smoke tests only)."""
-    from trustnav_core.experiments.engine import run_units
+    ``gate``: ``(episodes, max_steps)`` of the test instead of the criterion's (smoke tests only).
+
+    One writer at a time (``DIR/.lock``). The rows already there must have been made with this
+    config and this code (:func:`check_rows`), and a run folder ``DIR/<agent>-seed<k>`` still to be
+    measured must not record another config: otherwise nothing is run and a
+    :class:`~trustnav_core.records.RecordError` says what differs."""
+    from trustnav_core.experiments.engine import resume_rows, run_units
+    from trustnav_core.records import RecordError, code_hash, folder_lock, read_record
 
     out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     path = out / "competence.csv"
-    done = _read(path)
-    have = {(r["agent"], int(r["seed"])) for r in done}
-    # seed by seed (every agent of seed s, then s + 1): a study stopped early has whole seeds
-    tasks = [(a, int(s), preset, str(out), overrides, *(gate or ())) for s in seeds for a in agents
-             if (a, int(s)) not in have]
-    done.extend(run_units(_unit, tasks, engine, workers, rows=(path, COLUMNS), episodes=(out / "episodes.csv", EPISODE_COLUMNS),
-                          desc="competence (agent, seed) units", progress=progress,
-                          postfix=lambda row: f"{row['agent']} s{row['seed']} driving={row['driving']:.2f}"))
+    wanted = {a: _config_sha(a, preset, overrides) for a in agents}
+    with folder_lock(out):
+        done = resume_rows(path, out / "episodes.csv", ("agent", "seed"))
+        check_rows(path, done, wanted, code_hash())
+        have = {(r["agent"], int(r["seed"])) for r in done}
+        # seed by seed (every agent of seed s, then s + 1): a study stopped early has whole seeds
+        tasks = [(a, int(s), preset, str(out), overrides, *(gate or ())) for s in seeds for a in agents
+                 if (a, int(s)) not in have]
+        for a, s, *_ in tasks:
+            record = read_record(out / f"{a}-seed{s}") or {}
+            if record.get("config_sha256", wanted[a]) != wanted[a]:
+                raise RecordError(f"{out / f'{a}-seed{s}' / 'run.json'} records config {record['config_sha256']}, this "
+                                  f"gate trains {wanted[a]} ({preset} {overrides or ''}); use another --out")
+        done.extend(run_units(_unit, tasks, engine, workers, rows=(path, COLUMNS), episodes=(out / "episodes.csv", EPISODE_COLUMNS),
+                              desc="competence (agent, seed) units", progress=progress,
+                              postfix=lambda row: f"{row['agent']} s{row['seed']} driving={row['driving']:.2f}"))
     return done
 
 
@@ -149,26 +189,53 @@ def competence_summary(rows) -> "pandas.DataFrame":
 
 
 def _seeds(text: str) -> list[int]:
+    """``"0-19"``, ``"0,3,5"`` or ``"0-4,9"`` as a list of distinct non-negative seeds, in order;
+    ``ValueError`` naming the part that is not one."""
     out: list[int] = []
     for part in text.split(","):
-        if "-" in part:
-            a, b = part.split("-")
-            out.extend(range(int(a), int(b) + 1))
-        elif part:
-            out.append(int(part))
+        bounds = part.strip().split("-")
+        if not all(b.strip().isdigit() for b in bounds) or len(bounds) > 2:
+            raise ValueError(f"--seeds {text!r}: {part!r} is not a seed (N) or a range (A-B) of non-negative integers")
+        a, b = int(bounds[0]), int(bounds[-1])
+        if b < a:
+            raise ValueError(f"--seeds {text!r}: the range {part!r} is empty (its end is below its start)")
+        out.extend(range(a, b + 1))
+    if len(set(out)) != len(out):
+        raise ValueError(f"--seeds {text!r} names a seed twice")
     return out
+
+
+def seeds_arg(text: str) -> list[int]:
+    """:func:`_seeds` as an argparse type (a usage error, not a traceback)."""
+    try:
+        return _seeds(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def writable_folder(path, option: str) -> None:
+    """Refuse, before any work, an output folder that cannot be made or written (``ValueError``)."""
+    import os
+
+    path = pathlib.Path(path)
+    probe = next((p for p in (path, *path.parents) if p.exists()), pathlib.Path("."))
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {path}: {probe} is {'not a folder' if not probe.is_dir() else 'not writable'}; "
+                         f"choose another {option}")
 
 
 def main(argv: list[str] | None = None) -> int:
     from trustnav_core.agents.presets import PRESET_NAMES, parse_overrides
+    from trustnav_core.cli_types import positive_int
+    from trustnav_core.records import RecordError
 
     parser = argparse.ArgumentParser(prog="python -m trustnav_core.experiments.competence",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--agents", nargs="+", default=list(PAPER_AGENTS), choices=AGENT_NAMES)
-    parser.add_argument("--seeds", default="0-19", help="e.g. 0-19 or 0,3,5")
+    parser.add_argument("--seeds", default="0-19", type=seeds_arg, help="e.g. 0-19 or 0,3,5")
     parser.add_argument("--out", required=True)
     parser.add_argument("--preset", default="teaching", choices=PRESET_NAMES)
-    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--workers", type=positive_int, default=2)
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--results", default=None, help="also export the result (CSV, run logs, manifest) to this "
                         "folder, to be committed (e.g. results/competence-teaching)")
@@ -177,13 +244,45 @@ def main(argv: list[str] | None = None) -> int:
                         "chapters reuse them)")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
-    overrides = parse_overrides(args.overrides) or None
-    rows = run_competence(tuple(args.agents), _seeds(args.seeds), args.out, args.preset, overrides, args.workers)
-    print(competence_summary(rows).to_markdown(floatfmt=".2f"))
-    if args.results:
-        export_results(args.out, args.results, rows, argv if argv is not None else sys.argv[1:], time.perf_counter() - t0,
-                       args.preset, overrides, args.keep_checkpoints, args.workers)
+    try:  # everything that can be checked is checked before any work or file is made
+        overrides = parse_overrides(args.overrides) or None
+        for agent in args.agents:
+            _config_sha(agent, args.preset, overrides)  # a --set this agent's config refuses
+        for folder, option in ((args.out, "--out"), (args.results, "--results")):
+            if folder:
+                writable_folder(folder, option)
+        rows = run_competence(tuple(args.agents), args.seeds, args.out, args.preset, overrides, args.workers)
+        print(competence_summary(rows).to_markdown(floatfmt=".2f"))
+        if args.results:
+            export_results(args.out, args.results, rows, argv if argv is not None else sys.argv[1:], time.perf_counter() - t0,
+                           args.preset, overrides, args.keep_checkpoints, args.workers)
+    except (ValueError, FileNotFoundError, RecordError) as err:
+        print(f"competence: error: {err}", file=sys.stderr)
+        return 2
     return 0
+
+
+def _configs_of_rows(out: pathlib.Path, rows: list[dict]) -> dict:
+    """Each agent's config as its rows' runs trained it (their ``config.json``), checked against the
+    rows' ``config_sha256``: one config per agent, or a :class:`~trustnav_core.records.RecordError`."""
+    import json
+
+    from trustnav_core.agents.presets import TrainConfig
+    from trustnav_core.experiments.manifest import config_hash
+    from trustnav_core.records import RecordError
+
+    configs = {}
+    for r in sorted(rows, key=lambda r: (r["agent"], int(r["seed"]))):
+        d = json.loads((out / f"{r['agent']}-seed{r['seed']}" / "config.json").read_text())
+        cfg = TrainConfig.from_dict({k: v for k, v in d.items() if k != "seed"}).to_dict()
+        h = config_hash(cfg)
+        if r.get("config_sha256", h) != h:
+            raise RecordError(f"{out}/{r['agent']}-seed{r['seed']}/config.json (config {h}) is not the config of its "
+                              f"row in competence.csv ({r['config_sha256']}); the run was retrained after it was measured")
+        if configs.setdefault(r["agent"], cfg) != cfg:
+            raise RecordError(f"the rows of {r['agent']} in {out / 'competence.csv'} come from more than one config "
+                              f"(seed {r['seed']} differs from the first); export one config per folder")
+    return configs
 
 
 def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str, overrides, keep_seeds, workers: int):
@@ -194,7 +293,6 @@ def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str,
     import shutil
 
     from trustnav_core.agents.checkpoint import checkpoint_file
-    from trustnav_core.agents.presets import get_preset
     from trustnav_core.experiments.manifest import write_manifest
 
     out, res = pathlib.Path(out_dir), pathlib.Path(results_dir)
@@ -212,7 +310,7 @@ def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str,
         for f in files:
             if (out / name / f).is_file():
                 shutil.copy2(out / name / f, res / "runs" / name / f)
-    configs = {a: get_preset(preset, a).replace(**(overrides or {})).to_dict() for a in agents}
+    configs = _configs_of_rows(out, rows)
     write_manifest(res / "manifest.json", command="python -m trustnav_core.experiments.competence " + " ".join(argv),
                    configs=configs, wall_s=wall_s,
                    extra={"criterion": {"driving_fraction": CRITERION, "min_distance_m": MIN_DISTANCE_M,

@@ -20,7 +20,7 @@ import os
 from typing import Callable, Iterable, Iterator
 
 __all__ = ["ENGINES", "Engine", "SerialEngine", "LocalEngine", "RayEngine", "get_engine", "default_workers", "read_rows",
-           "run_units"]
+           "resume_rows", "run_units"]
 
 
 def default_workers() -> int:
@@ -197,16 +197,37 @@ def get_engine(engine: str | Engine = "local", workers: int | None = None, addre
     return ENGINES[engine](workers)
 
 
-def read_rows(path) -> list[dict]:
-    """The rows of a results CSV (strings, as written), or ``[]`` when it does not exist yet."""
-    import csv
+def read_rows(path, torn_tail: str = "error") -> list[dict]:
+    """The rows of a results CSV (typed: int, float or str per column), or ``[]`` when it does not
+    exist yet; read strictly (:func:`trustnav_core.records.read_table`: a torn or malformed row is
+    a :class:`~trustnav_core.records.RecordError` naming the file and the line)."""
+    from trustnav_core.records import read_table
+
+    return read_table(path, missing_ok=True, torn_tail=torn_tail)[1]
+
+
+def resume_rows(rows_path, episodes_path, key: tuple[str, ...]) -> list[dict]:
+    """The rows already in ``rows_path``, for a writer resuming it (it holds the folder's lock): a
+    torn last line of either file (a kill during an append) is cut off, and the episode rows of a
+    unit killed between its two appends — their ``key`` columns match no row — are dropped, so that
+    its re-run does not write them twice."""
     import pathlib
 
-    path = pathlib.Path(path)
-    if not path.is_file():
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+    from trustnav_core.records import append_rows, read_table, repair_tail
+
+    rows_path, episodes_path = pathlib.Path(rows_path), pathlib.Path(episodes_path)
+    for path in (rows_path, episodes_path):
+        repair_tail(path)
+    rows = read_rows(rows_path)
+    header, episodes = read_table(episodes_path, missing_ok=True)
+    have = {tuple(r[k] for k in key) for r in rows}
+    kept = [e for e in episodes if tuple(e[k] for k in key) in have]
+    if len(kept) < len(episodes):
+        tmp = episodes_path.with_name(episodes_path.name + ".tmp")
+        tmp.unlink(missing_ok=True)
+        append_rows(tmp, header, kept)
+        os.replace(tmp, episodes_path)
+    return rows
 
 
 def run_units(unit: Callable, tasks: list, engine: str | Engine, workers: int | None, *, rows: tuple, episodes: tuple,
@@ -215,15 +236,15 @@ def run_units(unit: Callable, tasks: list, engine: str | Engine, workers: int | 
     """Map ``unit`` over ``tasks`` on an engine and append each result as it finishes: its
     ``"_episodes"`` rows to ``episodes = (path, columns)`` first, then the row to ``rows = (path,
     columns)`` — so a row on disk always has its episodes, and a re-run that skips the rows already
-    there (a resumable experiment) never duplicates episodes. Headers are written when a file is new;
+    there (a resumable experiment) never duplicates episodes, once the caller has dropped the episodes
+    of a unit killed between its two appends (``competence.run_competence`` does). Each append is
+    atomic (:func:`trustnav_core.records.append_rows`). Headers are written when a file is new;
     ``on_row(row)`` sees each row before it is written (e.g. to move a large field elsewhere); a tqdm
     bar ``desc`` shows ``postfix(row)``. Yields the rows in finishing order."""
-    import csv
+    from trustnav_core.records import append_rows
 
     for path, cols in (rows, episodes):
-        if not path.is_file():
-            with open(path, "w", newline="") as f:
-                csv.DictWriter(f, fieldnames=cols).writeheader()
+        append_rows(path, cols, [])  # the header of a new file
     bar = None
     if progress:
         from tqdm import tqdm
@@ -233,10 +254,8 @@ def run_units(unit: Callable, tasks: list, engine: str | Engine, workers: int | 
         for _, row in get_engine(engine, workers).map(unit, tasks):
             if on_row is not None:
                 on_row(row)
-            with open(episodes[0], "a", newline="") as f:
-                csv.DictWriter(f, fieldnames=episodes[1], extrasaction="ignore").writerows(row.pop("_episodes"))
-            with open(rows[0], "a", newline="") as f:
-                csv.DictWriter(f, fieldnames=rows[1], extrasaction="ignore").writerow(row)
+            append_rows(episodes[0], episodes[1], row.pop("_episodes"))
+            append_rows(rows[0], rows[1], [row])
             if bar is not None:
                 bar.update()
                 bar.set_postfix(last=postfix(row))

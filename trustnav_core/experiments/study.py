@@ -101,7 +101,9 @@ def run_study(runs_dir, results_dir, *, seeds=None, arms=ARMS, workers: int = 2,
     if "train" in phases:
         run_competence(config.agents, config.seeds, runs, config.preset, train_overrides, workers, engine, progress, gate)
     if "anchor" in phases and not (res / "anchors.json").is_file():
-        (res / "anchors.json").write_text(json.dumps(random_anchor(config), indent=2) + "\n")
+        tmp = res / "anchors.json.tmp"  # atomic: a kill leaves no half-written anchors
+        tmp.write_text(json.dumps(random_anchor(config), indent=2) + "\n")
+        tmp.replace(res / "anchors.json")
     if "sweep" in phases:
         run_sweep(config, checkpoint_paths(runs, config.agents, config.seeds), res / "sweep",
                   engine=get_engine(engine, workers), workers=workers, progress=progress)
@@ -110,12 +112,13 @@ def run_study(runs_dir, results_dir, *, seeds=None, arms=ARMS, workers: int = 2,
 def export_study(runs_dir, results_dir, argv, wall_s: float, workers: int) -> None:
     """Copy the gate's results and run logs into ``results_dir`` and write its ``manifest.json``."""
     from trustnav_core.agents.checkpoint import checkpoint_file
-    from trustnav_core.agents.presets import TrainConfig
-    from trustnav_core.experiments.competence import CRITERION, EPISODES, MAX_STEPS, MIN_DISTANCE_M, _read
+    from trustnav_core.experiments.competence import CRITERION, EPISODES, MAX_STEPS, MIN_DISTANCE_M, _configs_of_rows, _read
     from trustnav_core.experiments.manifest import write_manifest
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
     rows = _read(runs / "competence.csv")
+    configs = _configs_of_rows(runs, rows)  # each arm's config as its runs trained it: one per arm, or refused
+    sweep = _sweep_of_rows(res / "sweep")
     for name in ("competence.csv", "episodes.csv"):
         shutil.copy2(runs / name, res / name)
     for r in rows:
@@ -125,24 +128,40 @@ def export_study(runs_dir, results_dir, argv, wall_s: float, workers: int) -> No
         for f in ["config.json", "metrics.csv", "validation.csv"] + keep:
             if (runs / name / f).is_file():
                 shutil.copy2(runs / name / f, res / "runs" / name / f)
-    arms = sorted({r["agent"] for r in rows})
-    # each arm's config as its runs trained (config.json of its first run), not today's preset
-    configs = {}
-    for a in arms:
-        first = min(int(r["seed"]) for r in rows if r["agent"] == a)
-        d = json.loads((runs / f"{a}-seed{first}" / "config.json").read_text())
-        configs[a] = TrainConfig.from_dict({k: v for k, v in d.items() if k != "seed"}).to_dict()
-    sweep = json.loads((res / "sweep" / "sweep.json").read_text()) if (res / "sweep" / "sweep.json").is_file() else {}
+    arms = sorted(configs)
     write_manifest(res / "manifest.json", command="trustnav study " + " ".join(argv),
                    configs=configs, wall_s=wall_s,
                    extra={"arms": arms, "units": len(rows), "workers": workers,
                           "gate": {"driving_fraction": CRITERION, "min_distance_m": MIN_DISTANCE_M,
                                    "episodes": EPISODES, "max_steps": MAX_STEPS, "stream": "test"},
-                          "sweep": {"conditions": [list(c) for c in STUDY_SWEEP.conditions()],
-                                    "episodes": STUDY_SWEEP.episodes, "max_steps": STUDY_SWEEP.max_steps,
-                                    "eval_seed": STUDY_SWEEP.eval_seed, "checkpoints": sweep.get("checkpoints", {})},
-                          "spot_seed": SPOT_SEED},
+                          "sweep": sweep, "spot_seed": SPOT_SEED},
                    threads=1)
+
+
+def _sweep_of_rows(sweep_dir: pathlib.Path) -> dict:
+    """The manifest's ``sweep`` from the rows actually in ``sweep_dir/results.csv``: the runs (with
+    their checkpoint hashes from ``sweep.json``), the conditions and the episodes — refused unless the
+    rows are every run × condition × episode once (an unfinished or mixed sweep is not exported)."""
+    from trustnav_core.experiments.sweep import read_results
+    from trustnav_core.records import RecordError
+
+    rows = read_results(sweep_dir / "results.csv")
+    meta = json.loads((sweep_dir / "sweep.json").read_text()) if (sweep_dir / "sweep.json").is_file() else {}
+    if not rows:
+        return {}
+    runs = sorted({f"{r['agent']}-seed{r['train_seed']}" for r in rows})
+    conditions = sorted({(r["perturbation"], r["level"]) for r in rows}, key=lambda c: (c[0] != "none", c))
+    episodes = max(r["episode"] for r in rows) + 1
+    keys = {(r["agent"], r["train_seed"], r["perturbation"], r["level"], r["episode"]) for r in rows}
+    if len(keys) != len(rows) or len(rows) != len(runs) * len(conditions) * episodes:
+        raise RecordError(f"{sweep_dir / 'results.csv'} holds {len(rows)} rows ({len(keys)} distinct), not every one of "
+                          f"{len(runs)} runs × {len(conditions)} conditions × {episodes} episodes once; finish the sweep "
+                          "(trustnav study --phases sweep) before exporting")
+    missing = [run for run in runs if run not in meta.get("checkpoints", {})]
+    if missing:
+        raise RecordError(f"{sweep_dir / 'sweep.json'} has no checkpoint hash for {missing[:3]}")
+    return {"conditions": [list(c) for c in conditions], "episodes": episodes, "max_steps": meta.get("max_steps"),
+            "eval_seed": meta.get("eval_seed"), "checkpoints": {run: meta["checkpoints"][run] for run in runs}}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -168,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
                   engine=args.engine, progress=not args.quiet, phases=args.phases)
         if "export" in args.phases:
             export_study(args.runs, args.results, sys.argv[2:], time.perf_counter() - t0, args.workers)
-    except (ValueError, FileNotFoundError) as err:
+    except (ValueError, FileNotFoundError) as err:  # RecordError is a ValueError
         print(f"trustnav study: error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -70,9 +70,51 @@ def default_study_dir(root: pathlib.Path | None = None) -> pathlib.Path:
     return root / "results" / "study"
 
 
+def _json(path: pathlib.Path) -> dict:
+    from trustnav_core.records import RecordError
+
+    try:
+        data = json.loads(path.read_text())
+    except ValueError as err:
+        raise RecordError(f"{path} is not readable JSON ({err}); restore it from git or re-export the study") from None
+    if not isinstance(data, dict):
+        raise RecordError(f"{path} holds a {type(data).__name__}, expected a JSON object")
+    return data
+
+
+def _check_complete(path: pathlib.Path, results: pd.DataFrame, manifest: dict) -> None:
+    """Refuse a sweep whose rows are not exactly runs × conditions × episodes of its manifest (a torn
+    or cut file would otherwise move the endpoints without a word): no row missing, none twice,
+    none extra. The manifest's ``sweep`` says what there should be (``checkpoints``: the runs,
+    ``conditions``, ``episodes``)."""
+    from trustnav_core.experiments.sweep import KEY_COLUMNS
+    from trustnav_core.records import RecordError
+
+    sweep = manifest.get("sweep")
+    if not isinstance(sweep, dict) or not {"checkpoints", "conditions", "episodes"} <= set(sweep):
+        raise RecordError(f"{path / 'manifest.json'} does not say what the sweep holds (its 'sweep' needs checkpoints, "
+                          "conditions and episodes), so sweep/results.csv cannot be checked complete; re-export the study")
+    runs = sorted(sweep["checkpoints"])
+    expected = {(run.rsplit("-seed", 1)[0], int(run.rsplit("-seed", 1)[1]), kind, float(level), k)
+                for run in runs for kind, level in sweep["conditions"] for k in range(int(sweep["episodes"]))}
+    keys = list(zip(*(results[c] for c in KEY_COLUMNS)))
+    have = {(a, int(s), p, float(x), int(e)) for a, s, p, x, e in keys}
+    twice = len(keys) - len(have)
+    missing, extra = expected - have, have - expected
+    if missing or extra or twice:
+        example = sorted(missing or extra)[:2]
+        raise RecordError(f"{path / 'sweep/results.csv'} holds {len(keys)} rows, its manifest expects {len(expected)} "
+                          f"({len(runs)} runs × {len(sweep['conditions'])} conditions × {sweep['episodes']} episodes): "
+                          f"{len(missing)} missing, {len(extra)} not in the manifest, {twice} twice (e.g. {example}); "
+                          "a cut or mixed file: restore it from git, or finish the sweep (trustnav study --phases sweep export)")
+
+
 def load_study(path) -> Study:
-    """Read a study folder (see the module docstring); raises ``FileNotFoundError`` naming what is missing."""
+    """Read a study folder (see the module docstring); raises ``FileNotFoundError`` naming what is
+    missing, and :class:`~trustnav_core.records.RecordError` naming the file (and line) of a torn,
+    malformed or incomplete one — every row the manifest expects, each once."""
     from trustnav_core.experiments.sweep import read_results, RESULT_COLUMNS
+    from trustnav_core.records import RecordError, read_table
 
     path = pathlib.Path(path)
     files = {k: path / f for k, f in (("competence", "competence.csv"), ("results", "sweep/results.csv"),
@@ -80,16 +122,20 @@ def load_study(path) -> Study:
     missing = [str(p) for p in files.values() if not p.is_file()]
     if missing:
         raise FileNotFoundError(f"study folder incomplete, missing: {missing}")
+    manifest = _json(files["manifest"])
     results = pd.DataFrame(read_results(files["results"]), columns=list(RESULT_COLUMNS))
-    comp = pd.read_csv(files["competence"])
-    comp["competent"] = comp["competent"].astype(int)
-    anchors = json.loads(files["anchors"].read_text())
+    _check_complete(path, results, manifest)
+    header, rows = read_table(files["competence"], required=("agent", "seed", "competent"), integer=("seed", "competent"))
+    comp = pd.DataFrame(rows, columns=header)
+    if not comp["competent"].isin([0, 1]).all():
+        raise RecordError(f"{files['competence']}: 'competent' must be 0 or 1, found {sorted(set(comp['competent']))}")
+    anchors = _json(files["anchors"])
     for key in ("random_return", "reference_return"):
-        if key not in anchors:
-            raise KeyError(f"anchors.json lacks {key!r}")
+        if not isinstance(anchors.get(key), (int, float)) or isinstance(anchors.get(key), bool):
+            raise RecordError(f"{files['anchors']} lacks a number {key!r} (found {anchors.get(key)!r})")
     if not anchors["reference_return"] > anchors["random_return"]:
-        raise ValueError(f"reference_return must exceed random_return, got {anchors}")
-    return Study(path, comp, results, anchors, json.loads(files["manifest"].read_text()))
+        raise ValueError(f"{files['anchors']}: reference_return must exceed random_return, got {anchors}")
+    return Study(path, comp, results, anchors, manifest)
 
 
 def seed_scores(study: Study) -> pd.DataFrame:

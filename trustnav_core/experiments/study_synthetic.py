@@ -46,7 +46,8 @@ def write_synthetic_study(path, seeds: dict | int = 6, episodes: int = 10, level
             q = float(np.clip(rng.normal(0.75, 0.2), -0.1, 1.0))  # the seed's clean normalised score
             seed_sens = sens[agent] * float(rng.lognormal(0.0, 0.3))
             driving = float(np.clip(q + rng.normal(0, 0.1), 0, 1))
-            comp_rows.append({"agent": agent, "seed": seed, "preset": "synthetic", "competent": int(driving >= 0.8),
+            comp_rows.append({"agent": agent, "seed": seed, "preset": "synthetic", "config_sha256": "synthetic",
+                              "source_sha256": "synthetic", "competent": int(driving >= 0.8),
                               "driving": driving, "collision_free": driving, "distance_mean": 55 * driving,
                               "reward_mean": random_return + q * 3 * (reference - random_return), "reward_std": 50.0,
                               "steps_mean": 1500 * driving, "forward_fraction": 0.9 * driving, "train_env_steps": 40960,
@@ -81,6 +82,10 @@ def write_synthetic_study(path, seeds: dict | int = 6, episodes: int = 10, level
             w.writerow({k: repr(v) if isinstance(v, float) else v for k, v in r.items()})
     (path / "anchors.json").write_text(json.dumps({"random_return": random_return, "reference_return": reference,
                                                    "max_steps": max_steps, "synthetic": True}, indent=2) + "\n")
+    conditions = [["none", 0.0]] + [[k, float(lv)] for k, lvs in levels.items() for lv in lvs]
+    sweep = {"checkpoints": {f"{a}-seed{s}": "synthetic" for a, n in seeds.items() for s in range(n)},
+             "conditions": conditions, "episodes": episodes}  # what load_study checks the rows against
     (path / "manifest.json").write_text(json.dumps({"synthetic": True, "command": "write_synthetic_study",
-                                                    "wall_s": 0.0, "platform": {}, "configs": {}}, indent=2) + "\n")
+                                                    "wall_s": 0.0, "platform": {}, "configs": {}, "sweep": sweep},
+                                                   indent=2) + "\n")
     return path

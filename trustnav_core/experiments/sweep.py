@@ -160,7 +160,10 @@ def get_sweep_preset(name: str, **changes) -> SweepConfig:
     return cfg.replace(**changes) if changes else cfg
 
 
-class SweepMismatchError(ValueError):
+from trustnav_core.records import RecordError  # noqa: E402  (no torch: cheap)
+
+
+class SweepMismatchError(RecordError):
     """The output directory holds rows that were made with other settings or other checkpoints."""
 
 
@@ -188,40 +191,27 @@ def _key(row: dict) -> tuple:
     return (row["agent"], int(row["train_seed"]), row["perturbation"], float(row["level"]), int(row["episode"]))
 
 
-def _parse(raw: dict) -> dict:
-    row = {}
-    for c in RESULT_COLUMNS:
-        v = raw[c]
-        if c in STR_COLUMNS:
-            row[c] = v
-        elif c in INT_COLUMNS:
-            row[c] = int(v)
-        else:
-            row[c] = float(v)
-    return row
+def read_results(path, torn_tail: str = "error") -> list[dict]:
+    """The rows of a results file (dicts, typed), read strictly: the header of this version, one
+    field per column, numbers where numbers belong (:func:`trustnav_core.records.read_table`), else a
+    :class:`~trustnav_core.records.RecordError` naming the file and the line. ``torn_tail="drop"``:
+    the sweep resuming its own file drops a torn last line (a kill during an append). ``[]`` for a
+    file that does not exist yet."""
+    from trustnav_core.records import read_table
 
-
-def read_results(path) -> list[dict]:
-    """Complete rows of a results file (dicts, typed); a torn or malformed line is dropped."""
     path = pathlib.Path(path)
-    if not path.is_file():
-        return []
-    rows = []
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        if header is None:
-            return []
-        if tuple(header) != RESULT_COLUMNS:
+    if path.is_file():
+        with open(path, newline="") as f:
+            header = next(csv.reader(f), None)
+        if header is not None and tuple(header) != RESULT_COLUMNS:
             raise SweepMismatchError(f"{path} is not a results file of this version (columns {header[:6]}…); "
                                      "choose another output directory")
-        for fields in reader:
-            if len(fields) != len(RESULT_COLUMNS):
-                continue
-            try:
-                rows.append(_parse(dict(zip(RESULT_COLUMNS, fields))))
-            except ValueError:
-                continue
+    _, rows = read_table(path, columns=RESULT_COLUMNS, numeric=RESULT_COLUMNS[3:], integer=INT_COLUMNS,
+                         torn_tail=torn_tail, missing_ok=True)
+    for r in rows:
+        for c in RESULT_COLUMNS[3:]:
+            if c not in INT_COLUMNS:
+                r[c] = float(r[c])
     return rows
 
 
@@ -239,7 +229,7 @@ def _write_all(path: pathlib.Path, rows: list[dict]) -> None:
     w.writerow(RESULT_COLUMNS)
     for r in rows:
         w.writerow(_format(r))
-    tmp = path.with_suffix(".csv.tmp")
+    tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as f:
         f.write(buf.getvalue())
         f.flush()
@@ -248,26 +238,24 @@ def _write_all(path: pathlib.Path, rows: list[dict]) -> None:
 
 
 def _append(path: pathlib.Path, rows: list[dict], sync: bool = True) -> None:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    for r in rows:
-        w.writerow(_format(r))
-    with open(path, "a", newline="") as f:
-        f.write(buf.getvalue())  # one write per call: a kill leaves at most one torn line
-        f.flush()
-        if sync:
-            os.fsync(f.fileno())
+    """Rows appended in one write, fsynced (``sync``) and checked (:func:`trustnav_core.records.append_rows`)."""
+    from trustnav_core.records import append_rows
+
+    append_rows(path, RESULT_COLUMNS, [dict(zip(RESULT_COLUMNS, _format(r))) for r in rows], header=False, sync=sync)
 
 
 def _manifest(config: SweepConfig, hashes: dict[str, str]) -> dict:
+    from trustnav_core.records import code_hash
+
     m = {"format": FORMAT, "version": VERSION, "eval_seed": config.eval_seed, "max_steps": config.max_steps,
-         "part": config.part, "env_id": config.env_id, "preset": config.preset, "checkpoints": hashes}
+         "part": config.part, "env_id": config.env_id, "preset": config.preset, "checkpoints": hashes,
+         "source_sha256": code_hash()}  # the rows are keyed on the code that made them too
     if config.eot_samples != 1:  # written only when used, so manifests of earlier sweeps still match
         m["eot_samples"] = config.eot_samples
     return m
 
 
-FIXED_FIELDS = ("format", "version", "eval_seed", "max_steps", "part", "env_id", "preset", "eot_samples")
+FIXED_FIELDS = ("format", "version", "eval_seed", "max_steps", "part", "env_id", "preset", "eot_samples", "source_sha256")
 FIXED_DEFAULTS = {"eot_samples": 1}  # the value a manifest without the key was made with
 JOURNALS = "journal"  # sub-directory of the units' per-episode journals
 
@@ -275,12 +263,18 @@ JOURNALS = "journal"  # sub-directory of the units' per-episode journals
 def _reconcile(out: pathlib.Path, config: SweepConfig, hashes: dict[str, str], on_mismatch: str) -> list[dict]:
     """Rows already in ``out`` (results.csv plus the journals of killed units) that are valid for
     ``config`` and ``hashes``; stale ones are refused or dropped. Rewrites results.csv cleanly."""
+    from trustnav_core.records import remove_temporaries
+
     results, manifest_path = out / "results.csv", out / "sweep.json"
-    rows = read_results(results)
+    remove_temporaries(out)  # a kill during an atomic rewrite
+    rows = read_results(results, torn_tail="drop")  # a kill during an append tears the last line only
     journals = sorted((out / JOURNALS).glob("*.csv")) if (out / JOURNALS).is_dir() else []
     for j in journals:
-        rows += read_results(j)
-    old = json.loads(manifest_path.read_text()) if manifest_path.is_file() else None
+        rows += read_results(j, torn_tail="drop")
+    try:
+        old = json.loads(manifest_path.read_text()) if manifest_path.is_file() else None
+    except ValueError as err:
+        raise RecordError(f"{manifest_path} is not readable JSON ({err}); use another output directory") from None
     if rows and old is None:
         raise SweepMismatchError(f"{results} has rows but no sweep.json beside it; choose another output directory")
     problems, stale_runs = [], set()
@@ -419,9 +413,9 @@ def run_sweep(config: SweepConfig, checkpoints: dict, out_dir, *, engine="local"
     (default: one per core). ``on_mismatch``: ``"error"`` or ``"restart"`` (see the module docstring).
     """
     import pandas as pd
-    from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
 
     from trustnav_core.experiments.engine import get_engine
+    from trustnav_core.records import folder_lock
 
     if not isinstance(config, SweepConfig):
         raise TypeError(f"config must be a SweepConfig, got {type(config).__name__}")
@@ -433,8 +427,21 @@ def run_sweep(config: SweepConfig, checkpoints: dict, out_dir, *, engine="local"
         raise FileNotFoundError(f"no checkpoint for {missing}; train them first (trustnav train / ensure_trained)")
     eng = get_engine(engine, workers)
     out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     hashes = {f"{a}-seed{s}": file_sha256(checkpoints[(a, s)]) for a in config.agents for s in config.seeds}
+    with folder_lock(out):  # one sweep writes a folder at a time
+        _sweep_into(out, config, checkpoints, hashes, eng, progress, on_mismatch)
+    df = pd.DataFrame(read_results(out / "results.csv"), columns=list(RESULT_COLUMNS))
+    wanted = {(a, s, k, float(x)) for a in config.agents for s in config.seeds for k, x in config.conditions()}
+    keep = [(a, s, k, x) in wanted and e < config.episodes for a, s, k, x, e in
+            zip(df["agent"], df["train_seed"], df["perturbation"], df["level"], df["episode"])]
+    return df[keep].sort_values(list(KEY_COLUMNS)).reset_index(drop=True)
+
+
+def _sweep_into(out: pathlib.Path, config: SweepConfig, checkpoints: dict, hashes: dict, eng, progress: bool,
+                on_mismatch: str) -> None:
+    """The missing rows of ``config`` run and appended to ``out/results.csv`` (the caller holds the lock)."""
+    from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
+
     rows = _reconcile(out, config, hashes, on_mismatch)
     done = {_key(r) for r in rows}
     units = plan_units(config, checkpoints, done, journal_dir=out / JOURNALS)
@@ -450,8 +457,3 @@ def run_sweep(config: SweepConfig, checkpoints: dict, out_dir, *, engine="local"
             bar.set_postfix_str(f"{unit['agent']} seed {unit['train_seed']}", refresh=False)
     finally:
         bar.close()
-    df = pd.DataFrame(read_results(out / "results.csv"), columns=list(RESULT_COLUMNS))
-    wanted = {(a, s, k, float(x)) for a in config.agents for s in config.seeds for k, x in config.conditions()}
-    keep = [(a, s, k, x) in wanted and e < config.episodes for a, s, k, x, e in
-            zip(df["agent"], df["train_seed"], df["perturbation"], df["level"], df["episode"])]
-    return df[keep].sort_values(list(KEY_COLUMNS)).reset_index(drop=True)
