@@ -130,7 +130,8 @@ class Agent:
         (a batch ``[B, 363]`` gives ``[B, 3]``, ``[B, 3, 3]``)."""
         single = np.ndim(obs) == 1
         g = self.policy(self.obs_tensor(obs))
-        return Gaussian(g.mean[0], g.cov[0]) if single else Gaussian(g.mean, g.cov)
+        return (Gaussian(g.mean[0], g.cov[0], validate=False) if single  # the network's own output: valid
+                else Gaussian(g.mean, g.cov, validate=False))
 
     @classmethod
     def one_obs_tensor(cls, obs, caller: str) -> torch.Tensor:

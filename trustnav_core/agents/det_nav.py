@@ -40,7 +40,7 @@ class DetNavAgent(Agent):
     def policy(self, obs: torch.Tensor) -> Gaussian:
         """π(·|s) as a Gaussian with zero covariance (point weights carry no uncertainty)."""
         p = self.probs(obs)
-        return Gaussian(p, p.new_zeros(*p.shape, p.shape[-1]))
+        return Gaussian(p, p.new_zeros(*p.shape, p.shape[-1]), validate=False)  # the hot loop: built here, valid
 
     def loglik_from(self, g: Gaussian, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """ℓ_t = log π(a_t | s_t) ``[B]`` from the policy output ``g`` (its mean is π); ``target`` unused."""

@@ -75,7 +75,7 @@ def trust_log_likelihood(g: Gaussian, target: torch.Tensor, noise_std: float) ->
         raise ValueError(f"noise_std must be >= 0, got {noise_std}")
     if noise_std > 0:
         eye = torch.eye(g.n, dtype=g.dtype, device=g.device)
-        return gaussian_log_likelihood(target, Gaussian(g.mean, g.cov + noise_std**2 * eye), subspace="full")
+        return gaussian_log_likelihood(target, Gaussian(g.mean, g.cov + noise_std**2 * eye, validate=False), subspace="full")
     return gaussian_log_likelihood(target, g)
 
 

@@ -40,4 +40,4 @@ class RandomAgent:
         import torch
 
         p = torch.full((N_ACTIONS,), 1.0 / N_ACTIONS)
-        return Gaussian(p, torch.zeros(N_ACTIONS, N_ACTIONS))
+        return Gaussian(p, torch.zeros(N_ACTIONS, N_ACTIONS), validate=False)

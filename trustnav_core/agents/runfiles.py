@@ -22,6 +22,7 @@ import os
 import pathlib
 import shutil
 import warnings
+import zipfile
 
 import numpy as np
 
@@ -241,8 +242,9 @@ def load_replay(out: pathlib.Path, ckpt: dict) -> ReplayMemory:
     try:
         with np.load(path, allow_pickle=False) as data:
             memory = ReplayMemory.from_state(data)
-    except (OSError, ValueError, KeyError) as err:
-        raise CheckpointError(f"{path} is not a readable replay memory: {err}") from None
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:  # a truncated .npz: BadZipFile
+        raise CheckpointError(f"{path} is not a readable replay memory (truncated by a kill or a copy?): "
+                              f"{type(err).__name__}: {err}; retrain the run or restore the file") from None
     if memory.added != info["added"]:
         raise CheckpointError(f"{path} holds {memory.added} transitions, the checkpoint expects {info['added']}")
     return memory

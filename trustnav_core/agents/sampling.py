@@ -35,7 +35,7 @@ def sample_moments_torch(samples: torch.Tensor) -> Gaussian:
     mean = samples.mean(0)
     c = samples - mean
     cov = torch.einsum("kbi,kbj->bij", c, c) / (k - 1)
-    return Gaussian(mean, 0.5 * (cov + cov.transpose(-1, -2)))
+    return Gaussian(mean, 0.5 * (cov + cov.transpose(-1, -2)), validate=False)
 
 
 class SampledPolicyMixin:

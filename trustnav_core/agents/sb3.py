@@ -94,8 +94,8 @@ class SB3Agent:
         single = np.ndim(obs) == 1
         s = self._scores(self._obs(obs))
         p = s.exp() if self.name == "ppo" else torch.nn.functional.one_hot(s.argmax(-1), 3).to(s.dtype)
-        g = Gaussian(p, p.new_zeros(*p.shape, 3))
-        return Gaussian(g.mean[0], g.cov[0]) if single else g
+        g = Gaussian(p, p.new_zeros(*p.shape, 3), validate=False)
+        return Gaussian(g.mean[0], g.cov[0], validate=False) if single else g
 
     @torch.no_grad()
     def act(self, obs) -> int:

@@ -174,7 +174,8 @@ def printed_linear_moments(layer: VariationalLinear, g: Gaussian) -> Gaussian:
     cov_x = torch.nn.functional.pad(g.cov, (0, 1, 0, 1))
     mean_w = torch.cat([layer.weight_mean, layer.bias_mean[:, None]], 1).T  # [d+1, m]
     mean_z = (mean_x @ mean_w).squeeze(-2)
-    return Gaussian(mean_z, printed_eq7_cov(mean_x, cov_x, mean_w, layer.weight_var))
+    # the paper's printed Eq. 7 as printed: its covariance need not be symmetric (what the check shows)
+    return Gaussian(mean_z, printed_eq7_cov(mean_x, cov_x, mean_w, layer.weight_var), validate=False)
 
 
 def check_linear_layer(in_features: int = 4, out_features: int = 3, n_samples: int = 200_000, seed: int = 1,

@@ -102,7 +102,11 @@ def _reuse(committed: pathlib.Path, out: pathlib.Path, agent: str, cfg, seed: in
     manifest = committed.parent.parent / "manifest.json"
     if not (committed / "checkpoint.pt").is_file() or not manifest.is_file():
         return False
-    code = read_manifest(manifest).get("source_sha256")
+    try:
+        code = read_manifest(manifest).get("source_sha256")
+    except (ValueError, AttributeError) as err:  # not JSON, or not an object
+        raise RecordError(f"{manifest} is not a readable manifest ({type(err).__name__}: {err}); "
+                          "restore it from git") from None
     if code != _code():
         return False
     try:

@@ -106,7 +106,8 @@ class ReLU(MomentActivation):
         return x * d, d
 
     def f_and_scaled_var(self, x, var):
-        return torch.relu(x), _aten.threshold_backward(var, x, 0.0)  # var where x > 0, else 0
+        # var where x > 0, else var · 0: 0 for a variance, NaN for a NaN one (NaN stays NaN)
+        return torch.relu(x), torch.where(x > 0, var, var * 0.0)
 
 
 class ELU(MomentActivation):
@@ -156,7 +157,8 @@ class Tanh(MomentActivation):
 
     def f_and_scaled_var(self, x, var):
         t = torch.tanh(x)
-        return t, _aten.tanh_backward(_aten.tanh_backward(var, t), t)  # var (1 − t²)²
+        # var (1 − t²)², at most 1: no variable in [−1, 1] has more (Eq. 8 overshoots for a wide input)
+        return t, _aten.tanh_backward(_aten.tanh_backward(var, t), t).clamp(max=1.0)
 
 
 class Sigmoid(MomentActivation):
@@ -175,7 +177,8 @@ class Sigmoid(MomentActivation):
 
     def f_and_scaled_var(self, x, var):
         s = torch.sigmoid(x)
-        return s, _aten.sigmoid_backward(_aten.sigmoid_backward(var, s), s)  # var (s (1 − s))²
+        # var (s (1 − s))², at most 1/4: no variable in [0, 1] has more (Eq. 8 overshoots for a wide input)
+        return s, _aten.sigmoid_backward(_aten.sigmoid_backward(var, s), s).clamp(max=0.25)
 
 
 class Softmax(MomentActivation):

@@ -50,6 +50,35 @@ def _check_tensor(name: str, t) -> torch.Tensor:
     return t
 
 
+# how far from symmetric and PSD a covariance built by user code may be: round-off of its dtype,
+# relative to its largest entry (float32: 1.2e-4, float64: 2.2e-13)
+ROUNDOFF = 1000
+
+
+def _check_values(mean: torch.Tensor, second: torch.Tensor, full: bool) -> None:
+    """``ValueError`` for a non-finite mean, or a covariance (``full``) that is not finite,
+    symmetric and PSD within :data:`ROUNDOFF` eps of its largest entry (a variance vector: finite and
+    >= 0). What a Gaussian built from user code must be; the layers' outputs skip this (``_trusted``)."""
+    with torch.no_grad():
+        if not torch.isfinite(mean).all():
+            raise ValueError("mean must be finite (it holds NaN or inf)")
+        name = "cov" if full else "var"
+        if not torch.isfinite(second).all():
+            raise ValueError(f"{name} must be finite (it holds NaN or inf)")
+        scale = float(second.abs().max()) if second.numel() else 0.0
+        tol = ROUNDOFF * torch.finfo(second.dtype).eps * scale
+        if not full:
+            if second.numel() and float(second.min()) < -tol:
+                raise ValueError(f"var must be >= 0, got a minimum of {float(second.min()):.3g}")
+            return
+        asym = float((second - second.transpose(-1, -2)).abs().max()) if second.numel() else 0.0
+        if asym > tol:
+            raise ValueError(f"cov must be symmetric, got |cov - covᵀ| up to {asym:.3g} (tolerance {tol:.3g})")
+        low = float(torch.linalg.eigvalsh(second.double()).min()) if second.numel() else 0.0
+        if low < -tol:
+            raise ValueError(f"cov must be positive semi-definite, got an eigenvalue of {low:.3g} (tolerance -{tol:.3g})")
+
+
 def broadcast_shapes(*shapes) -> torch.Size:
     """``torch.broadcast_shapes(*shapes)``, with the common case — all shapes equal — decided
     without it: torch's version costs about 0.14 ms a call (torch 2.13, CPU), a tenth of a whole
@@ -95,13 +124,16 @@ class Gaussian(_MomentsBase):
 
     Parameters
     ----------
-    mean : Tensor ``[..., n]``
-    cov : Tensor ``[..., n, n]``, symmetric PSD; batch dims broadcast against ``mean``'s.
+    mean : Tensor ``[..., n]``, finite
+    cov : Tensor ``[..., n, n]``, finite, symmetric PSD; batch dims broadcast against ``mean``'s.
+    validate : check the values too (default): finite, symmetric and PSD within
+        :data:`ROUNDOFF` eps of ``max|cov|`` (an eigendecomposition). The library's own forward
+        passes build their outputs with ``validate=False`` (the hot loop).
     """
 
     __slots__ = ("mean", "cov")
 
-    def __init__(self, mean: torch.Tensor, cov: torch.Tensor):
+    def __init__(self, mean: torch.Tensor, cov: torch.Tensor, validate: bool = True):
         _check_tensor("mean", mean)
         _check_tensor("cov", cov)
         if mean.ndim < 1:
@@ -116,6 +148,8 @@ class Gaussian(_MomentsBase):
             batch = broadcast_shapes(mean.shape[:-1], cov.shape[:-2])
         except RuntimeError as err:
             raise ValueError(f"batch shapes of mean {tuple(mean.shape[:-1])} and cov {tuple(cov.shape[:-2])} do not broadcast") from err
+        if validate:
+            _check_values(mean, cov, full=True)
         n = mean.shape[-1]
         self.mean = mean.expand(*batch, n)
         self.cov = cov.expand(*batch, n, n)
@@ -133,7 +167,9 @@ class Gaussian(_MomentsBase):
         _check_tensor("x", x)
         if x.ndim < 1:
             raise ValueError("x must have shape [..., n]")
-        return cls(x, x.new_zeros(*x.shape, x.shape[-1]))
+        if not torch.isfinite(x).all():
+            raise ValueError("x must be finite (it holds NaN or inf)")
+        return cls(x, x.new_zeros(*x.shape, x.shape[-1]), validate=False)
 
     @property
     def n(self) -> int:
@@ -208,7 +244,9 @@ class DiagGaussian(_MomentsBase):
 
     __slots__ = ("mean", "var", "is_point")
 
-    def __init__(self, mean: torch.Tensor, var: torch.Tensor):
+    def __init__(self, mean: torch.Tensor, var: torch.Tensor, validate: bool = True):
+        """``mean`` and ``var`` broadcast to one shape ``[..., n]`` (or a map ``[..., C, L]``);
+        ``validate``: also check that both are finite and ``var >= 0`` (see :class:`Gaussian`)."""
         _check_tensor("mean", mean)
         _check_tensor("var", var)
         if mean.dtype != var.dtype:
@@ -219,6 +257,8 @@ class DiagGaussian(_MomentsBase):
             raise ValueError(f"mean {tuple(mean.shape)} and var {tuple(var.shape)} do not broadcast") from err
         if len(shape) < 1:
             raise ValueError("DiagGaussian needs at least one dimension")
+        if validate:
+            _check_values(mean, var, full=False)
         self.mean = mean.expand(shape)
         self.var = var.expand(shape)
         self.is_point = False  # True only when built by deterministic(): var is known to be 0

@@ -68,6 +68,12 @@ from trustnav_core.slam.models import (
 __all__ = ["EKFSLAM"]
 
 
+def _require_finite(name: str, a: np.ndarray) -> None:
+    """A NaN or infinite reading or increment would turn the whole state NaN without a word."""
+    if not np.isfinite(a).all():
+        raise ValueError(f"EKF-SLAM: {name} must be finite, got {np.asarray(a).tolist()}")
+
+
 def _residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
     """Range–bearing residual ``[2k, 1]`` (or ``[2k]``) with bearings wrapped to [−π, π)."""
     y = z - hx
@@ -187,9 +193,11 @@ class EKFSLAM:
         ``block_predict=False`` filterpy's ``kalman.predict`` forms the dense O(d³) product. Both
         give the same matrix (a test checks it); the block form is what keeps a 50-dim state cheap.
         """
+        delta, M = np.asarray(delta, dtype=np.float64), np.asarray(M, dtype=np.float64)
+        _require_finite("the odometry increment delta", delta)
+        _require_finite("the odometry covariance M", M)
         if self.block_predict:
-            _block_predict(self.x[:, 0], self.P, np.asarray(delta, dtype=np.float64).reshape(3),
-                           np.asarray(M, dtype=np.float64))
+            _block_predict(self.x[:, 0], self.P, delta.reshape(3), M)
             return
         from filterpy.kalman import predict
 
@@ -208,7 +216,9 @@ class EKFSLAM:
         slots = self.slots(ids)
         if np.any(slots < 0):
             raise ValueError(f"landmarks {np.asarray(ids).reshape(-1)[slots < 0].tolist()} are not mapped yet")
-        self._update(slots, np.asarray(z, dtype=np.float64).reshape(-1))
+        z = np.asarray(z, dtype=np.float64).reshape(-1)
+        _require_finite("the landmark readings z", z)
+        self._update(slots, z)
 
     def _update(self, slots: np.ndarray, z: np.ndarray) -> None:
         """The update on state indices ``slots`` ``[k]`` with the stacked readings ``z`` ``[2k]``."""
@@ -252,6 +262,8 @@ class EKFSLAM:
         k = len(ids)
         if k == 0:
             return
+        z = np.asarray(z, dtype=np.float64).reshape(k, 2)
+        _require_finite("the landmark readings z", z)
         known = self.slots(ids) >= 0
         if np.any(known) or len(np.unique(ids)) < k:
             raise ValueError(f"landmarks {ids[known].tolist() or ids.tolist()} are already in the state")
@@ -280,6 +292,7 @@ class EKFSLAM:
         self.predict(delta, M)
         ids = np.asarray(ids, dtype=np.intp).reshape(-1)
         z = np.asarray(z, dtype=np.float64).reshape(-1, 2)
+        _require_finite("the landmark readings z", z)
         slots = self.slots(ids)
         # Most steps map nothing new. Python's min over the few slots decides that for a fraction of
         # the cost of numpy's comparison and reduction (about 1.5 µs on a handful of entries).

@@ -96,6 +96,8 @@ def d_optimality(cov, method: str = "cholesky") -> float | np.ndarray:
     non-symmetric matrix, or an indefinite one (an eigenvalue below ``−d·eps·max|λ|``), naming
     the offending value. See book chapter 6 for its properties (scale, rotation invariance).
     """
+    if np.iscomplexobj(cov):  # asarray(float64) would drop the imaginary part with only a warning
+        raise TypeError("d_optimality needs a real [..., d, d] covariance, got a complex one")
     try:
         a = np.asarray(cov, dtype=np.float64)
     except (TypeError, ValueError) as err:

@@ -53,6 +53,22 @@ def start_split_mask(n_starts: int, split: str) -> np.ndarray:
     return mask
 
 
+RESET_OPTIONS = frozenset({"pose", "start_split"})  # what reset(options=...) reads; others are refused
+
+
+def _finite_at_least(low: float, pairs: bool = False, **values) -> None:
+    """``ValueError`` naming the first of ``values`` that is not a finite number >= ``low`` (each a
+    pair of them with ``pairs``): NaN noise or an infinite margin would run silently wrong."""
+    for name, v in values.items():
+        try:
+            xs = [float(x) for x in v] if pairs else [float(v)]
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be {'a pair of numbers' if pairs else 'a number'}, got {v!r}") from None
+        if (pairs and len(xs) != 2) or not all(np.isfinite(x) and x >= low for x in xs):
+            raise ValueError(f"{name} must be {'two ' if pairs else 'a '}finite number{'s' if pairs else ''} >= {low:g}, "
+                             f"got {v!r}")
+
+
 class TurtleBotEnv(gymnasium.Env):
     """A TurtleBot3 Burger in a 2D map, with a LiDAR, odometry, EKF-SLAM and the reward of Eq. 10.
 
@@ -147,8 +163,12 @@ class TurtleBotEnv(gymnasium.Env):
             raise ValueError(f"bonus must be one of {BONUSES}, got {bonus!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        if zeta < 0 or odometry_scale < 0 or collision_margin < 0:
-            raise ValueError("zeta, odometry_scale and collision_margin must be >= 0")
+        _finite_at_least(0.0, zeta=zeta, odometry_scale=odometry_scale, collision_margin=collision_margin,
+                         lidar_sigma=lidar_sigma)
+        _finite_at_least(0.0, landmark_sigma=landmark_sigma, filter_noise_scale=filter_noise_scale, pairs=True)
+        if (len(tuple(room_obstacles)) != 2 or any(isinstance(n, bool) or not float(n).is_integer() or n < 0
+                                                   for n in room_obstacles)):
+            raise ValueError(f"room_obstacles must be two non-negative ints (boxes, poles), got {room_obstacles!r}")
         self.map_name = map
         self.observation = observation
         self.zeta = float(zeta)
@@ -197,6 +217,9 @@ class TurtleBotEnv(gymnasium.Env):
         self.detector = LandmarkDetector(m.landmarks, m.landmark_slack, *self.landmark_sigma)
         self._rays = np.empty((2, self.lidar.n_beams + len(m.landmarks)))  # reused by every LiDAR step's cast
         options = options or {}
+        unknown = sorted(set(options) - RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"reset(options=...): unknown option(s) {unknown}; this env reads {sorted(RESET_OPTIONS)}")
         if "pose" in options:
             pose = np.asarray(options["pose"], dtype=np.float64).reshape(3)
             if self.scene.clearance(pose[:2]) <= RADIUS + self.collision_margin:
