@@ -125,3 +125,12 @@ def test_an_unreadable_committed_manifest_is_named(tmp_path):
     (tmp_path / "study" / "manifest.json").write_text("{torn")
     with pytest.raises(RecordError, match="manifest.json is not a readable manifest"):
         runs.ensure_trained("det-nav", "smoke", 0, tmp_path / "out", committed=committed)
+
+
+def test_train_refuses_an_out_it_cannot_write_before_any_work(tmp_path, capsys):
+    from trustnav_core import cli
+
+    (tmp_path / "file").write_text("")
+    out = tmp_path / "file" / "run"
+    assert cli.main(["train", "--agent", "det-nav", "--preset", "smoke", "--out", str(out), "--quiet"]) == 2
+    assert "is not a folder; choose another --out" in capsys.readouterr().err

@@ -28,7 +28,7 @@ import json
 import os
 import pathlib
 
-__all__ = ["code_hash", "RecordError", "FolderBusyError", "RECORD", "LOCK", "folder_lock", "read_record", "write_record",
+__all__ = ["code_hash", "require_writable", "RecordError", "FolderBusyError", "RECORD", "LOCK", "folder_lock", "read_record", "write_record",
            "check_record", "append_rows", "repair_tail", "read_table", "remove_temporaries"]
 
 RECORD = "run.json"  # what a folder holds, written once by the writer that starts it
@@ -74,6 +74,16 @@ def folder_lock(folder, wait: bool = False):
         yield
     finally:
         lock.release()
+
+
+def require_writable(path, option: str = "the output folder") -> None:
+    """Refuse, before any work, an output folder that cannot be made or written (``RecordError``
+    naming ``option``, e.g. ``"--out"``): found only after hours of training otherwise."""
+    path = pathlib.Path(path)
+    probe = next((p for p in (path, *path.parents) if p.exists()), pathlib.Path("."))
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise RecordError(f"{option} {path}: {probe} is {'not a folder' if not probe.is_dir() else 'not writable'}; "
+                          f"choose another {option}")
 
 
 # ---------------------------------------------------------------------------------- the record

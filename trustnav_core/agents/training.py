@@ -51,7 +51,7 @@ from trustnav_core.agents.presets import TrainConfig
 from trustnav_core.agents.runfiles import (METRIC_COLUMNS, VALIDATION_COLUMNS, append_csv, config_diff, is_extension,
                                            load_replay, open_run_folder, record_run, require_tensorboard, resolve_config,
                                            save_best, save_checkpoint, tensorboard_writer, write_csv)
-from trustnav_core.records import folder_lock, read_record
+from trustnav_core.records import folder_lock, read_record, require_writable
 from trustnav_core.registry import AGENT_NAMES
 from trustnav_core.runtime import Decision, EpisodeRunner, LockstepEnvs, episode_specs, greedy_decider, run_episodes
 from trustnav_core.runtime.episodes import drives
@@ -106,6 +106,7 @@ def train(agent: str = "trust-nav", preset: "str | TrainConfig" = "teaching", se
     out = pathlib.Path(out_dir)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"--out {out} exists and is not a directory")
+    require_writable(out, "--out")
     with folder_lock(out):  # one writer per run folder: a second trainer fails here at once
         resume_from = open_run_folder(out, cfg, seed, resume)
         before = torch.get_num_threads()

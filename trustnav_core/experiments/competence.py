@@ -213,21 +213,10 @@ def seeds_arg(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
-def writable_folder(path, option: str) -> None:
-    """Refuse, before any work, an output folder that cannot be made or written (``ValueError``)."""
-    import os
-
-    path = pathlib.Path(path)
-    probe = next((p for p in (path, *path.parents) if p.exists()), pathlib.Path("."))
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-        raise ValueError(f"{option} {path}: {probe} is {'not a folder' if not probe.is_dir() else 'not writable'}; "
-                         f"choose another {option}")
-
-
 def main(argv: list[str] | None = None) -> int:
     from trustnav_core.agents.presets import PRESET_NAMES, parse_overrides
     from trustnav_core.cli_types import positive_int
-    from trustnav_core.records import RecordError
+    from trustnav_core.records import RecordError, require_writable
 
     parser = argparse.ArgumentParser(prog="python -m trustnav_core.experiments.competence",
                                      description=__doc__.splitlines()[0])
@@ -250,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
             _config_sha(agent, args.preset, overrides)  # a --set this agent's config refuses
         for folder, option in ((args.out, "--out"), (args.results, "--results")):
             if folder:
-                writable_folder(folder, option)
+                require_writable(folder, option)
         rows = run_competence(tuple(args.agents), args.seeds, args.out, args.preset, overrides, args.workers)
         print(competence_summary(rows).to_markdown(floatfmt=".2f"))
         if args.results:
