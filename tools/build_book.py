@@ -44,6 +44,10 @@ import time
 import yaml
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+# the reproducibility mode: importing the package sets its variables in this process's environment,
+# which every kernel the build starts inherits, so a chapter's floats are the same on every CPU
+import trustnav_core  # noqa: E402,F401
 CACHE = ROOT / "_build" / ".jupyter_cache"  # Jupyter Book 1's default execution cache
 # Each page's execution time [s] in the last full build (``--record-times``): the order of a build
 # whose cache does not know the pages yet (a fresh clone), longest first, so that the two kernels

@@ -19,9 +19,11 @@ import shutil
 import subprocess
 import sys
 
-import jupytext
-
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import trustnav_core  # noqa: E402,F401  (first: the reproducibility mode's variables, inherited by the build's kernels)
+
+import jupytext  # noqa: E402
 SOLUTION_TAG = "solution"
 
 

@@ -26,6 +26,7 @@ import zipfile
 
 import numpy as np
 
+from trustnav_core import reproducible
 from trustnav_core.agents.buffers import ReplayMemory
 from trustnav_core.agents.checkpoint import FORMAT, VERSION, CheckpointError, atomic_save, atomic_savez, load_checkpoint
 from trustnav_core.agents.presets import TrainConfig, get_preset
@@ -108,11 +109,12 @@ RUN_OUTPUTS = ("run.json", "config.json", "metrics.csv", "validation.csv", "chec
 
 
 def record_run(out: pathlib.Path, cfg: TrainConfig, seed: int) -> dict:
-    """Write ``out/run.json``: agent, preset, seed, config hash, code hash of the run ``out`` holds."""
+    """Write ``out/run.json``: agent, preset, seed, config hash, code hash of the run ``out`` holds,
+    and whether it trains in the reproducibility mode (:mod:`trustnav_core.reproducible`)."""
     from trustnav_core.experiments.manifest import config_hash
 
     return write_record(out, agent=cfg.agent, preset=cfg.preset, seed=seed, config_sha256=config_hash(cfg.to_dict()),
-                        source_sha256=code_hash())
+                        source_sha256=code_hash(), reproducible=reproducible.status()["on"])
 
 
 def open_run_folder(out: pathlib.Path, cfg: TrainConfig, seed: int, resume: bool) -> "pathlib.Path | None":
@@ -137,7 +139,8 @@ def open_run_folder(out: pathlib.Path, cfg: TrainConfig, seed: int, resume: bool
     # with a checkpoint, agent, seed and config are checked against it (a larger budget may extend it)
     ours = {"source_sha256": code_hash()} if ckpt.exists() else {
         "agent": cfg.agent, "seed": seed, "config_sha256": config_hash(cfg.to_dict()), "source_sha256": code_hash()}
-    diff = [f"{k}: {record.get(k)!r} there, {v!r} now" for k, v in ours.items() if record and record.get(k) != v]
+    ours["reproducible"] = reproducible.status()["on"]  # a run resumed in the other mode would mix two kernels' floats
+    diff = [f"{k}: {record.get(k)!r} there, {v!r} now" for k, v in ours.items() if record and record.get(k, v) != v]
     if diff:
         hint = (" (the code changed since the run started: a resumed run would mix two codes' episodes; finish it "
                 "with the code that started it, or retrain)") if any(d.startswith("source") for d in diff) else ""
