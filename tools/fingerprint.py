@@ -44,7 +44,8 @@ import trustnav_core  # noqa: E402  (first: the reproducibility mode is set befo
 
 REFERENCE = ROOT / "results" / "fingerprint" / "reference.json"
 CPU_TABLE = ROOT / "results" / "fingerprint" / "cpus.csv"
-CPU_COLUMNS = ("date", "cpu", "cpu_flags_sha256", "how", "aten", "mkl", "mode", "commit", "result", "differs", "suspect")
+CPU_COLUMNS = ("date", "cpu", "cpu_flags_sha256", "how", "aten", "mkl", "mode", "commit", "parts", "result", "differs",
+               "suspect")
 PARTS = ("moments", "train-onpolicy", "train-replay", "eval", "env")
 AGENTS = ("trust-nav", "det-nav", "det-nav-gauss")  # the paper's two agents and the control arm
 SEED = 3
@@ -274,7 +275,8 @@ def record(now: dict, bad: list[str], cpu_label: str | None, how: str) -> None:
     p, mode = now["platform"], now["reproducible"]
     row = {"date": datetime.date.today().isoformat(), "cpu": cpu_label or p["cpu"], "cpu_flags_sha256": p["cpu_flags_sha256"],
            "how": how, "aten": mode["aten_capability"], "mkl": mode["mkl_branch"], "mode": "on" if mode["on"] else "off",
-           "commit": (git_commit()["commit"] or "")[:10], "result": "differs" if bad else "equal",
+           "commit": (git_commit()["commit"] or "")[:10], "parts": " ".join(now["digests"]),
+           "result": "differs" if bad else "equal",
            "differs": " ".join(bad), "suspect": ""}
     new = not CPU_TABLE.exists()
     with CPU_TABLE.open("a", newline="") as f:
@@ -297,7 +299,13 @@ def main(argv: list[str] | None = None) -> int:
                         "reproducibility mode off (native dispatch) or on, and print which parts each changes")
     args = parser.parse_args(argv)
     if args.knobs:
-        knob_table({"TRUSTNAV_REPRODUCIBLE": "0" if args.knobs == "off" else "1"}, args.only)
+        rows = knob_table({"TRUSTNAV_REPRODUCIBLE": "0" if args.knobs == "off" else "1"}, args.only)
+        if args.json:
+            from trustnav_core.experiments.manifest import platform_fingerprint
+            table = {"baseline": f"reproducibility mode {args.knobs}", "platform": platform_fingerprint(),
+                     "knobs": {name: {"env": KNOBS.get(name, {}), "differs": bad, "wall_s": round(w, 1)}
+                               for name, bad, w in rows}}
+            pathlib.Path(args.json).write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
         return 0
     now = fingerprint(args.only)
     if args.json == "-":

@@ -78,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=3, help="rounds of one on and one off worker each")
     parser.add_argument("--steps", type=int, default=256, help="env steps of each Table 1 training measurement")
+    parser.add_argument("--json", metavar="FILE", help="also write the ratios and medians here")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.rounds < 1 or args.steps < 32:
@@ -110,6 +111,12 @@ def main(argv: list[str] | None = None) -> int:
         med = statistics.median
         print(f"{k:<26} {med(ms['on'][k]):9.3f} {med(ms['off'][k]):9.3f}   {min(v):.3f} / {med(v):.3f} / {max(v):.3f}")
         report("mode", f"on / off time, {k}", v, TARGET)
+    if args.json:
+        import pathlib
+
+        pathlib.Path(args.json).write_text(json.dumps(
+            {"platform": p, "rounds": args.rounds, "steps": args.steps, "target": TARGET, "ratios": ratios,
+             "ms_on": ms["on"], "ms_off": ms["off"]}, indent=1, sort_keys=True) + "\n")
     return 0
 
 
