@@ -1,4 +1,4 @@
-"""The control arm of chapter 9b (det-nav-gauss) and the common-objective attacks."""
+"""The control arm of chapter 9 (det-nav-gauss) and the common-objective attacks."""
 
 import numpy as np
 import pytest

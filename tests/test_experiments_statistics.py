@@ -1,5 +1,5 @@
 """Statistics of the decisive study (trustnav_core.experiments.statistics, .study_analysis, book
-chapter 9b): known values, a coverage simulation, the MDE by hand, and the whole analysis on a
+chapter 9): known values, a coverage simulation, the MDE by hand, and the whole analysis on a
 synthetic study folder written to tmp_path (never the real results)."""
 
 from __future__ import annotations

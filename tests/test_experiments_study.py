@@ -40,7 +40,7 @@ def test_study_smoke_end_to_end(tmp_path):
 
 def test_committed_study_unit_reproduces():
     """One committed (arm, seed, condition) unit re-run from its committed snapshot: bit for bit on the
-    platform the manifest records, else inside the unit's own spread (chapter 9b's spot check)."""
+    platform the manifest records, else inside the unit's own spread (chapter 9's spot check)."""
     import pathlib
 
     from trustnav_core.experiments import study_analysis as sa

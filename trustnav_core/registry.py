@@ -47,7 +47,7 @@ REGISTRY: dict[str, AgentSpec] = {s.name: s for s in (
               variational=True, samples="trust-nav", recipe="trust-nav"),
     AgentSpec("mc-dropout", "MC dropout", "trustnav_core.agents.mc_dropout", "MCDropoutAgent", "sampled",
               sampled=True, samples="det-nav", recipe="det-nav"),
-    # the control arm of chapter 9b: point weights, everything else Trust-Nav's
+    # the control arm of chapter 9: point weights, everything else Trust-Nav's
     AgentSpec("det-nav-gauss", "Det-Nav, Gaussian ℓ (control)", "trustnav_core.agents.det_nav",
               "GaussianLikelihoodDetNav", "point", recipe="trust-nav"),
 )}

@@ -56,7 +56,7 @@ class DetNavAgent(Agent):
 
 
 class GaussianLikelihoodDetNav(DetNavAgent):
-    """The control arm of chapter 9b: Det-Nav's point-weight network trained with Trust-Nav's recipe.
+    """The control arm of chapter 9: Det-Nav's point-weight network trained with Trust-Nav's recipe.
 
     Trust-Nav and Det-Nav differ in more than their weights: the likelihood family (Gaussian ℓ of
     Eq. 16 with r = 0.2 against log π), the entropy bonus, the learning rates and the objective FGSM

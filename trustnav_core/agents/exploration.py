@@ -130,7 +130,7 @@ def gaussian_policy_step(config, mean: np.ndarray, cov: np.ndarray, epsilon: flo
     ``a ~ N(μ_a, Σ_a)`` on the simplex, execute ``k ~ Cat(a)``. ``target`` is the executed one-hot
     action (``likelihood_target="executed"``) or the sampled vector (``"sampled"``; an ε-greedy step
     then has no matching vector and is masked out). Shared by Trust-Nav and the control arm of
-    chapter 9b (Σ_a = 0 there, so ``"categorical"`` reduces to ``k ~ Cat(π)``).
+    chapter 9 (Σ_a = 0 there, so ``"categorical"`` reduces to ``k ~ Cat(π)``).
     """
     if config.action_rule == "categorical":
         k, a_vec = sample_gaussian_categorical(mean, cov, rng)

@@ -32,7 +32,7 @@ from trustnav_core.registry import AGENT_NAMES as AGENTS, BASELINE_OF, RECIPE_OF
 from trustnav_core.runtime.episodes import MIN_DISTANCE_M  # noqa: E402  (what a driving episode covers)
 # The sampling baselines (book chapter 10b) take their per-agent preset values from the agent they
 # are the sampled counterpart of: Bayes-by-backprop is Trust-Nav's model sampled instead of
-# propagated, MC dropout is Det-Nav's network with dropout. The control arm of chapter 9b
+# propagated, MC dropout is Det-Nav's network with dropout. The control arm of chapter 9
 # (det-nav-gauss) takes Trust-Nav's: the registry's ``recipe``.
 MOMENT_RULES = ("taylor", "unscented", "exact-relu")  # Trust-Nav's activation moment rule (chapter 10)
 ACTIVATIONS = ("elu", "relu")  # the agents' hidden activations, names in moments.activations.ACTIVATIONS (not imported: it needs torch)

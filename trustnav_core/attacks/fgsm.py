@@ -56,7 +56,7 @@ class CommonObjective:
 
     Eq. 19 differentiates each agent's *own* training objective — Eq. 16's Gaussian ℓ for Trust-Nav,
     log π for Det-Nav — so two agents attacked "with the same ε" are attacked on different
-    functions (book chapter 9b). This wrapper gives every agent the same one, the log of its mean
+    functions (book chapter 9). This wrapper gives every agent the same one, the log of its mean
     action probability, ``log μ_a(s)[a]`` (μ_a: Trust-Nav's propagated mean, Det-Nav's π), to which
     FGSM and PGD apply unchanged. Everything else is the wrapped agent's.
     """

@@ -26,7 +26,7 @@ PERTURBATIONS = ("none", "gaussian", "fgsm", "pgd", "fgsm-common", "pgd-common")
 PGD_STEPS = 10  # default PGD iterations of the "pgd" perturbation (step size 2.5 ε / steps)
 ATTACKS = ("fgsm", "pgd", "fgsm-common", "pgd-common")  # the gradient attacks (ε-levels in [0, 1], an attacked clean action)
 # "-common": the same attack on one objective for every agent, log μ_a of the clean greedy action
-# (:class:`~trustnav_core.attacks.fgsm.CommonObjective`; chapter 9b), instead of the agent's own ℓ
+# (:class:`~trustnav_core.attacks.fgsm.CommonObjective`; chapter 9), instead of the agent's own ℓ
 
 
 class PerturbedFrames:

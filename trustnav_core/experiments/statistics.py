@@ -1,4 +1,4 @@
-"""Statistics with the training seed as the unit (book chapter 9b).
+"""Statistics with the training seed as the unit (book chapter 9).
 
 The tools of Agarwal, Schwarzer, Castro, Courville & Bellemare, "Deep reinforcement learning at the
 edge of the statistical precipice", NeurIPS 2021 (its library is ``rliable``; these functions use

@@ -1,4 +1,4 @@
-"""The study that decides (book chapter 9b): three arms × many training seeds, a competence gate,
+"""The study that decides (book chapter 9): three arms × many training seeds, a competence gate,
 every perturbation level, one committed result.
 
 ``trustnav study`` runs, resumably, in three phases:
@@ -52,13 +52,13 @@ STUDY_SWEEP = SweepConfig(
     pgd_common_levels=(0.03,),
     chunk=120,  # every run of an (arm, seed) in one lockstep: the forwards stay batched
 )
-SPOT_SEED = 1  # the seed whose best.pt is committed for every arm (chapter 9b's live spot check)
+SPOT_SEED = 1  # the seed whose best.pt is committed for every arm (chapter 9's live spot check)
 # The study trains at chapter 7b's teaching preset (results/study), as the preset was when it ran:
 # best.pt kept by mean validation reward (the preset has since moved to select_on="driving",
 # chapter 7b "Which snapshot?"). Its first run trained at the preset as it was in commits 11ad870 and
 # b840f77 — η_actor = 3e-4, 500-step validation episodes, 40,960 env steps — and passed the competence
 # gate on 10, 7 and 10 of 20 seeds; it is kept in results/study-eta3e-4-40960, and these values
-# reproduce its runs (chapter 9b compares the two runs).
+# reproduce its runs (chapter 9 compares the two runs).
 # Nor did it break ties (tiebreak_episodes, chapter 7b "Adopted: the tie-break"), which needs "driving".
 TRAIN_OVERRIDES: dict = {"select_on": "reward", "tiebreak_episodes": 0}
 FIRST_RUN_OVERRIDES = {"lr_actor": 3e-4, "eval_max_steps": 500, "total_steps": 40_960, "select_on": "reward",

@@ -1,6 +1,6 @@
 """The decisive study's analysis: from its files to per-seed scores, endpoints, tests and verdicts.
 
-Book chapter 9b. The study folder (``results/study/`` by default, or ``$TRUSTNAV_STUDY_DIR``) holds
+Book chapter 9. The study folder (``results/study/`` by default, or ``$TRUSTNAV_STUDY_DIR``) holds
 
 - ``competence.csv`` — one row per (agent, seed), the competence gate of chapter 7b
   (:mod:`trustnav_core.experiments.competence`);
@@ -11,7 +11,7 @@ Book chapter 9b. The study folder (``results/study/`` by default, or ``$TRUSTNAV
 The **unit is the training seed** (Agarwal et al., NeurIPS 2021; :mod:`.statistics`): episodes are
 averaged within a seed first, then normalised, s = (R̄ − R_random) / (R_reference − R_random)
 (random policy 0, forward-at-every-step 1; Eq. 10 pays +1 per forward step). The pre-registered
-endpoints (chapter 9b, written before the results) are per-seed mean drops over a perturbation
+endpoints (chapter 9, written before the results) are per-seed mean drops over a perturbation
 kind's levels, E = mean_level (s_clean − s_level): E1 Gaussian noise, E2 FGSM on each agent's own
 objective (Eq. 19); secondary S1 FGSM and S2 PGD on the objective common to every arm. Nothing here
 knows the levels: they are read from the data.
@@ -371,7 +371,7 @@ def attribution(comparisons: pd.DataFrame, endpoint: str) -> str:
 
 
 def analyse(study: Study, subsets=("all", "competent"), reps: int = 2000, rng=0) -> dict:
-    """Everything chapter 9b shows, per subset: ``scores``, ``endpoints``, ``comparisons`` (with
+    """Everything chapter 9 shows, per subset: ``scores``, ``endpoints``, ``comparisons`` (with
     ``verdict`` and ``sentence`` columns), ``curves``, ``profiles``, ``variance``; plus
     ``competence`` and ``levels`` (per kind, from the data)."""
     scores = seed_scores(study)

@@ -1,6 +1,6 @@
 """Spot check of a committed study: re-run one (arm, seed, condition) live and compare with its rows.
 
-Book chapter 9b. The sweep stores one row per episode; a finished work unit's rows all carry the
+Book chapter 9. The sweep stores one row per episode; a finished work unit's rows all carry the
 same ``wall_s`` (the unit's seconds over its episodes), which identifies the unit — the lockstep
 batch — an episode ran in. Episodes are seeded one by one (:mod:`trustnav_core.runtime.seeding`),
 so re-running a condition's episodes alone gives the same trajectories **up to the float32

@@ -1,6 +1,6 @@
 """A synthetic study folder with the decisive study's schema — for tests and for the placeholder.
 
-Book chapter 9b builds from ``results/study/``; until that folder is committed (and in the tests,
+Book chapter 9 builds from ``results/study/``; until that folder is committed (and in the tests,
 always) it builds on a folder written by :func:`write_synthetic_study`. **Nothing in it is a
 result**: returns are drawn from a made-up model (per-seed clean score, a drop proportional to the
 level's rank times an arm's made-up sensitivity, episode noise), and its manifest says

@@ -82,8 +82,8 @@ class SweepConfig:
     gaussian_levels: tuple = GAUSSIAN_LEVELS
     fgsm_levels: tuple = FGSM_LEVELS
     pgd_levels: tuple = ()  # ε of the PGD audit (chapter 10b; 10 steps of 2.5 ε / 10); none by default
-    fgsm_common_levels: tuple = ()  # ε of FGSM on the objective common to every agent, log μ_a (chapter 9b)
-    pgd_common_levels: tuple = ()  # ε of PGD on that common objective (chapter 9b)
+    fgsm_common_levels: tuple = ()  # ε of FGSM on the objective common to every agent, log μ_a (chapter 9)
+    pgd_common_levels: tuple = ()  # ε of PGD on that common objective (chapter 9)
     eot_samples: int = 1  # forwards averaged per PGD gradient (EOT) for the sampled baselines (others: 1)
     clean: bool = True  # also evaluate unperturbed (the baseline of Fig. 6)
     agents: tuple = AGENTS

@@ -1,4 +1,4 @@
-"""Figures of the decisive study (book chapter 9b), in the style of Agarwal et al. (NeurIPS 2021):
+"""Figures of the decisive study (book chapter 9), in the style of Agarwal et al. (NeurIPS 2021):
 IQM curves with CI bands, performance profiles with bootstrap bands, a P(improvement) forest plot.
 
 Inputs are the DataFrames of :mod:`trustnav_core.experiments.study_analysis` (``iqm_curves``,
