@@ -1,4 +1,4 @@
-"""Does the snapshot-selection rule decide competence? (book chapter 7b, "Which snapshot?")
+"""Does the snapshot-selection rule decide competence? (book chapter 7b, "Which snapshot training keeps")
 
 Each (agent, seed) trains at the teaching preset exactly as the library does (the only addition: every
 validated snapshot is also written to snapshots/<env_steps>.pt; saving touches no RNG, so best.pt and
@@ -42,7 +42,7 @@ COLUMNS = ("agent", "seed", "rule", "snapshot_env_steps", "val_reward", "val_col
 
 
 # The tools that retrain runs of the teaching preset as it was before the tie-break (tiebreak_episodes=10,
-# chapter 7b "Adopted: the tie-break") train without it: these overrides, and TRAIN's below.
+# the teaching-preset appendix, "The tie-break") train without it: these overrides, and TRAIN's below.
 NO_TIEBREAK = {"tiebreak_episodes": 0}
 # best.pt by mean validation reward: the library's rule when this test ran (the teaching preset has
 # since adopted select_on="driving", the "drive" rule below, from this test's result)
