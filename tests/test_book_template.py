@@ -24,9 +24,11 @@ executed):
 Exemptions (parts that do not apply): the first chapter needs nothing from earlier ones; the root
 page (``intro``) and the course plan (``course``) are front matter — no learning goals, needs,
 summary, exercises or references of their own; the errata appendix has no exercises (its rows are
-checks); the glossary is a list of definitions — only its references apply.
+checks); the glossary is a list of definitions — only its references apply. The teaching-preset
+appendix has every part, exercises included, so it has no exemption.
 
-Chapters restructured in a parallel change are marked ``xfail`` until they are on the template.
+A chapter restructured in a parallel change may be listed in ``PARALLEL`` (marked ``xfail``) until it
+is on the template; none is now.
 """
 
 from __future__ import annotations
@@ -50,9 +52,8 @@ EXEMPT: dict[str, set[str]] = {
     "appendix_errata": {"exercises"},
     "glossary": {"learn", "needs", "summary", "exercises"},
 }
-# chapters another change is restructuring (07b cut down, 09 and 09b merged, course and intro rewritten)
-PARALLEL = {"07b_making_it_learn", "07c_active_slam", "08_noise_fgsm_snr", "09_robustness", "09b_decisive_study",
-            "course", "intro"}
+# chapters another change is restructuring, marked xfail until they are on the template (none now)
+PARALLEL: set[str] = set()
 
 LEARN = re.compile(r"^\s*(?:#{1,6}\s+|\*\*)What you will learn", re.M | re.I)
 NEEDS = re.compile(r"^\s*(?:#{1,6}\s+|\*\*)What you need", re.M | re.I)
