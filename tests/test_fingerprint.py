@@ -100,3 +100,22 @@ def test_mode_is_on_in_the_tests_and_names_what_breaks_it():
                          env={**env, "TRUSTNAV_REPRODUCIBLE": "0"}, capture_output=True, text=True, check=True)
     off = json.loads(off.stdout)
     assert not off["on"] and not off["asked"] and all(v is None for v in off["variables"].values())
+
+
+def test_every_chapter_sets_the_mode_before_numpy_and_torch():
+    """A reader's own Jupyter kernel has none of the mode's variables: the first import of every
+    chapter's first code cell must be the package, which sets them before numpy and torch load."""
+    import re
+
+    heavy = re.compile(r"^(import|from) (numpy|torch|pandas|matplotlib|scipy|gymnasium|trustnav_core\.)")
+    late = []
+    for page in sorted((ROOT / "book").glob("*.md")):
+        cell = re.search(r"```\{code-cell\} ipython3\n(.*?)```", page.read_text(), flags=re.S)
+        if cell is None:
+            continue
+        imports = [ln for ln in cell.group(1).splitlines() if ln.startswith(("import ", "from "))]
+        first_heavy = next((i for i, ln in enumerate(imports) if heavy.match(ln)), None)
+        first_pkg = next((i for i, ln in enumerate(imports) if re.match(r"^import trustnav_core\b(?!\.)", ln)), None)
+        if first_heavy is not None and (first_pkg is None or first_pkg > first_heavy):
+            late.append(page.name)
+    assert not late, f"chapters that load numpy or torch before trustnav_core: {late}"
