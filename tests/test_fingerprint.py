@@ -45,7 +45,7 @@ def test_this_cpu_reproduces_the_reference_bit_for_bit():
 
 def test_the_reference_was_made_in_the_mode_and_lists_every_part():
     ref = json.loads(fingerprint.REFERENCE.read_text())
-    assert ref["reproducible"]["on"] and ref["reproducible"]["aten_capability"] == "AVX2"
+    assert ref["reproducible"]["on"] and ref["reproducible"]["mkl_branch"] in ("COMPATIBLE", None)
     assert set(ref["digests"]) == set(fingerprint.PARTS)
     assert set(ref["digests"]["train-replay"]) == set(fingerprint.AGENTS)
 
@@ -90,7 +90,7 @@ def test_the_digest_is_exact_and_typed():
 
 def test_mode_is_on_in_the_tests_and_names_what_breaks_it():
     s = reproducible.status()
-    assert s["on"] and s["mkl_branch"] in ("COMPATIBLE", None) and s["aten_capability"] == "AVX2"
+    assert s["on"] and s["mkl_branch"] in ("COMPATIBLE", None)
     env = {k: v for k, v in __import__("os").environ.items() if k not in reproducible.SETTINGS}
     out = subprocess.run([sys.executable, "-c", "import numpy, trustnav_core as t, json; "
                           "print(json.dumps(t.reproducible.status()))"], env=env, capture_output=True, text=True, check=True)

@@ -9,8 +9,6 @@ common baseline, AVX2 + FMA (x86-64-v3: every x86-64 CPU since Intel Haswell, 20
 ============================  ==============  ==========================================================
 variable                      value           what it pins
 ============================  ==============  ==========================================================
-``ATEN_CPU_CAPABILITY``       ``avx2``        torch's vectorised kernels (ATen): ELU's AVX-512 kernel
-                                              rounds differently from its AVX2 one
 ``ONEDNN_MAX_CPU_ISA``        ``AVX2``        oneDNN's convolutions: its AVX-512 kernels block and sum
                                               in another order
 ``MKL_CBWR``                  ``COMPATIBLE``  MKL's GEMMs and vector maths: the one branch of MKL's
@@ -24,7 +22,9 @@ variable                      value           what it pins
                                               forward's sums differently); training pins one anyway
 ============================  ==============  ==========================================================
 
-Measured and left out: numba's target CPU (``NUMBA_CPU_NAME``: the env's kernels compile without
+Measured and left out: ATen's capability (``ATEN_CPU_CAPABILITY=avx2`` gave every digest of the
+fingerprint the AVX-512 kernels give; only ``F.elu``, which the networks do not call, rounds
+differently, and the pin cost 10–20 % of the batched forward), numba's target CPU (``NUMBA_CPU_NAME``: the env's kernels compile without
 fastmath, so no FMA contraction or reordering, and ``haswell`` and ``generic`` gave the same bits as
 the host), MKL's instruction cap (``MKL_ENABLE_INSTRUCTIONS=AVX2``: no change), and pymunk (compiled
 C, no dispatch). A process that sets more torch threads itself (``torch.set_num_threads``) leaves
@@ -52,7 +52,6 @@ __all__ = ["SETTINGS", "SWITCH", "enabled", "apply", "status", "environment", "w
 SWITCH = "TRUSTNAV_REPRODUCIBLE"  # "0" turns the mode off
 # variable -> (value, the module that must not be loaded before it is set)
 SETTINGS: dict[str, tuple[str, str]] = {
-    "ATEN_CPU_CAPABILITY": ("avx2", "torch"),
     "ONEDNN_MAX_CPU_ISA": ("AVX2", "torch"),
     "MKL_CBWR": ("COMPATIBLE", "torch"),
     "NPY_DISABLE_CPU_FEATURES": ("X86_V4 AVX512_ICL AVX512_SPR", "numpy"),  # numpy 2's x86-64-v4 dispatch groups
@@ -105,7 +104,7 @@ def status() -> dict:
     values = {var: os.environ.get(var) for var in SETTINGS}
     at_mode = all(values[var] == value for var, (value, _) in SETTINGS.items())
     aten, mkl = torch.backends.cpu.get_cpu_capability(), mkl_branch()
-    dispatched = aten == "AVX2" and mkl in ("COMPATIBLE", None) and torch.get_num_threads() == 1
+    dispatched = mkl in ("COMPATIBLE", None) and torch.get_num_threads() == 1
     return {"on": enabled() and at_mode and not late and dispatched and cpu_has_baseline(), "asked": enabled(),
             "variables": values, "imported_before": late, "user_set": dict(_user_set), "aten_capability": aten,
             "mkl_branch": mkl, "cpu_baseline": cpu_has_baseline(), "torch_threads": torch.get_num_threads()}

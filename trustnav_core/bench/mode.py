@@ -2,9 +2,10 @@
 
 ``python -m trustnav_core.bench mode [--rounds R] [--steps N]``
 
-The mode's variables are read when torch and numpy load, so each measurement runs in a fresh
-process: every round starts one worker with the mode on and one with it off
-(``TRUSTNAV_REPRODUCIBLE=0``), in alternating order, and each worker times, on one torch thread:
+The mode's variables are read when torch and numpy load, so the two contenders are two worker
+processes, one with the mode on and one with it off (``TRUSTNAV_REPRODUCIBLE=0``), started once and
+asked for one measurement at a time, alternately (the order flips every round), so that both see
+the machine in the same minute. Each worker times, on one torch thread:
 
 - ``update``: ms of learning per env step of Table 1's training loop (the paper preset: one update
   on 16 replayed transitions after every step), Trust-Nav and Det-Nav;
@@ -30,7 +31,6 @@ TARGET = "<= 1.2"  # the mode may cost at most 20 % anywhere
 
 
 def _median_ms(fn, calls: int) -> float:
-    fn()  # warm-up (caches, oneDNN primitives)
     times = []
     for _ in range(calls):
         t0 = time.perf_counter()
@@ -39,39 +39,82 @@ def _median_ms(fn, calls: int) -> float:
     return 1e3 * statistics.median(times)
 
 
-def _worker(steps: int) -> dict:
+def _blocks(steps: int) -> dict:
+    """Quantity -> a function that measures it once [ms]; built in the worker, after the mode loaded."""
     import gymnasium
     import torch
 
-    import trustnav_core
     from trustnav_core.bench.train import _rate
     from trustnav_core.moments import build_policy
     from trustnav_core.world.policies import WallAvoider
 
     torch.set_num_threads(1)
-    out = {"mode_on": trustnav_core.reproducible.status()["on"]}
-    for agent in ("trust-nav", "det-nav"):
-        out[f"update {agent}"] = _rate(agent, "paper", {}, steps)[1]["learn"]
-        rate, _ = _rate(agent, "teaching", {}, 4 * steps)
-        out[f"teaching {agent}"] = 1e3 / rate
     torch.manual_seed(0)
     net = build_policy()
+    blocks = {}
+    for agent in ("trust-nav", "det-nav"):
+        blocks[f"update {agent}"] = lambda a=agent: _rate(a, "paper", {}, steps)[1]["learn"]
+        blocks[f"teaching {agent}"] = lambda a=agent: 1e3 / _rate(a, "teaching", {}, 4 * steps)[0]
     for b in (1, 32):
         ranges, pose = torch.rand(b, 1, 360), torch.rand(b, 3)
-        with torch.no_grad():
-            out[f"moment forward B={b}"] = _median_ms(lambda: net.moment_forward(ranges, pose), 200)
-            out[f"det forward B={b}"] = _median_ms(lambda: net.mean_forward(ranges, pose), 200)
+
+        def forward(fn, ranges=ranges, pose=pose, calls=200 if b == 1 else 40):
+            with torch.no_grad():
+                fn(ranges, pose)  # warm-up (oneDNN primitives, caches)
+                return _median_ms(lambda: fn(ranges, pose), calls)
+
+        blocks[f"moment forward B={b}"] = lambda f=forward: f(net.moment_forward)
+        blocks[f"det forward B={b}"] = lambda f=forward: f(net.mean_forward)
     env, avoid = gymnasium.make("trustnav/TurtleBot-v0"), WallAvoider(360)
-    obs, _ = env.reset(seed=0)
+    state = {"obs": env.reset(seed=0)[0]}
 
     def step():
-        nonlocal obs
-        obs, _, term, trunc, _ = env.step(avoid(obs))
-        if term or trunc:
-            obs, _ = env.reset()
+        obs, _, term, trunc, _ = env.step(avoid(state["obs"]))
+        state["obs"] = env.reset()[0] if term or trunc else obs
 
-    out["env step"] = _median_ms(step, 3000)
-    return out
+    blocks["env step"] = lambda: _median_ms(step, 1000)
+    return blocks
+
+
+def _serve(steps: int) -> None:
+    """Worker loop: read a quantity's name per line, answer its measurement [ms] as one JSON line."""
+    import warnings
+
+    import trustnav_core
+
+    warnings.filterwarnings("ignore", message=".*outside the reproducibility mode")  # the off worker, by design
+    blocks = _blocks(steps)
+    print(json.dumps({"mode_on": trustnav_core.reproducible.status()["on"], "quantities": list(blocks)}), flush=True)
+    for line in sys.stdin:
+        print(json.dumps(blocks[line.strip()]()), flush=True)
+
+
+class _Worker:
+    """A worker process with the mode on or off, asked for one measurement at a time."""
+
+    def __init__(self, mode: str, steps: int):
+        env = {**os.environ, "TRUSTNAV_REPRODUCIBLE": "1" if mode == "on" else "0"}
+        if mode == "off":  # the mode's variables, inherited from this process, would turn it back on
+            from trustnav_core.reproducible import SETTINGS
+            for var in SETTINGS:
+                env.pop(var, None)
+            env["OPENBLAS_CORETYPE"] = os.environ.get("OPENBLAS_CORETYPE", "") or env.pop("OPENBLAS_CORETYPE", "")
+        self.proc = subprocess.Popen([sys.executable, "-m", "trustnav_core.bench.mode", "--worker", "--steps", str(steps)],
+                                     env={k: v for k, v in env.items() if v != ""}, stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True)
+        hello = json.loads(self.proc.stdout.readline())
+        if hello["mode_on"] != (mode == "on"):
+            raise RuntimeError(f"the worker meant to run with the mode {mode} did not (a variable set by the user?)")
+        self.quantities = hello["quantities"]
+
+    def measure(self, quantity: str) -> float:
+        self.proc.stdin.write(quantity + "\n")
+        self.proc.stdin.flush()
+        return float(json.loads(self.proc.stdout.readline()))
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -84,26 +127,24 @@ def main(argv: list[str] | None = None) -> int:
     if args.rounds < 1 or args.steps < 32:
         parser.error("--rounds must be >= 1 and --steps >= 32")
     if args.worker:
-        json.dump(_worker(args.steps), sys.stdout)
+        _serve(args.steps)
         return 0
     from trustnav_core.bench import report
     from trustnav_core.experiments.manifest import platform_fingerprint
 
+    workers = {mode: _Worker(mode, args.steps) for mode in ("on", "off")}
     ratios: dict[str, list[float]] = {}
     ms: dict[str, dict[str, list[float]]] = {"on": {}, "off": {}}
-    for r in range(args.rounds):
-        got = {}
-        for mode in (("on", "off") if r % 2 == 0 else ("off", "on")):
-            env = {**os.environ, "TRUSTNAV_REPRODUCIBLE": "1" if mode == "on" else "0", "OMP_NUM_THREADS": "1"}
-            res = subprocess.run([sys.executable, "-m", "trustnav_core.bench.mode", "--worker", "--steps", str(args.steps)],
-                                 env=env, check=True, capture_output=True, text=True)
-            got[mode] = json.loads(res.stdout)
-            if got[mode].pop("mode_on") != (mode == "on"):
-                raise RuntimeError(f"the worker meant to run with the mode {mode} did not (a variable set by the user?)")
-        for k in got["on"]:
-            ratios.setdefault(k, []).append(got["on"][k] / got["off"][k])
-            for mode in ms:
-                ms[mode].setdefault(k, []).append(got[mode][k])
+    try:
+        for r in range(args.rounds):
+            for q in workers["on"].quantities:
+                got = {mode: workers[mode].measure(q) for mode in (("on", "off") if r % 2 == 0 else ("off", "on"))}
+                ratios.setdefault(q, []).append(got["on"] / got["off"])
+                for mode in ms:
+                    ms[mode].setdefault(q, []).append(got[mode])
+    finally:
+        for w in workers.values():
+            w.close()
     p = platform_fingerprint()
     print(f"reproducibility mode on / off, {args.rounds} rounds, {p['cpu']} (flags {p['cpu_flags_sha256']})")
     print(f"{'quantity':<26} {'on ms':>9} {'off ms':>9}   on/off min / median / max")
