@@ -20,6 +20,10 @@ mean the change is arithmetic-neutral *on this machine*: it computes the same fl
 order here, which is what a refactor that leaves every numerical operation alone does on any CPU.
 It is not a retrain on the committed files' platform, and the stamped note says which it was.
 ``--keep DIR`` keeps the retrained runs (``DIR/now/<run>``, ``DIR/before/<run>``) for further comparisons.
+``--replace WHY`` retrains every run and puts the retrain in place of the committed files, with a
+manifest of this code, platform and mode: how the runs move to a change that moves their floats.
+In the reproducibility mode (:mod:`trustnav_core.reproducible`) a study's platform is any CPU with
+its baseline, so the plain check then runs on any such CPU.
 Exit status: 0 all equal, 1 a difference, 2 not verifiable here.
 """
 
@@ -92,7 +96,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--against", metavar="REV", help="off the studies' platform: the git revision of the code that "
                         "trained them; each run is trained by it and by this code, and the two are compared")
     parser.add_argument("--keep", metavar="DIR", help="keep the retrained runs in DIR/now and DIR/before")
+    parser.add_argument("--replace", metavar="WHY", help="retrain every run here and put the retrain in place of the "
+                        "committed files (any platform), with a manifest of this code, platform and mode; WHY goes "
+                        "into its 'retrained' note")
     args = parser.parse_args(argv)
+    if args.replace:
+        return replace(args.studies, args.jobs, args.replace)
 
     from trustnav_core.experiments.manifest import (git_commit, platform_fingerprint, read_manifest, same_platform,
                                                     source_hash)
@@ -146,6 +155,57 @@ def main(argv: list[str] | None = None) -> int:
             manifest["source_sha256_note"] = "; ".join(filter(None, [manifest.get("source_sha256_note"), note]))
             (ROOT / "results" / study / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
             print(f"{study}: manifest stamped with {code}")
+    return 0
+
+
+RUN_FILES = ("run.json", "config.json", "metrics.csv", "validation.csv", "checkpoint.pt", "best.pt", "tiebreak.csv", "tied")
+
+
+def replace(studies: list[str], jobs: int, why: str) -> int:
+    """Retrain every run of ``studies`` that keeps a ``checkpoint.pt`` and put the retrain in its place;
+    rewrite each manifest's commit, code hash, platform, mode and wall times (its configs, command
+    and note stay: the same runs, trained again)."""
+    import shutil
+
+    from trustnav_core import reproducible
+    from trustnav_core.experiments.manifest import git_commit, platform_fingerprint, read_manifest, source_hash
+
+    if not reproducible.status()["on"]:
+        print("not in the reproducibility mode: a replacement here would be reproducible on this CPU only — nothing done")
+        return 2
+    code, commit, today = source_hash(), git_commit(), datetime.date.today().isoformat()
+    for study in studies:
+        folder = ROOT / "results" / study
+        manifest = read_manifest(folder / "manifest.json")
+        runs = [str(p.parent) for p in sorted((folder / "runs").glob("*/checkpoint.pt"))]
+        with tempfile.TemporaryDirectory() as tmp:
+            walls = {}
+            with concurrent.futures.ProcessPoolExecutor(jobs) as pool:
+                for run, diffs, wall in pool.map(verify_run, runs, [None] * len(runs), [tmp] * len(runs)):
+                    name = pathlib.Path(run).name
+                    walls[name] = round(wall, 1)
+                    print(f"  {study}/{name}: retrained ({wall:.0f} s), {'equal' if not diffs else 'differs in ' + ', '.join(diffs)}",
+                          flush=True)
+            for run in runs:
+                new = pathlib.Path(tmp) / "now" / pathlib.Path(run).name
+                for name in RUN_FILES:
+                    old = pathlib.Path(run) / name
+                    if old.is_dir():
+                        shutil.rmtree(old)
+                    elif old.exists():
+                        old.unlink()
+                    if (new / name).is_dir():
+                        shutil.copytree(new / name, old)
+                    elif (new / name).exists():
+                        shutil.copy2(new / name, old)
+        manifest.update({"commit": commit["commit"], "dirty": commit["dirty"], "source_sha256": code,
+                         "platform": {**platform_fingerprint(), "torch_threads": 1}, "reproducible": reproducible.status(),
+                         "wall_s_per_run": walls, "wall_s": round(sum(walls.values()), 1),
+                         "retrained": f"{today}: every run retrained by tools/verify_committed_runs.py --replace at "
+                                      f"{str(commit['commit'])[:10]} (code {code}): {why}"})
+        manifest.pop("source_sha256_note", None)
+        (folder / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
+        print(f"{study}: {len(runs)} runs replaced, manifest rewritten")
     return 0
 
 
