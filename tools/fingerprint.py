@@ -249,8 +249,11 @@ def knob_table(base_env: dict[str, str], parts=PARTS, knobs=KNOBS) -> list[tuple
     process (the variables are read when the libraries load); ``(knob, parts that differ, wall s)``."""
     import subprocess
 
+    from trustnav_core import reproducible
+
     def run(extra):
-        env = {**os.environ, **base_env, **extra}
+        # without the variables this process's own import of the package set: the baseline is the machine's
+        env = {**reproducible.environment_without(), **base_env, **extra}
         out = subprocess.run([sys.executable, __file__, "--json", "-", "--only", *parts], env=env, check=True,
                              capture_output=True, text=True, cwd=ROOT)
         return json.loads(out.stdout)

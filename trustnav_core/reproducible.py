@@ -47,7 +47,7 @@ from __future__ import annotations
 import os
 import sys
 
-__all__ = ["SETTINGS", "SWITCH", "enabled", "apply", "status", "environment", "warn_if_off"]
+__all__ = ["SETTINGS", "SWITCH", "enabled", "apply", "status", "environment", "environment_without", "warn_if_off"]
 
 SWITCH = "TRUSTNAV_REPRODUCIBLE"  # "0" turns the mode off
 # variable -> (value, the module that must not be loaded before it is set)
@@ -65,6 +65,7 @@ BASELINE_FLAGS = ("avx2", "fma")  # the CPU features the mode's kernels need (x8
 _applied: list[bool] = []
 _too_late: set[str] = set()  # libraries imported before apply() set a variable they read at load
 _user_set: dict[str, str] = {}  # variable -> the value the user had set, where it differs from the mode's
+_set_here: set[str] = set()  # the variables apply() set (absent from the environment the process started with)
 
 
 def enabled() -> bool:
@@ -75,6 +76,12 @@ def enabled() -> bool:
 def environment() -> dict[str, str]:
     """The variables of the mode, for a subprocess that does not import trustnav_core first."""
     return {var: value for var, (value, _) in SETTINGS.items()}
+
+
+def environment_without() -> dict[str, str]:
+    """This process's environment minus the variables the mode set in it: what a child process needs
+    to run *outside* the mode (with ``TRUSTNAV_REPRODUCIBLE=0``), as the machine would have it."""
+    return {k: v for k, v in os.environ.items() if k not in _set_here}
 
 
 def apply() -> None:
@@ -90,6 +97,7 @@ def apply() -> None:
                 _user_set[var] = os.environ[var]
             continue  # set before the process's libraries loaded (a parent's environment): in force
         os.environ[var] = value
+        _set_here.add(var)
         if module in sys.modules:  # loaded already: it read the environment without this variable
             _too_late.add(module)
 

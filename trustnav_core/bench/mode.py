@@ -93,14 +93,13 @@ class _Worker:
     """A worker process with the mode on or off, asked for one measurement at a time."""
 
     def __init__(self, mode: str, steps: int):
-        env = {**os.environ, "TRUSTNAV_REPRODUCIBLE": "1" if mode == "on" else "0"}
-        if mode == "off":  # the mode's variables, inherited from this process, would turn it back on
-            from trustnav_core.reproducible import SETTINGS
-            for var in SETTINGS:
-                env.pop(var, None)
-            env["OPENBLAS_CORETYPE"] = os.environ.get("OPENBLAS_CORETYPE", "") or env.pop("OPENBLAS_CORETYPE", "")
+        from trustnav_core import reproducible
+
+        # the off worker gets the machine's environment, without the variables this process's import set
+        env = {**(os.environ if mode == "on" else reproducible.environment_without()),
+               "TRUSTNAV_REPRODUCIBLE": "1" if mode == "on" else "0"}
         self.proc = subprocess.Popen([sys.executable, "-m", "trustnav_core.bench.mode", "--worker", "--steps", str(steps)],
-                                     env={k: v for k, v in env.items() if v != ""}, stdin=subprocess.PIPE,
+                                     env=env, stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, text=True)
         hello = json.loads(self.proc.stdout.readline())
         if hello["mode_on"] != (mode == "on"):
