@@ -83,7 +83,7 @@ def test_baseline_api_and_reseeding(name):
 
 def test_bbb_is_trust_navs_model_sampled():
     """Same weights: BBB's k-sample moments converge to the network's MC moments — the average of
-    many k = 2 estimates (unbiased mean and covariance) matches 4·10^4 weight draws of the shared
+    many k = 2 estimates (unbiased mean and covariance) matches 1.2·10^4 weight draws of the shared
     actor within their joint standard errors — and with the weight variance at its floor BBB's
     mean is Trust-Nav's mean (the moment forward's mean)."""
     from trustnav_core.agents import BBBAgent, TrustNavAgent
@@ -98,7 +98,9 @@ def test_bbb_is_trust_navs_model_sampled():
     with torch.no_grad():
         est = [bbb.action_distribution(obs) for _ in range(600)]
         ranges, pose = split_obs(obs, bbb.config.scan_shift, bbb.config.scan_transform)
-        ref = bbb.actor.sample_forward(ranges, 40_000, extra=pose, generator=torch.Generator().manual_seed(8),
+        # 12,000 reference draws: the 600 k = 2 estimates (1,200 draws) dominate the standard error, so
+        # 40,000 made it only 3 % narrower, for 3x the test's time
+        ref = bbb.actor.sample_forward(ranges, 12_000, extra=pose, generator=torch.Generator().manual_seed(8),
                                        chunk_size=2000).double()  # [N, 3, 3 actions]
     flat = lambda mean, cov: torch.cat([mean, cov.flatten(-2)], -1)  # noqa: E731 — [.., 3 + 9]
     runs = torch.stack([flat(g.mean.double(), g.cov.double()) for g in est])  # [R, B, 12]
