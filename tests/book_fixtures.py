@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pathlib
 import shutil
+import subprocess
+import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -63,3 +65,12 @@ def execute_notebook(notebook, monkeypatch, cwd: pathlib.Path, timeout: int) -> 
         except RuntimeError as err:  # the kernel never came up (a port race between kernels): start another
             if not build_book.kernel_did_not_start(err) or attempt == build_book.KERNEL_START_TRIES:
                 raise
+
+
+def build_book(src: pathlib.Path) -> pathlib.Path:
+    """``jupyter-book build src -W --keep-going`` (fails the test on any warning); the HTML folder."""
+    jupyter_book = pathlib.Path(sys.executable).with_name("jupyter-book")
+    out = subprocess.run([str(jupyter_book), "build", str(src), "-W", "--keep-going"], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
+    return src / "_build" / "html"

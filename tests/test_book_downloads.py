@@ -9,7 +9,7 @@ import subprocess
 import sys
 
 import pytest
-from book_fixtures import NOTEBOOK_FRONT_MATTER, book_skeleton
+from book_fixtures import NOTEBOOK_FRONT_MATTER, book_skeleton, build_book
 
 CHAPTER = NOTEBOOK_FRONT_MATTER + """
 # A chapter
@@ -56,11 +56,7 @@ def built(tmp_path_factory) -> pathlib.Path:
     (src / "book").mkdir()
     (src / "book" / "one.md").write_text(CHAPTER)
     (src / "book" / "glossary.md").write_text(GLOSSARY)
-    jupyter_book = pathlib.Path(sys.executable).with_name("jupyter-book")
-    out = subprocess.run([str(jupyter_book), "build", str(src), "-W", "--keep-going"], capture_output=True, text=True,
-                         timeout=600)
-    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
-    return src / "_build" / "html"
+    return build_book(src)
 
 
 @pytest.mark.slow

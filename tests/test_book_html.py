@@ -20,7 +20,7 @@ import subprocess
 import sys
 
 import pytest
-from book_fixtures import NOTEBOOK_FRONT_MATTER, book_skeleton
+from book_fixtures import NOTEBOOK_FRONT_MATTER, book_skeleton, build_book
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BUILT = ROOT / "_build" / "html"
@@ -83,11 +83,7 @@ def tiny_book(tmp_path_factory) -> pathlib.Path:
     """A one-page book built with the repository's _config.yml and _ext (about 10 s)."""
     src = book_skeleton(tmp_path_factory.mktemp("tiny_book"), "format: jb-book\nroot: demo\n")
     (src / "demo.md").write_text(DEMO_PAGE)
-    jupyter_book = pathlib.Path(sys.executable).with_name("jupyter-book")
-    out = subprocess.run([str(jupyter_book), "build", str(src), "-W", "--keep-going"], capture_output=True, text=True,
-                         timeout=600)
-    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
-    return src / "_build" / "html"
+    return build_book(src)
 
 
 @pytest.mark.slow

@@ -39,6 +39,7 @@ import re
 
 import pytest
 
+from book_fixtures import NOTEBOOK_FRONT_MATTER
 from test_chapters import toc_chapters
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -179,17 +180,7 @@ def test_chapter_is_on_the_template(chapter: pathlib.Path):
     assert not failures, f"{chapter.stem} misses parts of the template:\n  " + "\n  ".join(failures)
 
 
-GOOD = """---
-jupytext:
-  text_representation:
-    extension: .md
-    format_name: myst
-kernelspec:
-  display_name: Python 3
-  language: python
-  name: python3
----
-
+GOOD = NOTEBOOK_FRONT_MATTER + """
 # A chapter
 
 **What you will learn.** Something.
