@@ -70,9 +70,9 @@ class _Recorder:
         self.episodes.append(ep)
         original = u.slam.step
 
-        def step(delta, M, ids, z):
+        def step(delta, M, ids, z, **kwargs):
             ep["ekf"].append((np.array(delta), M, np.array(ids), np.array(z)))
-            original(delta, M, ids, z)
+            original(delta, M, ids, z, **kwargs)
 
         u.slam.step = step  # an instance attribute shadows the method, for this episode's filter only
 

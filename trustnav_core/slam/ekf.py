@@ -196,6 +196,10 @@ class EKFSLAM:
         delta, M = np.asarray(delta, dtype=np.float64), np.asarray(M, dtype=np.float64)
         _require_finite("the odometry increment delta", delta)
         _require_finite("the odometry covariance M", M)
+        self._predict(delta, M)
+
+    def _predict(self, delta: np.ndarray, M: np.ndarray) -> None:
+        """:meth:`predict` on float64 arrays already checked."""
         if self.block_predict:
             _block_predict(self.x[:, 0], self.P, delta.reshape(3), M)
             return
@@ -287,12 +291,19 @@ class EKFSLAM:
         self._slot_of[ids] = n + 2 * np.arange(k)
         self.landmark_ids.extend(int(i) for i in ids)
 
-    def step(self, delta: np.ndarray, M: np.ndarray, ids: np.ndarray, z: np.ndarray) -> None:
-        """Predict with odometry, update with re-observed landmarks, augment with new ones."""
-        self.predict(delta, M)
+    def step(self, delta: np.ndarray, M: np.ndarray, ids: np.ndarray, z: np.ndarray, validate: bool = True) -> None:
+        """Predict with odometry, update with re-observed landmarks, augment with new ones.
+
+        ``validate=False`` skips the finiteness checks of ``delta``, ``M`` and ``z`` (about 4 µs, half
+        the filter step): for a caller whose inputs are finite by construction, the env's own step."""
+        delta, M = np.asarray(delta, dtype=np.float64), np.asarray(M, dtype=np.float64)
         ids = np.asarray(ids, dtype=np.intp).reshape(-1)
         z = np.asarray(z, dtype=np.float64).reshape(-1, 2)
-        _require_finite("the landmark readings z", z)
+        if validate:
+            _require_finite("the odometry increment delta", delta)
+            _require_finite("the odometry covariance M", M)
+            _require_finite("the landmark readings z", z)
+        self._predict(delta, M)
         slots = self.slots(ids)
         # Most steps map nothing new. Python's min over the few slots decides that for a fraction of
         # the cost of numpy's comparison and reduction (about 1.5 µs on a handful of entries).

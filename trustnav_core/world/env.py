@@ -278,7 +278,8 @@ class TurtleBotEnv(gymnasium.Env):
         collision = bool(self._clear_lb < limit)
         ranges, ids, z = self._sense(pose)
         n_before = self.slam.n_landmarks
-        self.slam.step(delta, self._odom_cov_filter[a], ids, z)
+        # the env's readings are finite by construction (its noise levels are checked when it is made)
+        self.slam.step(delta, self._odom_cov_filter[a], ids, z, validate=False)
         obs = self._observation(ranges)  # after the update: the obs carries this step's estimate
         self._visible = ids
         self._steps += 1
