@@ -87,3 +87,25 @@ def test_export_cli(tmp_path, capsys):
     torch.testing.assert_close(cov, ref.cov, rtol=1e-5, atol=1e-6)
     assert cli.main(["export", "--checkpoint", str(tmp_path / "nothing"), "--out", str(out)]) == 2
     assert "no checkpoint" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["trust-nav", "det-nav"])
+def test_policy_file_acts_as_the_snapshot_and_has_no_critic(tmp_path, name):
+    """``save_policy`` keeps the actor bit for bit: the loaded agent's moments equal the snapshot's
+    exactly on any state, and the file is smaller (no critic, no training state)."""
+    import pathlib
+
+    from trustnav_core.agents.checkpoint import POLICY_FILE, load_agent, save_policy
+
+    run = pathlib.Path(__file__).resolve().parents[1] / "results" / "book-agents" / "runs" / f"{name}-seed1"
+    if not (run / "best.pt").is_file():
+        pytest.skip("committed book agents not present")
+    out = save_policy(run, tmp_path)
+    assert out.name == POLICY_FILE and out.stat().st_size < 0.6 * (run / "best.pt").stat().st_size
+    snapshot, policy = load_agent(run), load_agent(tmp_path)
+    obs = np.random.default_rng(0).uniform(0, 1, (16, OBS_DIM)).astype(np.float32)
+    a, b = snapshot.action_distribution(obs), policy.action_distribution(obs)
+    assert torch.equal(a.mean, b.mean) and torch.equal(a.cov, b.cov)
+    assert policy.critic is None
+    with pytest.raises(RuntimeError, match="policy file"):
+        policy.value(torch.as_tensor(obs))

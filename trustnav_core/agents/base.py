@@ -168,12 +168,17 @@ class Agent:
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         """V(s; U) ``[B]`` for ``obs [B, 363]`` (Eq. 9's value network)."""
+        if self.critic is None:
+            raise RuntimeError(f"{self!r} was loaded from a policy file, which keeps no value network; "
+                               "load the run's best.pt or checkpoint.pt for V(s)")
         ranges, pose = self.inputs(obs)
         return self.critic(ranges, extra=pose)[:, 0]
 
     def parameters_frozen(self) -> "Agent":
         """Set ``requires_grad=False`` on every parameter (evaluation, attacks) and eval mode."""
         for net in (self.actor, self.critic):
+            if net is None:  # loaded from a policy file: no critic
+                continue
             net.eval()
             for p in net.parameters():
                 p.requires_grad_(False)

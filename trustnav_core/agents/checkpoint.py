@@ -13,6 +13,11 @@ Saving writes a temporary file in the same directory, flushes it to disk and ``o
 over the old one, so a kill at any moment leaves either the old or the new checkpoint, never a
 torn one. The replay memory (up to 100,000 transitions, ~290 MB) lives beside it in ``replay.npz``,
 saved the same way before the checkpoint that refers to it.
+
+A **policy file** (:func:`save_policy`, ``policy.pt``) is what evaluation reads of a kept snapshot:
+the same dict with ``"critic": None`` and nothing of the optimisers, metrics or replay. It is about
+half a ``best.pt`` (the critic is as large as Det-Nav's actor) and is how committed studies store
+every run's agent. An agent loaded from it has no critic (``agent.critic is None``).
 """
 
 from __future__ import annotations
@@ -28,11 +33,14 @@ from trustnav_core.agents.presets import AGENTS, TrainConfig
 from trustnav_core.registry import agent_class
 
 __all__ = ["FORMAT", "VERSION", "CheckpointError", "atomic_save", "atomic_savez", "checkpoint_file", "load_checkpoint",
-           "make_agent", "kept_validation", "load_agent", "agent_from_checkpoint"]
+           "make_agent", "kept_validation", "load_agent", "agent_from_checkpoint", "save_policy", "POLICY_FILE"]
 
 FORMAT = "trustnav-checkpoint"
 VERSION = 1
 REQUIRED = ("format", "version", "agent", "config", "actor", "critic")
+POLICY_FILE = "policy.pt"  # a kept snapshot without its critic (save_policy)
+# what a policy file keeps of a checkpoint (the rest is training state)
+POLICY_KEYS = ("format", "version", "agent", "seed", "config", "actor", "env_steps", "validation")
 
 
 class CheckpointError(ValueError):
@@ -121,7 +129,10 @@ def agent_from_checkpoint(ckpt: dict, source: str = "checkpoint"):
     agent = make_agent(ckpt["agent"], config)
     try:
         agent.actor.load_state_dict(ckpt["actor"])
-        agent.critic.load_state_dict(ckpt["critic"])
+        if ckpt["critic"] is None:  # a policy file (save_policy): evaluation needs no value network
+            agent.critic = None
+        else:
+            agent.critic.load_state_dict(ckpt["critic"])
     except (RuntimeError, KeyError, TypeError) as err:
         raise CheckpointError(f"{source}: weights do not fit the {ckpt['agent']} networks: "
                               f"{str(err).splitlines()[0]}") from None
@@ -137,6 +148,8 @@ def checkpoint_file(path, which: str = "best") -> pathlib.Path:
     path = pathlib.Path(path)
     if path.is_dir():
         best = path / "best.pt"
+        if which == "best" and not best.is_file() and not (path / "checkpoint.pt").is_file() and (path / POLICY_FILE).is_file():
+            return path / POLICY_FILE  # a committed study's run: only its kept policy
         return best if (which == "best" and best.is_file()) else path / "checkpoint.pt"
     return path
 
@@ -188,3 +201,18 @@ def load_agent(path, which: str = "best"):
     if is_run and path.name == "best.pt":
         _check_belongs(path, ckpt)
     return agent_from_checkpoint(ckpt, str(path)).parameters_frozen()
+
+
+def save_policy(source, dest) -> pathlib.Path:
+    """Write the policy file of ``source`` (a run directory, whose kept snapshot
+    :func:`checkpoint_file` picks, or a checkpoint file) to ``dest`` (a file, or a directory that
+    gets ``policy.pt``), atomically. The actor's tensors are kept bit for bit, so the agent
+    :func:`load_agent` builds from it acts exactly as the snapshot does. Returns the path written."""
+    ckpt = load_checkpoint(checkpoint_file(source))
+    dest = pathlib.Path(dest)
+    if dest.is_dir() or dest.suffix == "":
+        dest = dest / POLICY_FILE
+    policy = {k: ckpt[k] for k in POLICY_KEYS if k in ckpt}
+    policy["critic"] = None
+    atomic_save(policy, dest)
+    return dest
