@@ -1,0 +1,258 @@
+"""The canonical study (book chapter 9): five arms trained once, and the paper's claims decided on them.
+
+The protocol — arms, seeds, evaluation, the claims C1–C7 with their tests and decision rules — was
+written and committed before any of its agents was evaluated: ``results/canonical/PROTOCOL.md``.
+This module is that protocol as data, and the commands that run it. Every phase is resumable and
+skips what is done, so the study can be run, and committed, in parts:
+
+1. **train** — every (arm, seed) of :data:`ARM_SEEDS` at the teaching preset (no overrides), then
+   the competence gate (:func:`~trustnav_core.experiments.competence.run_competence`), into a runs
+   folder that is not committed;
+2. **export** — each finished unit's policy file (the kept snapshot without its critic,
+   :func:`~trustnav_core.agents.checkpoint.save_policy`), logs and gate rows into the results
+   folder, with a manifest; the agents every later chapter reads are these files;
+3. **pilot** — the control's seeds 0–4 on the band candidates (:data:`BAND_CANDIDATES`);
+   :func:`band_levels` applies the pre-registered rule to its rows;
+4. **anchor** — the uniform random policy on the sweep's clean episodes (the score's 0);
+5. **sweep** — every exported unit under the primary conditions (:func:`primary_config`): LiDAR
+   ranges only, zero-mean Gaussian noise, FGSM on each agent's own objective;
+6. **secondary** — clipped noise on the ranges and clipped noise on the whole state
+   (:data:`SECONDARY`) on the main arms' seeds 0–9.
+
+The sweeps evaluate the committed policy files themselves, so the checkpoint hashes their
+``sweep.json`` records are those of the files in git.
+
+``python -m trustnav_core.experiments.canonical --runs RUNS --results results/canonical --phases ...``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import shutil
+import sys
+import time
+
+__all__ = ["MAIN_ARMS", "SAMPLING_ARMS", "ARM_SEEDS", "PRESET", "EPISODES", "EPISODE_STEPS", "TABLE2",
+           "BAND_CANDIDATES", "BAND_RULE", "PILOT_ARM", "PILOT_SEEDS", "SECONDARY", "TRAINING_COMMIT",
+           "pilot_config", "band_levels", "primary_config", "exported_units", "export_runs", "run_phases", "main"]
+
+MAIN_ARMS = ("trust-nav", "det-nav", "det-nav-gauss")  # Trust-Nav, Det-Nav, the control
+SAMPLING_ARMS = ("bbb", "mc-dropout")  # the sampling-based Bayesian baselines (C6)
+ARM_SEEDS = {**{a: tuple(range(20)) for a in MAIN_ARMS}, **{a: tuple(range(10)) for a in SAMPLING_ARMS}}
+PRESET = "teaching"  # chapter 7b's preset, no overrides
+TRAINING_COMMIT = "cbafd73"  # the frozen code every unit trains with (PROTOCOL.md §1)
+EPISODES = 20  # evaluation episodes per (arm, seed, condition): test starts of the evaluation seed
+EPISODE_STEPS = 1500  # their length [steps] = the gate's (300 s at 5 Hz)
+# Table 2's levels [normalised units]: Gaussian σ, FGSM ε
+TABLE2 = {"gaussian": (1e-4, 1e-3, 0.1, 0.2, 0.3, 0.4, 0.5), "fgsm": (1e-4, 1e-3, 0.01, 0.05, 0.1)}
+# levels where agents may still drive; a candidate joins when the pilot's control scores in BAND_RULE
+BAND_CANDIDATES = {"gaussian": (0.01, 0.02, 0.05), "fgsm": (0.003, 0.02, 0.03)}
+BAND_RULE = (0.2, 0.8)  # the control's median normalised score at the level must lie in [lo, hi]
+PILOT_ARM, PILOT_SEEDS = "det-nav-gauss", tuple(range(5))
+TRACE_MAX_LEVEL = 0.2  # C5's warning frames: clean and Gaussian σ ≤ 0.2
+
+
+def _sweep(**changes):
+    """A :class:`~trustnav_core.experiments.sweep.SweepConfig` with the study's episodes and
+    perturbed part (the 360 ranges, zero-mean noise) and ``changes`` on top."""
+    from trustnav_core.experiments.sweep import EVAL_SEED, SweepConfig
+
+    base = dict(preset=PRESET, episodes=EPISODES, max_steps=EPISODE_STEPS, eval_seed=EVAL_SEED, part="ranges",
+                clip=False, gaussian_levels=(), fgsm_levels=(), chunk=128)
+    return SweepConfig(**{**base, **changes})
+
+
+def pilot_config():
+    """The pilot: the control's seeds 0–4, clean and at every band candidate (PROTOCOL.md §2)."""
+    return _sweep(agents=(PILOT_ARM,), seeds=PILOT_SEEDS, gaussian_levels=BAND_CANDIDATES["gaussian"],
+                  fgsm_levels=BAND_CANDIDATES["fgsm"])
+
+
+def band_levels(pilot_dir, anchors: dict) -> dict[str, tuple[float, ...]]:
+    """The rule applied to the pilot's rows: per kind, the candidates at which the control's median
+    (over its pilot seeds) normalised score lies in :data:`BAND_RULE`. ``anchors``: the study's
+    ``anchors.json`` (random and reference returns)."""
+    import numpy as np
+
+    from trustnav_core.experiments.sweep import read_results
+
+    rows = read_results(pathlib.Path(pilot_dir) / "results.csv")
+    lo, hi = anchors["random_return"], anchors["reference_return"]
+    out = {}
+    for kind, candidates in BAND_CANDIDATES.items():
+        kept = []
+        for level in candidates:
+            per_seed = {}
+            for r in rows:
+                if r["perturbation"] == kind and np.isclose(r["level"], level):
+                    per_seed.setdefault(r["train_seed"], []).append(r["reward"])
+            if len(per_seed) != len(PILOT_SEEDS) or any(len(v) != EPISODES for v in per_seed.values()):
+                raise ValueError(f"the pilot in {pilot_dir} is not complete at {kind} {level:g}: run the pilot phase")
+            median = float(np.median([(np.mean(v) - lo) / (hi - lo) for v in per_seed.values()]))
+            if BAND_RULE[0] <= median <= BAND_RULE[1]:
+                kept.append(level)
+        out[kind] = tuple(kept)
+    return out
+
+
+def primary_config(band: dict, arms=None, seeds=None):
+    """The primary sweep: clean, Table 2's levels and the pilot's ``band`` levels of both kinds, on
+    ``arms`` (default all five) × ``seeds`` (default each arm's; a sweep has one seed list, so the
+    study runs one sweep per arm group). C5's frames are traced at clean and σ ≤ 0.2."""
+    arms = tuple(arms or ARM_SEEDS)
+    seeds = tuple(seeds if seeds is not None else sorted(set.intersection(*(set(ARM_SEEDS[a]) for a in arms))))
+    gaussian = tuple(sorted(set(TABLE2["gaussian"]) | set(band.get("gaussian", ()))))
+    fgsm = tuple(sorted(set(TABLE2["fgsm"]) | set(band.get("fgsm", ()))))
+    trace = (0.0,) + tuple(x for x in gaussian if x <= TRACE_MAX_LEVEL)
+    return _sweep(agents=arms, seeds=seeds, gaussian_levels=gaussian, fgsm_levels=fgsm, trace_levels=trace)
+
+
+# secondary perturbations (PROTOCOL.md §2): the main arms' seeds 0–9, no clean rerun needed
+SECONDARY = {
+    "sweep-clip": dict(part="ranges", clip=True, gaussian_levels=(0.05, 0.1, 0.2, 0.5)),
+    "sweep-all": dict(part="all", clip=True, gaussian_levels=(0.1, 0.5)),
+}
+
+
+def exported_units(results_dir) -> dict[str, tuple[int, ...]]:
+    """``{arm: seeds}`` whose policy file the results folder holds."""
+    from trustnav_core.agents.checkpoint import POLICY_FILE
+
+    runs = pathlib.Path(results_dir) / "runs"
+    out: dict[str, list[int]] = {}
+    for arm, seeds in ARM_SEEDS.items():
+        have = [s for s in seeds if (runs / f"{arm}-seed{s}" / POLICY_FILE).is_file()]
+        if have:
+            out[arm] = have
+    return {a: tuple(s) for a, s in out.items()}
+
+
+LOG_FILES = ("config.json", "run.json", "metrics.csv", "validation.csv", "tiebreak.csv")
+
+
+def export_runs(runs_dir, results_dir, command: str, wall_s: float) -> list[str]:
+    """Copy every gated unit of ``runs_dir`` into ``results_dir``: its policy file and logs
+    (:data:`LOG_FILES`), the gate's rows (``competence.csv``, ``episodes.csv``) and a manifest of
+    the training part (``manifest-training.json``). Refuses a unit that another code or config
+    trained. Returns the units exported."""
+    from trustnav_core.agents.checkpoint import save_policy
+    from trustnav_core.experiments.competence import _configs_of_rows, _read
+    from trustnav_core.experiments.manifest import write_manifest
+    from trustnav_core.records import RecordError, read_record
+
+    runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
+    rows = [r for r in _read(runs / "competence.csv") if int(r["seed"]) in ARM_SEEDS.get(r["agent"], ())]
+    codes = {r["source_sha256"] for r in rows}
+    if len(codes) > 1:
+        raise RecordError(f"{runs / 'competence.csv'} mixes rows of {len(codes)} codes ({sorted(codes)}): one study, one code")
+    configs = _configs_of_rows(runs, rows)  # one config per arm, or refused
+    names = []
+    for r in rows:
+        name = f"{r['agent']}-seed{r['seed']}"
+        record = read_record(runs / name) or {}
+        if record.get("source_sha256") not in codes or not record.get("reproducible"):
+            raise RecordError(f"{runs / name / 'run.json'} was not trained by the study's code in the reproducibility mode ({record})")
+        dest = res / "runs" / name
+        dest.mkdir(parents=True, exist_ok=True)
+        for f in LOG_FILES:
+            if (runs / name / f).is_file():
+                shutil.copy2(runs / name / f, dest / f)
+        save_policy(runs / name, dest)
+        names.append(name)
+    episodes = [e for e in _read(runs / "episodes.csv") if f"{e['agent']}-seed{e['seed']}" in set(names)]
+    _write_rows(res / "competence.csv", rows)
+    _write_rows(res / "episodes.csv", episodes)
+    write_manifest(res / "manifest-training.json", command=command, configs=configs, wall_s=wall_s, threads=1,
+                   extra={"training_commit": TRAINING_COMMIT, "trained_by": sorted(codes), "units": len(names),
+                          # one core per unit: training plus the gate, as each unit's row measured it
+                          "unit_wall_s": {a: sorted(float(r["eval_s"]) for r in rows if r["agent"] == a) for a in configs},
+                          "arms": {a: sorted(int(r["seed"]) for r in rows if r["agent"] == a) for a in configs},
+                          "protocol": "PROTOCOL.md"})
+    return names
+
+
+def _write_rows(path: pathlib.Path, rows: list[dict]) -> None:
+    import csv
+
+    if not rows:
+        return
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]), lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
+
+
+def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str = "local", progress: bool = True,
+               argv=()) -> None:
+    """Run the named phases in order (see the module docstring); each skips what is done."""
+    from trustnav_core.experiments.competence import run_competence
+    from trustnav_core.experiments.engine import get_engine
+    from trustnav_core.experiments.study import random_anchor
+    from trustnav_core.experiments.sweep import checkpoint_paths, run_sweep
+
+    runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
+    res.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    command = "python -m trustnav_core.experiments.canonical " + " ".join(argv)
+    if "train" in phases:
+        for arms, seeds in ((MAIN_ARMS, ARM_SEEDS[MAIN_ARMS[0]]), (SAMPLING_ARMS, ARM_SEEDS[SAMPLING_ARMS[0]])):
+            run_competence(list(arms), list(seeds), runs, PRESET, None, workers, engine, progress)
+    if "export" in phases:
+        export_runs(runs, res, command, time.perf_counter() - t0)
+    have = exported_units(res)
+    anchors_path = res / "anchors.json"
+    if "anchor" in phases and not anchors_path.is_file():
+        tmp = anchors_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(random_anchor(_sweep(agents=(PILOT_ARM,), seeds=(0,))), indent=2) + "\n")
+        tmp.replace(anchors_path)
+    if "pilot" in phases:
+        cfg = pilot_config()
+        run_sweep(cfg, checkpoint_paths(res / "runs", cfg.agents, cfg.seeds), res / "pilot",
+                  engine=get_engine(engine, workers), workers=workers, progress=progress)
+    if "sweep" in phases:
+        band = band_levels(res / "pilot", json.loads(anchors_path.read_text()))
+        for arms in (MAIN_ARMS, SAMPLING_ARMS):
+            seeds = sorted(set.intersection(*(set(have.get(a, ())) for a in arms)))
+            if seeds:
+                cfg = primary_config(band, arms, seeds)
+                run_sweep(cfg, checkpoint_paths(res / "runs", arms, seeds), res / "sweep" / ("main" if arms == MAIN_ARMS else "sampling"),
+                          engine=get_engine(engine, workers), workers=workers, progress=progress)
+    if "secondary" in phases:
+        seeds = sorted(set.intersection(*(set(have.get(a, ())) for a in MAIN_ARMS)) & set(range(10)))
+        for folder, changes in SECONDARY.items():
+            if seeds:
+                cfg = _sweep(agents=MAIN_ARMS, seeds=tuple(seeds), clean=False, **changes)
+                run_sweep(cfg, checkpoint_paths(res / "runs", MAIN_ARMS, seeds), res / folder,
+                          engine=get_engine(engine, workers), workers=workers, progress=progress)
+
+
+PHASES = ("train", "export", "anchor", "pilot", "sweep", "secondary")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from trustnav_core.cli_types import positive_int
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog="python -m trustnav_core.experiments.canonical", description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", default="runs/canonical", help="where the agents train (not committed)")
+    parser.add_argument("--results", default="results/canonical", help="the folder to commit")
+    parser.add_argument("--phases", nargs="+", default=list(PHASES), choices=PHASES)
+    parser.add_argument("--workers", type=positive_int, default=2)
+    parser.add_argument("--engine", default="local")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    args = parser.parse_args(argv)
+    try:
+        run_phases(args.runs, args.results, args.phases, workers=args.workers, engine=args.engine,
+                   progress=not args.quiet, argv=argv)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"canonical study: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
