@@ -18,6 +18,19 @@ is installed):
 - :func:`min_detectable_effect` — the smallest difference of means two arms of n seeds detect with
   a two-sided two-sample test at level α and the given power (normal and t approximations).
 
+For the claims study (``results/canonical/PROTOCOL.md``, :mod:`.claims`), tests whose replicate is
+a training seed carrying *several* numbers (its mean return at two levels, say), so a seed's numbers
+are resampled together:
+
+- :func:`resample_rows` — seeds (rows) drawn with replacement, a row's columns kept together;
+- :func:`percentile_interval`, :func:`bootstrap_p` — the percentile interval of a sampling
+  distribution and its dual two-sided p-value;
+- :func:`tost` — two one-sided tests of equivalence within ±margin (the 1 − 2α interval inside);
+- :func:`permutation_test` — a two-sided permutation test of a statistic of two independent arms;
+- :func:`wilcoxon_p` — the two-sided Wilcoxon signed-rank test, exact where that is valid;
+- :func:`seeds_for_difference`, :func:`seeds_for_tost`, :func:`seeds_for_paired` — the seeds per
+  arm at which an effect is resolved at the given power (normal or t approximations).
+
 Shapes: a *score matrix* is ``[n_runs, n_tasks]`` (one row per training seed, one column per
 condition); a 1-D array is one task. NaN entries are not allowed (average episodes first).
 """
@@ -30,7 +43,9 @@ import numpy as np
 from scipy import stats
 
 __all__ = ["iqm", "stratified_bootstrap", "bootstrap_ci", "difference_ci", "performance_profile",
-           "probability_of_improvement", "mann_whitney_p", "holm", "min_detectable_effect", "CI_LEVEL"]
+           "probability_of_improvement", "mann_whitney_p", "holm", "min_detectable_effect", "resample_rows",
+           "percentile_interval", "bootstrap_p", "tost", "permutation_test", "wilcoxon_p", "seeds_for_difference",
+           "seeds_for_tost", "seeds_for_paired", "CI_LEVEL"]
 
 CI_LEVEL = 0.95
 
@@ -178,3 +193,120 @@ def min_detectable_effect(sd: float, n: int, alpha: float = 0.05, power: float =
     else:
         raise ValueError(f"method must be 'normal' or 't', got {method!r}")
     return float(q * sd * math.sqrt(2.0 / n))
+
+
+# ------------------------------------------------------------------ seeds carrying several numbers
+def resample_rows(x, reps: int = 2000, rng=None) -> np.ndarray:
+    """``[reps, n, ...]``: the rows of ``x [n, ...]`` (one per training seed) drawn with replacement,
+    each row whole — unlike :func:`stratified_bootstrap`, which draws every column on its own and so
+    would unpair a seed's numbers at two levels."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim < 1 or len(x) < 1:
+        raise ValueError(f"need at least one row, got shape {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("rows contain NaN or inf: average each seed's episodes first")
+    idx = np.random.default_rng(rng).integers(0, len(x), size=(reps, len(x)))
+    return x[idx]
+
+
+def percentile_interval(samples, level: float = CI_LEVEL) -> tuple[float, float]:
+    """The central ``level`` percentile interval of a sampling distribution ``samples [B]``."""
+    lo, hi = _interval(np.asarray(samples, dtype=np.float64), level)
+    return float(lo), float(hi)
+
+
+def bootstrap_p(samples, null: float = 0.0) -> float:
+    """Two-sided p-value of ``H0: θ = null`` from a sampling distribution ``samples [B]`` of θ̂,
+    the dual of :func:`percentile_interval`: ``2 min(#{θ* ≤ null} + 1, #{θ* ≥ null} + 1) / (B + 1)``,
+    capped at 1. The +1 keeps a Monte Carlo p above 0, so p < α implies that the 1 − α interval
+    excludes ``null``."""
+    s = np.asarray(samples, dtype=np.float64)
+    b = len(s)
+    return float(min(1.0, 2 * min((s <= null).sum() + 1, (s >= null).sum() + 1) / (b + 1)))
+
+
+def tost(samples, margin: float, alpha: float = 0.05) -> dict:
+    """Two one-sided tests of equivalence, ``H0: |θ| ≥ margin`` against ``|θ| < margin``, from a
+    sampling distribution ``samples [B]`` of θ̂ (a bootstrap's, say). Equivalent at level α when
+    the 1 − 2α percentile interval lies inside (−margin, +margin) (Schuirmann 1987); the p-value
+    is the larger one-sided one, ``max(P*(θ* ≤ −margin), P*(θ* ≥ margin))`` (+1 as in
+    :func:`bootstrap_p`). Returns ``{"lo", "hi", "level", "p", "equivalent"}``."""
+    if not margin > 0:
+        raise ValueError(f"margin must be positive, got {margin}")
+    s = np.asarray(samples, dtype=np.float64)
+    lo, hi = percentile_interval(s, 1 - 2 * alpha)
+    b = len(s)
+    p = max(((s <= -margin).sum() + 1) / (b + 1), ((s >= margin).sum() + 1) / (b + 1))
+    return {"lo": lo, "hi": hi, "level": 1 - 2 * alpha, "p": float(min(1.0, p)), "equivalent": bool(-margin < lo and hi < margin)}
+
+
+def permutation_test(x, y, statistic, n_perm: int = 10_000, rng=None) -> dict:
+    """Two-sided permutation test of ``statistic`` between two independent arms ``x [n_x, ...]`` and
+    ``y [n_y, ...]`` (rows: training seeds): the seeds are pooled and split at random into arms of
+    the same sizes ``n_perm`` times. ``statistic(a [B, n_x, ...], b [B, n_y, ...]) -> [B]`` (e.g. a
+    difference of the arms' means). p = (1 + #{|T*| ≥ |T|}) / (n_perm + 1), with a relative slack of
+    1e-12 on ≥ so that a permutation equal to the data counts despite rounding. Returns
+    ``{"statistic", "p", "n_perm"}``."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    pooled = np.concatenate([x, y])
+    nx = len(x)
+    t_obs = float(statistic(x[None], y[None])[0])
+    rng = np.random.default_rng(rng)
+    perm = np.argsort(rng.random((n_perm, len(pooled))), axis=1)  # a uniform permutation per row
+    t = statistic(pooled[perm[:, :nx]], pooled[perm[:, nx:]])
+    hits = int((np.abs(t) >= abs(t_obs) * (1 - 1e-12)).sum())
+    return {"statistic": t_obs, "p": (hits + 1) / (n_perm + 1), "n_perm": int(n_perm)}
+
+
+def wilcoxon_p(d) -> float:
+    """Two-sided Wilcoxon signed-rank p-value of paired differences ``d [n]`` against 0
+    (``scipy.stats.wilcoxon``): the exact null distribution where it is valid (no zeros, no tied
+    |d|, n ≤ 50), else the normal approximation with scipy's tie and zero corrections. NaN for
+    fewer than 2 differences or all of them 0."""
+    d = np.asarray(d, dtype=np.float64).ravel()
+    if len(d) < 2 or not np.any(d != 0):
+        return float("nan")
+    exact = len(d) <= 50 and np.all(d != 0) and len(np.unique(np.abs(d))) == len(d)
+    return float(stats.wilcoxon(d, alternative="two-sided", method="exact" if exact else "asymptotic").pvalue)
+
+
+def _ceil_seeds(n: float) -> float:
+    return float(math.ceil(n - 1e-9)) if math.isfinite(n) else float("inf")
+
+
+def seeds_for_difference(sd: float, delta: float, alpha: float = 0.05, power: float = 0.8) -> float:
+    """Seeds per arm at which a two-sided two-sample test at level α detects a true difference
+    ``delta`` with the given power, between-seed SD ``sd``: n = 2 (z_{1−α/2} + z_power)² sd² / Δ²
+    (normal approximation), rounded up; inf for Δ = 0."""
+    if delta == 0:
+        return float("inf")
+    q = stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(power)
+    return _ceil_seeds(2 * (q * sd / delta) ** 2)
+
+
+def seeds_for_tost(sd: float, mu: float, margin: float, alpha: float = 0.05, power_quantile: float = 0.9) -> float:
+    """Seeds at which TOST within ±margin (level α each side) shows equivalence of a true value
+    ``mu`` (|mu| < margin), between-seed SD ``sd``: n = (z_{1−α} + z_q)² sd² / (margin − |mu|)² with
+    z_q = z_{power_quantile} (the protocol registers q = 0.9, i.e. z_{1−β/2} at 80 % power),
+    rounded up; inf where |mu| ≥ margin (equivalence cannot be shown)."""
+    gap = margin - abs(mu)
+    if gap <= 0:
+        return float("inf")
+    q = stats.norm.ppf(1 - alpha) + stats.norm.ppf(power_quantile)
+    return _ceil_seeds((q * sd / gap) ** 2)
+
+
+def seeds_for_paired(sd: float, delta: float, alpha: float = 0.05, power: float = 0.8, n_max: int = 100_000) -> float:
+    """Seeds (pairs) at which a two-sided paired test at level α detects a mean difference
+    ``delta`` with the given power, SD of the differences ``sd``: the t approximation, the smallest
+    n ≥ 2 with (t_{1−α/2, n−1} + t_{power, n−1}) sd / √n ≤ |Δ| (a Wilcoxon signed-rank test needs
+    about n / 0.955 under normal differences); inf for Δ = 0 or beyond ``n_max``."""
+    if delta == 0:
+        return float("inf")
+    z = (stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(power)) * sd / abs(delta)
+    n = max(2, int(math.floor(z * z)))  # the normal answer, from below: t quantiles only raise it
+    while n <= n_max:
+        if (stats.t.ppf(1 - alpha / 2, n - 1) + stats.t.ppf(power, n - 1)) * sd / math.sqrt(n) <= abs(delta):
+            return float(n)
+        n += 1
+    return float("inf")
