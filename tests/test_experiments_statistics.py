@@ -163,6 +163,29 @@ def test_analysis_end_to_end_on_a_synthetic_study(synthetic_study):
     assert (t3["avg_lo"] <= t3["avg_mean"]).all()
 
 
+def test_paper_gap_converts_into_score_points_by_the_clean_reward(synthetic_study):
+    """A relative drop d is d · R̄_clean in reward, d · R̄_clean / (R_reference − R_random) in score
+    points (results/canonical/PROTOCOL.md, "Degradation curve"); the targets of analyse() once used
+    d · s_clean, which leaves out R_random."""
+    from trustnav_core.experiments import study_analysis as sa
+
+    anchors = {"random_return": -100.0, "reference_return": 300.0}
+    assert sa.gap_in_score_points(0.1, 200.0, anchors) == pytest.approx(0.05)  # 20 reward over a 400 span
+    # (s_clean = 0.75 here: the old formula gave 0.075)
+    study = sa.load_study(synthetic_study(seeds=4, episodes=2))
+    out = sa.analyse(study, subsets=("all",), reps=50)
+    clean = out["scores"].query("perturbation == 'none'")
+    span = study.anchors["reference_return"] - study.anchors["random_return"]
+    cmp_ = out["all"]["comparisons"].set_index(["x", "y", "endpoint"])
+    for endpoint in ("E1", "E2"):
+        gap = sa.paper_gap(sa.ENDPOINTS[endpoint][0])
+        want = gap * st.iqm(clean["reward"]) / span
+        target = cmp_.loc[("trust-nav", "det-nav", endpoint), "target"]
+        assert target == pytest.approx(want, rel=1e-12)
+        assert abs(gap * st.iqm(clean["score"]) - want) > 0.1 * abs(want)  # the old formula is excluded
+    assert np.isnan(cmp_.loc[("trust-nav", "det-nav-gauss", "E1"), "target"])  # no paper effect for the control
+
+
 def test_a_null_effect_is_not_resolvable(synthetic_study):
     from trustnav_core.experiments import study_analysis as sa
 

@@ -32,7 +32,7 @@ from trustnav_core.experiments import statistics as st
 
 __all__ = ["ARMS", "ARM_LABEL", "COMPARISONS", "ENDPOINTS", "STUDY_DIR_ENV", "ALPHA", "Study", "default_study_dir",
            "load_study", "seed_scores", "endpoints", "compare_arms", "iqm_curves", "profiles", "profile_levels",
-           "variance_test", "competence_counts", "tables_beside_paper", "paper_gap", "verdict", "headline", "attribution", "analyse"]
+           "variance_test", "competence_counts", "tables_beside_paper", "paper_gap", "gap_in_score_points", "verdict", "headline", "attribution", "analyse"]
 
 from trustnav_core.experiments.study import ARMS  # noqa: E402  (the study's arms, one list)
 ARM_LABEL = {"trust-nav": "Trust-Nav", "det-nav": "Det-Nav", "det-nav-gauss": "control (Det-Nav, Gaussian ℓ)"}
@@ -348,6 +348,17 @@ def paper_gap(kind: str) -> float:
     return float(drop["det-nav"] - drop["trust-nav"])
 
 
+def gap_in_score_points(relative_gap: float, clean_return: float, anchors: dict) -> float:
+    """A relative drop (or a gap of relative drops, :func:`paper_gap`) converted into normalised
+    score points: a drop d of the clean reward R̄_clean is d · R̄_clean in reward, and a reward
+    difference ΔR is ΔR / (R_reference − R_random) score points, so the factor is
+    R̄_clean / (R_reference − R_random). It is not s_clean = (R̄_clean − R_random) /
+    (R_reference − R_random), which leaves out R_random (at results/study's anchors s_clean is
+    1.34× the right factor). ``anchors``: ``random_return`` and ``reference_return``."""
+    span = anchors["reference_return"] - anchors["random_return"]
+    return float(relative_gap * clean_return / span)
+
+
 def verdict(row, target: float = float("nan"), alpha: float = ALPHA) -> tuple[str, str]:
     """The pre-registered reading of one comparison row of :func:`compare_arms` (X vs Y):
 
@@ -423,12 +434,15 @@ def analyse(study: Study, subsets=("all", "competent"), reps: int = 2000, rng=0)
     scores = seed_scores(study)
     out = {"scores": scores, "competence": competence_counts(study),
            "levels": {k: sorted(g["level"].unique().tolist()) for k, g in scores[scores["perturbation"] != "none"].groupby("perturbation")}}
-    clean = scores[scores["perturbation"] == "none"]["score"]
-    s_clean = float(st.iqm(clean)) if len(clean) else np.nan
+    # the paper's effect in score points: its relative gap times our clean reward (IQM over every
+    # arm's seeds) over the normalising span (gap_in_score_points)
+    clean = scores[scores["perturbation"] == "none"]["reward"]
+    r_clean = float(st.iqm(clean)) if len(clean) else np.nan
     for subset in subsets:
         ep = endpoints(scores, subset)
         cmp_ = compare_arms(ep, reps=reps, rng=rng)
-        targets = [paper_gap(ENDPOINTS[e][0]) * s_clean if (x, y) == ("trust-nav", "det-nav") else np.nan
+        targets = [gap_in_score_points(paper_gap(ENDPOINTS[e][0]), r_clean, study.anchors)
+                   if (x, y) == ("trust-nav", "det-nav") else np.nan
                    for x, y, e in zip(cmp_["x"], cmp_["y"], cmp_["endpoint"])]
         cmp_["target"] = targets
         v = [verdict(r, t) for (_, r), t in zip(cmp_.iterrows(), targets)]
