@@ -219,7 +219,8 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
             seeds = sorted(set.intersection(*(set(have.get(a, ())) for a in arms)))
             if seeds:
                 cfg = primary_config(band, arms, seeds)
-                run_sweep(cfg, checkpoint_paths(res / "runs", arms, seeds), res / "sweep" / ("main" if arms == MAIN_ARMS else "sampling"),
+                # one folder: both groups share conditions and episodes (PROTOCOL.md, amendment 2)
+                run_sweep(cfg, checkpoint_paths(res / "runs", arms, seeds), res / "sweep",
                           engine=get_engine(engine, workers), workers=workers, progress=progress)
     if "secondary" in phases:
         seeds = sorted(set.intersection(*(set(have.get(a, ())) for a in MAIN_ARMS)) & set(range(10)))
