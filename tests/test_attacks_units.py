@@ -49,6 +49,26 @@ def test_gaussian_frames_get_their_own_generators_noise_and_its_snr(frames):
     np.testing.assert_array_equal(out.seen[:, 360:], frames[:, 360:])  # "ranges": the pose is untouched
 
 
+def test_zero_mean_gaussian_is_unclipped_and_attacks_keep_their_box(frames):
+    """``clip=False``: s + σn exactly as gaussian_noise(clip=False) draws it, outside [0, 1] where it
+    falls there, and the applied SNR equal to the nominal one; a mixed batch keeps each frame's clip."""
+    out = Perturbation("gaussian", 0.2, "ranges", clip=False).apply(None, frames, _rngs(len(frames)))
+    for i, (frame, rng) in enumerate(zip(frames, _rngs(len(frames)))):
+        np.testing.assert_array_equal(out.seen[i], gaussian_noise(frame, 0.2, rng, part="ranges", clip=False))
+    assert (out.seen < 0).any() and (out.seen > 1).any()
+    np.testing.assert_allclose(out.snr_db, out.snr_db_nominal, atol=1e-3)
+    both = apply_perturbations(None, frames[:2], _rngs(2), [Perturbation("gaussian", 0.2, "ranges", clip=c) for c in (False, True)])
+    np.testing.assert_array_equal(both.seen[0], out.seen[0])
+    assert both.seen[1].min() >= 0 and both.seen[1].max() <= 1
+    assert repr(Perturbation("gaussian", 0.1, clip=False)) == "Perturbation('gaussian', 0.1, part='all', clip=False)"
+    for kind in ("fgsm", "pgd", "fgsm-common", "pgd-common"):
+        with pytest.raises(ValueError, match="always clips"):
+            Perturbation(kind, 0.1, clip=False)
+    with pytest.raises(TypeError, match="clip"):
+        Perturbation("gaussian", 0.1, clip="no")
+    assert make_transform("gaussian", 0.1, clip=False).perturbation.clip is False
+
+
 def test_mixed_batch_attacks_each_frame_with_its_own_kind_and_level(agents, frames):
     agent = agents["det-nav"]
     f = frames[:4]

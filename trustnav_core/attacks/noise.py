@@ -1,4 +1,4 @@
-"""Additive Gaussian noise on the state, clipped to the observation box [0, 1] (§4.2, Table 2).
+"""Additive Gaussian noise on the state, clipped to the observation box [0, 1] or not (§4.2, Table 2).
 
 Book chapter 8, "Gaussian noise".
 """
@@ -50,7 +50,8 @@ def gaussian_noise(obs, std: float, rng: np.random.Generator, *, part: str = "al
     rng : ``numpy.random.Generator``; exactly ``obs.size`` standard normals are drawn per call, in
         C order, whatever ``part`` is (so a level sweep shares its random numbers across levels).
     part : ``"all"`` (the whole state, default) or ``"ranges"`` (the first 360 entries).
-    clip : clip to [0, 1] (default; the observation box). ``clip=False`` is for the checks.
+    clip : clip to [0, 1] (default; the observation box). ``clip=False``: the zero-mean noise
+        s + σn (the claims study's primary perturbation, ``Perturbation(..., clip=False)``).
     return_noise : also return the drawn (unclipped) perturbation ``σ n`` (masked by ``part``).
 
     Returns the perturbed observation with ``obs``'s dtype (float32 for env observations), and

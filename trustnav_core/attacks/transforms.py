@@ -47,12 +47,19 @@ class Perturbation:
     ``part`` ∈ {"all", "ranges"}. The ``-common`` attacks differentiate log μ_a instead of the
     agent's own objective (:class:`~trustnav_core.attacks.fgsm.CommonObjective`).
 
+    ``clip`` (Gaussian only): ``True`` (default) clips s + σn to the observation box [0, 1];
+    ``False`` is the zero-mean noise s̃ = s + σn of the paper's "additive Gaussian noise" (the
+    claims study's primary perturbation). Clipping biases a short range long (E[s̃ − s] > 0 for
+    s ≲ σ) and the 1.0 of a beam without a return short. The attacks keep their box clip whatever
+    ``clip`` is (an attack is bounded by what the sensor can report), so ``clip=False`` is refused
+    for them rather than silently ignored.
+
     ``"pgd"``: :func:`~trustnav_core.attacks.pgd_details` with ``steps`` iterations (default 10,
     step 2.5 ε / steps, no random start: deterministic) and ``samples`` forwards per gradient (EOT;
     1 = plain PGD; more for the sampled baselines)."""
 
     def __init__(self, kind: str = "none", level: float = 0.0, part: str = "all", *, steps: int = PGD_STEPS,
-                 samples: int = 1):
+                 samples: int = 1, clip: bool = True):
         if kind not in PERTURBATIONS:
             raise ValueError(f"perturbation must be one of {PERTURBATIONS}, got {kind!r}")
         if part not in PARTS:
@@ -65,11 +72,17 @@ class Perturbation:
         for name, v in (("steps", steps), ("samples", samples)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
+        if not isinstance(clip, (bool, np.bool_)):
+            raise TypeError(f"clip must be True or False, got {clip!r}")
+        if not clip and kind in ATTACKS:
+            raise ValueError(f"clip=False is for Gaussian noise; {kind.upper()} always clips to the observation box [0, 1]")
         self.kind, self.level, self.part = kind, level, part
         self.steps, self.samples = int(steps), int(samples)
+        self.clip = bool(clip)
 
     def __repr__(self) -> str:
         extra = f", steps={self.steps}, samples={self.samples}" if self.kind.startswith("pgd") else ""
+        extra += "" if self.clip else ", clip=False"
         return f"Perturbation({self.kind!r}, {self.level:g}, part={self.part!r}{extra})"
 
     def apply(self, agent, obs: np.ndarray, rngs) -> PerturbedFrames:
@@ -93,12 +106,17 @@ def apply_perturbations(agent, obs: np.ndarray, rngs, perturbations) -> Perturbe
     groups: dict[tuple, list[int]] = {}
     for i, p in enumerate(perturbations):
         if p.kind != "none":
-            key = (p.kind, p.part) + ((p.steps, p.samples) if p.kind.startswith("pgd") else ())
+            key = (p.kind, p.part) + ((p.steps, p.samples) if p.kind.startswith("pgd") else
+                                      (p.clip,) if p.kind == "gaussian" else ())
             groups.setdefault(key, []).append(i)
-    for (kind, part, *pgd_args), idx in groups.items():
+    for (kind, part, *args), idx in groups.items():
         if kind == "gaussian":
+            (clip,) = args
             for i in idx:
-                seen[i], noise = gaussian_noise(obs[i], perturbations[i].level, rngs[i], part=part, return_noise=True)
+                seen[i], noise = gaussian_noise(obs[i], perturbations[i].level, rngs[i], part=part, clip=clip,
+                                                return_noise=True)
+                # unclipped, the applied perturbation is the nominal one (up to the float32 rounding
+                # of what the agent sees), so both SNR columns agree
                 nominal[i] = snr_db_from_noise(obs[i], noise)
         elif kind.startswith("fgsm"):
             target = CommonObjective(agent) if kind == "fgsm-common" else agent
@@ -107,7 +125,7 @@ def apply_perturbations(agent, obs: np.ndarray, rngs, perturbations) -> Perturbe
             nominal[idx] = snr_db_from_noise(obs[idx], res.step)
             clean_action[idx] = res.action
         else:
-            steps, samples = pgd_args
+            steps, samples = args
             target = CommonObjective(agent) if kind == "pgd-common" else agent
             res = pgd_details(target, obs[idx], np.array([perturbations[i].level for i in idx]), steps=steps,
                               samples=samples, part=part)
@@ -138,7 +156,8 @@ class ObsTransform:
         self.snr_db_nominal.clear()
 
 
-def make_transform(kind: str, level: float, part: str = "all") -> ObsTransform | None:
-    """The ``obs_transform`` of ``kind`` ∈ {"none", "gaussian", "fgsm", "pgd"} (None for "none")."""
-    p = Perturbation(kind, level, part)
+def make_transform(kind: str, level: float, part: str = "all", clip: bool = True) -> ObsTransform | None:
+    """The ``obs_transform`` of ``kind`` ∈ {"none", "gaussian", "fgsm", "pgd"} (None for "none");
+    ``clip``: see :class:`Perturbation` (Gaussian only)."""
+    p = Perturbation(kind, level, part, clip=clip)
     return None if kind == "none" else ObsTransform(p)
