@@ -321,3 +321,25 @@ def test_checkpoint_paths_pick_the_validated_snapshot_like_load_agent(tmp_path):
     cps = sw.checkpoint_paths(tmp_path, ("trust-nav", "det-nav"), (0,))
     assert cps[("trust-nav", 0)].name == "best.pt"
     assert cps[("det-nav", 0)].name == "checkpoint.pt"
+
+
+# ---------------------------------------------------------------------------------- the per-frame readings, old files
+def test_sweep_new_readings_per_agent(runs, tmp_path):
+    cfg = _tiny(gaussian_levels=(0.3,), fgsm_levels=(), episodes=1)
+    df = sw.run_sweep(cfg, sw.checkpoint_paths(runs, cfg.agents, cfg.seeds), tmp_path, engine="serial", progress=False)
+    trust, det = df[df["agent"] == "trust-nav"], df[df["agent"] == "det-nav"]
+    assert (trust["mean_logit_variance"] > 0).all() and det["mean_logit_variance"].isna().all()
+    assert df["mean_entropy"].between(0, math.log(3) + 1e-9).all()
+
+
+def test_results_of_the_version_without_the_new_readings_still_load(tmp_path):
+    """results/study/sweep/results.csv (read by chapter 9) predates mean_logit_variance and mean_entropy."""
+    legacy = sw.LEGACY_COLUMNS[0]
+    assert set(sw.RESULT_COLUMNS) - set(legacy) == set(sw.ADDED_COLUMNS)
+    row = {c: 0 for c in legacy} | {"agent": "det-nav", "perturbation": "none", "level": 0.0}
+    path = tmp_path / "results.csv"
+    path.write_text(",".join(legacy) + "\n" + ",".join(str(row[c]) for c in legacy) + "\n")
+    (r,) = sw.read_results(path)
+    assert list(r) == list(sw.RESULT_COLUMNS) and math.isnan(r["mean_entropy"]) and math.isnan(r["mean_logit_variance"])
+    committed = sw.read_results(sw.pathlib.Path(__file__).resolve().parents[1] / "results" / "study" / "sweep" / "results.csv")
+    assert committed and all(math.isnan(r["mean_entropy"]) for r in committed[:50])

@@ -7,6 +7,9 @@ The public API (the robustness experiments rely on it; keep it stable):
 - ``act(obs) -> int`` — the greedy action ``argmax μ_a`` for evaluation; ``obs`` numpy ``[363]`` float32.
 - ``action_distribution(obs) -> Gaussian`` — mean action probabilities ``[3]`` and their 3×3
   covariance Σ_a (zeros for Det-Nav).
+- ``action_and_logit_moments(obs [B, 363]) -> (Gaussian, Gaussian | None)`` — evaluation only: the
+  action moments and, for a moment-propagating policy (Trust-Nav), the moments of the logits
+  before the softmax (None otherwise).
 - ``action_variance(obs) -> float`` — ``tr Σ_a`` [probability²], the scalar of the paper's Fig. 6:
   the total variance of the three action probabilities (the sum of the in-plane eigenvalues,
   basis-free; 0 for Det-Nav).
@@ -132,6 +135,17 @@ class Agent:
         g = self.policy(self.obs_tensor(obs))
         return (Gaussian(g.mean[0], g.cov[0], validate=False) if single  # the network's own output: valid
                 else Gaussian(g.mean, g.cov, validate=False))
+
+    @torch.no_grad()
+    def action_and_logit_moments(self, obs) -> tuple[Gaussian, Gaussian | None]:
+        """Evaluation only: ``(action moments, logit moments)`` at ``obs [B, 363]`` from one forward.
+
+        The action moments are :meth:`action_distribution`'s, bit for bit (``[B, 3]``, ``[B, 3, 3]``,
+        probability units). The logits z ``[B, 3]`` are the input of the policy's softmax; their
+        moments (μ_z, Σ_z) exist where the policy propagates moments (Trust-Nav, Eq. 5–7 up to the
+        dense head) and are None here: point weights have no Σ_z, and a sampled policy's k logit
+        vectors are not kept (its ``cov`` is the sample covariance of the k probability vectors)."""
+        return self.action_distribution(self.obs_tensor(obs)), None
 
     @classmethod
     def one_obs_tensor(cls, obs, caller: str) -> torch.Tensor:

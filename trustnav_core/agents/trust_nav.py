@@ -16,7 +16,10 @@ from trustnav_core.agents.exploration import gaussian_policy_step
 from trustnav_core.agents.losses import trust_log_likelihood
 from trustnav_core.agents.networks import build_actor
 from trustnav_core.agents.presets import TrainConfig
-from trustnav_core.moments import Gaussian
+from trustnav_core.moments import DiagGaussian, Gaussian, MomentSequential
+from trustnav_core.moments.activations import Softmax
+from trustnav_core.moments.gaussian import as_moments
+from trustnav_core.moments.reshape import ConcatExtra
 
 __all__ = ["TrustNavAgent"]
 
@@ -40,6 +43,30 @@ class TrustNavAgent(Agent):
         ranges, pose = self.inputs(obs)
         g = self.actor(ranges, extra=pose)
         return g if isinstance(g, Gaussian) else g.to_full()
+
+    @torch.no_grad()
+    def action_and_logit_moments(self, obs) -> tuple[Gaussian, Gaussian | DiagGaussian | None]:
+        """Evaluation only: ``(action moments, logit moments)`` at ``obs [B, 363]``, one moment forward.
+
+        The logits z ``[B, 3]`` are the dense head's output, the softmax's input: μ_z and Σ_z
+        (``[B, 3, 3]``; a DiagGaussian for ``head_cov="diag"``) of Eq. 5–7. The loop below is
+        :meth:`~trustnav_core.moments.MomentSequential.moment_forward` stopped before the last layer
+        and then finished, so the action moments are :meth:`policy`'s bit for bit (a test holds it);
+        under the Taylor rule Σ_a = J Σ_z Jᵀ with J = diag(μ_a) − μ_a μ_aᵀ (Eq. 8). A sampled
+        subclass (BBB) has no propagated logits: None, as the base class."""
+        head = self.actor[-1] if len(self.actor) else None
+        if self.sampled_policy or self.actor.mode != "moments" or not isinstance(head, Softmax):
+            return super().action_and_logit_moments(obs)
+        ranges, pose = self.inputs(self.obs_tensor(obs))
+        h = as_moments(ranges)
+        for layer in list(self.actor)[:-1]:
+            if isinstance(layer, ConcatExtra):
+                h = layer(h, pose)
+            else:
+                h = layer.moment_forward(h) if isinstance(layer, MomentSequential) else layer(h)
+        g = head(h)
+        g = g if isinstance(g, Gaussian) else g.to_full()
+        return Gaussian(g.mean, g.cov, validate=False), h
 
     def loglik_from(self, g: Gaussian, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """ℓ_t = log N(target; μ_a, Σ_a + r² I) ``[B]`` (Eq. 16) from the moments ``g``; ``action``

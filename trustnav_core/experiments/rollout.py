@@ -8,8 +8,10 @@ on what the agent saw. Episode k is episode k of stream ``"test"`` of ``seed`` (
 the same episode :func:`~trustnav_core.experiments.evaluate.evaluate_agent` runs.
 
 Per episode it returns :data:`LOCKSTEP_KEYS`: the runtime's episode keys, ``perturbation``,
-``level``, ``mean_action_variance`` (tr Σ_a of what the agent saw), ``mean_snr_db`` (Eq. 20 per
-frame with the perturbation actually applied, averaged over the episode's frames; NaN unperturbed),
+``level``, and the means over the episode's frames of the per-frame readings of :func:`policy_readings`
+at what the agent saw — ``mean_action_variance`` (tr Σ_a [prob²]), ``mean_logit_variance`` (tr Σ_z
+[logit²]; NaN where the policy propagates no logit moments), ``mean_entropy`` (H(μ_a) [nats]) —,
+``mean_snr_db`` (Eq. 20 per frame with the perturbation actually applied; NaN unperturbed),
 ``mean_snr_db_nominal`` (the same with the unclipped σn or ε·sign ∇ℓ) and ``action_flip_fraction``
 (attacks: share of frames where the attacked action differs from the clean greedy one; NaN
 otherwise). :func:`collect_states` gathers clean states the greedy policy visits (chapter 8's checks).
@@ -24,25 +26,62 @@ from trustnav_core.experiments.evaluate import EPISODE_KEYS, default_env_kwargs,
 from trustnav_core.runtime import Decision, LockstepEnvs, episode_specs, greedy_decider, run_episodes
 from trustnav_core.runtime.vector import make_env
 
-__all__ = ["evaluate_lockstep", "collect_states", "FRAME_COLUMNS", "LOCKSTEP_KEYS"]
+__all__ = ["evaluate_lockstep", "collect_states", "policy_moments", "policy_readings", "perturbing_decider", "FRAME_COLUMNS",
+           "LOCKSTEP_KEYS"]
 
-FRAME_COLUMNS = ("mean_action_variance", "mean_snr_db", "mean_snr_db_nominal", "action_flip_fraction")
+FRAME_COLUMNS = ("mean_action_variance", "mean_logit_variance", "mean_entropy", "mean_snr_db", "mean_snr_db_nominal",
+                 "action_flip_fraction")
 LOCKSTEP_KEYS = EPISODE_KEYS + ("perturbation", "level") + FRAME_COLUMNS[1:]
+
+def policy_moments(agent, seen: np.ndarray):
+    """``(action moments [B, 3], logit moments [B, 3] or None)`` at ``seen [B, n]``, one forward:
+    ``agent.action_and_logit_moments`` where the agent has it, else its ``action_distribution``
+    and None (SB3 policies, the random agent)."""
+    own = getattr(agent, "action_and_logit_moments", None)
+    return own(seen) if own is not None else (agent.action_distribution(seen), None)
+
+
+def policy_readings(agent, seen: np.ndarray) -> tuple[np.ndarray, dict]:
+    """Greedy actions ``[B]`` and the per-frame readings at the observations ``seen [B, n]``, from one
+    batched forward (:func:`policy_moments`). Readings, each ``[B]`` (float64; tr Σ_a float32):
+
+    - ``mean_action_variance``: tr Σ_a [probability²]. Trust-Nav: the moment pass (Eq. 5–8);
+      BBB / MC dropout: the trace of the unbiased sample covariance of their k probability vectors
+      (:func:`~trustnav_core.agents.sampling.sample_moments_torch`); point weights: 0.
+    - ``mean_logit_variance``: tr Σ_z [logit²], Σ_z the covariance of the softmax's input; NaN
+      where the policy propagates no logit moments (point weights, sampled policies).
+    - ``mean_entropy``: H(μ_a) = −Σ_i μ_i ln μ_i [nats] of the mean action probabilities, every agent
+      (for a point-weight policy the entropy of π itself; at most ln 3 ≈ 1.10).
+    - ``top2_gap``: μ_(1) − μ_(2), the largest mean probability minus the second [probability].
+
+    The names carry the sweep's ``mean_`` prefix because :class:`~trustnav_core.runtime.EpisodeStats`
+    averages them over an episode's frames into its row.
+    """
+    g, z = policy_moments(agent, seen)
+    actions = g.mean.argmax(-1).cpu().numpy().astype(np.int64)
+    # tr Σ_a summed in the network's float32, as the sweep always did (its rows stay bit for bit)
+    var_a = np.diagonal(g.cov.cpu().numpy(), axis1=-2, axis2=-1).sum(-1)
+    mean = g.mean.cpu().double().numpy()
+    var_z = z.var.cpu().double().numpy().sum(-1) if z is not None else np.full(len(mean), np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):  # 0 ln 0 = 0 (a one-hot policy has H = 0)
+        entropy = -np.where(mean > 0, mean * np.log(mean), 0.0).sum(-1)
+    top = np.sort(mean, axis=-1)
+    return actions, {"mean_action_variance": var_a, "mean_logit_variance": var_z, "mean_entropy": entropy,
+                     "top2_gap": top[:, -1] - top[:, -2]}
 
 
 def perturbing_decider(agent):
     """Decider: perturb each live observation with its episode's :class:`Perturbation` (the spec's
-    ``tag``) and generator, then act greedily on the batch of perturbed observations."""
+    ``tag``) and generator, then act greedily on the batch of perturbed observations; the frame
+    holds :func:`policy_readings` at what the agent saw and the perturbation's SNR (Eq. 20)."""
     def decide(obs: np.ndarray, specs) -> Decision:
         pf = apply_perturbations(agent, obs, [s.rng for s in specs], [s.tag for s in specs])
-        g = agent.action_distribution(pf.seen)
-        actions = g.mean.argmax(-1).cpu().numpy().astype(np.int64)
+        actions, readings = policy_readings(agent, pf.seen)
         flips = np.full(len(specs), np.nan)
         if pf.clean_action is not None:
             attacked = pf.clean_action >= 0
             flips[attacked] = (pf.clean_action[attacked] != actions[attacked]).astype(float)
-        return Decision(actions, {"mean_action_variance": np.diagonal(g.cov.cpu().numpy(), axis1=-2, axis2=-1).sum(-1),
-                                  "mean_snr_db": pf.snr_db, "mean_snr_db_nominal": pf.snr_db_nominal,
+        return Decision(actions, {**readings, "mean_snr_db": pf.snr_db, "mean_snr_db_nominal": pf.snr_db_nominal,
                                   "action_flip_fraction": flips})
     return decide
 

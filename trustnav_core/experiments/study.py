@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import pathlib
 import shutil
 import sys
@@ -157,6 +158,12 @@ def _sweep_of_rows(sweep_dir: pathlib.Path) -> dict:
         raise RecordError(f"{sweep_dir / 'results.csv'} holds {len(rows)} rows ({len(keys)} distinct), not every one of "
                           f"{len(runs)} runs × {len(conditions)} conditions × {episodes} episodes once; finish the sweep "
                           "(trustnav study --phases sweep) before exporting")
+    # H(μ_a) is finite on every frame of every agent: NaN only in rows of a file from before the
+    # column existed, and a folder mixing those with new rows holds two versions of the sweep
+    versions = {math.isnan(r["mean_entropy"]) for r in rows}
+    if len(versions) > 1:
+        raise RecordError(f"{sweep_dir / 'results.csv'} mixes rows with and without the per-frame readings "
+                          "(mean_entropy, mean_logit_variance): rows of two sweep versions; re-run the sweep in one folder")
     missing = [run for run in runs if run not in meta.get("checkpoints", {})]
     if missing:
         raise RecordError(f"{sweep_dir / 'sweep.json'} has no checkpoint hash for {missing[:3]}")

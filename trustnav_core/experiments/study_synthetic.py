@@ -67,6 +67,9 @@ def write_synthetic_study(path, seeds: dict | int = 6, episodes: int = 10, level
                                      "max_reward": float(reward + abs(rng.normal(0, 10))), "max_step_reward": 1.1,
                                      "steps": steps, "collisions": collided, "truncated": 1 - collided,
                                      "forward_fraction": 0.9, "distance": 0.04 * steps, "mean_action_variance": var,
+                                     # no draws of rng (the synthetic study's numbers stay as they were)
+                                     "mean_logit_variance": 50.0 * var if agent == "trust-nav" else float("nan"),
+                                     "mean_entropy": 0.5 + 0.3 * strength,
                                      "mean_snr_db": float("nan") if kind == "none" else float(20 - 10 * np.log10(level * 1e3)),
                                      "mean_snr_db_nominal": float("nan") if kind == "none" else 20.0,
                                      "action_flip_fraction": float("nan") if kind in ("none", "gaussian") else 0.1,

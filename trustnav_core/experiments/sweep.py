@@ -57,7 +57,11 @@ RESULT_COLUMNS = KEY_COLUMNS + (
     "truncated",  # 1 if it reached the step limit
     "forward_fraction",  # share of forward actions
     "distance",  # distance driven [m] (true pose)
-    "mean_action_variance",  # mean over the episode's frames of tr Σ_a at the perturbed state [prob²]
+    "mean_action_variance",  # mean over the episode's frames of tr Σ_a at the perturbed state [prob²]; BBB and
+    # MC dropout: the trace of the unbiased sample covariance of their k probability vectors
+    "mean_logit_variance",  # the same of tr Σ_z, the covariance of the logits before the softmax [logit²];
+    # NaN where the policy propagates no logit moments (point weights, sampled policies)
+    "mean_entropy",  # the same of H(μ_a) = −Σ μ_i ln μ_i, the entropy of the mean action probabilities [nats]
     "mean_snr_db",  # mean over frames of Eq. 20 with the applied (clipped) perturbation [dB]; NaN for none
     "mean_snr_db_nominal",  # the same with the unclipped σn / ε·sign ∇ℓ [dB]
     "action_flip_fraction",  # FGSM: share of frames whose action the attack changed; NaN otherwise
@@ -65,6 +69,8 @@ RESULT_COLUMNS = KEY_COLUMNS + (
     "wall_s",  # seconds of this episode's unit divided by its episodes (not reproducible)
 )
 INT_COLUMNS = ("train_seed", "episode", "eval_seed", "env_seed", "steps", "collisions", "truncated")
+ADDED_COLUMNS = ("mean_logit_variance", "mean_entropy")  # added to version 1: NaN in files written before them
+LEGACY_COLUMNS = (tuple(c for c in RESULT_COLUMNS if c not in ADDED_COLUMNS),)  # earlier headers read_results accepts
 STR_COLUMNS = ("agent", "perturbation")
 
 
@@ -200,19 +206,22 @@ def read_results(path, torn_tail: str = "error") -> list[dict]:
     from trustnav_core.records import read_table
 
     path = pathlib.Path(path)
+    columns = RESULT_COLUMNS
     if path.is_file():
         with open(path, newline="") as f:
             header = next(csv.reader(f), None)
-        if header is not None and tuple(header) != RESULT_COLUMNS:
+        if header is not None and tuple(header) in LEGACY_COLUMNS:
+            columns = tuple(header)  # a file from before ADDED_COLUMNS: those read as NaN
+        elif header is not None and tuple(header) != RESULT_COLUMNS:
             raise SweepMismatchError(f"{path} is not a results file of this version (columns {header[:6]}…); "
                                      "choose another output directory")
-    _, rows = read_table(path, columns=RESULT_COLUMNS, numeric=RESULT_COLUMNS[3:], integer=INT_COLUMNS,
+    _, rows = read_table(path, columns=columns, numeric=columns[3:], integer=INT_COLUMNS,
                          torn_tail=torn_tail, missing_ok=True)
     for r in rows:
         for c in RESULT_COLUMNS[3:]:
             if c not in INT_COLUMNS:
-                r[c] = float(r[c])
-    return rows
+                r[c] = float(r.get(c, math.nan))
+    return [{c: r[c] for c in RESULT_COLUMNS} for r in rows]
 
 
 def _format(row: dict) -> list[str]:
