@@ -343,3 +343,22 @@ def test_results_of_the_version_without_the_new_readings_still_load(tmp_path):
     assert list(r) == list(sw.RESULT_COLUMNS) and math.isnan(r["mean_entropy"]) and math.isnan(r["mean_logit_variance"])
     committed = sw.read_results(sw.pathlib.Path(__file__).resolve().parents[1] / "results" / "study" / "sweep" / "results.csv")
     assert committed and all(math.isnan(r["mean_entropy"]) for r in committed[:50])
+
+
+def test_sweep_zero_mean_noise_is_recorded_and_a_clipped_folder_refused(runs, tmp_path):
+    cfg = _tiny(gaussian_levels=(0.3,), fgsm_levels=(0.05,), episodes=1, part="ranges", clip=False)
+    cps = sw.checkpoint_paths(runs, cfg.agents, cfg.seeds)
+    df = sw.run_sweep(cfg, cps, tmp_path, engine="serial", progress=False)
+    assert json.loads((tmp_path / "sweep.json").read_text())["clip"] is False
+    g = df[df["perturbation"] == "gaussian"]
+    # unclipped, the applied perturbation is the nominal one: both SNR columns agree
+    np.testing.assert_allclose(g["mean_snr_db"], g["mean_snr_db_nominal"], atol=1e-3)
+    with pytest.raises(sw.SweepMismatchError, match="clip"):
+        sw.run_sweep(cfg.replace(clip=True), cps, tmp_path, engine="serial", progress=False)
+    clipped = sw.run_sweep(cfg.replace(clip=True), cps, tmp_path, engine="serial", progress=False, on_mismatch="restart")
+    c = clipped[clipped["perturbation"] == "gaussian"]
+    assert (c["mean_snr_db"] > c["mean_snr_db_nominal"] + 0.01).all(), "clipping shrinks the applied noise at σ = 0.3"
+    # FGSM clips to the box either way: its rows are the same under both settings
+    cols = ["reward", "steps", "mean_snr_db"]
+    pd.testing.assert_frame_equal(df[df["perturbation"] == "fgsm"][cols].reset_index(drop=True),
+                                  clipped[clipped["perturbation"] == "fgsm"][cols].reset_index(drop=True))

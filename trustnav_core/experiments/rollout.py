@@ -118,7 +118,7 @@ def evaluate_lockstep(agent, episodes=10, seed: int = 0, perturbation: Perturbat
     perts = [perturbation] * len(ids) if isinstance(perturbation, Perturbation) else list(perturbation)
     if len(perts) != len(ids) or not all(isinstance(p, Perturbation) for p in perts):
         raise TypeError("perturbation must be a Perturbation or a list of Perturbations, one per episode")
-    runs = [(k, p.kind, p.level, p.part) for k, p in zip(ids, perts)]
+    runs = [(k, p.kind, p.level, p.part, p.clip) for k, p in zip(ids, perts)]
     if len(set(runs)) != len(runs):
         raise ValueError("an episode index appears twice with the same perturbation")
     kwargs = dict(env_kwargs) if env_kwargs is not None else default_env_kwargs(agent)

@@ -66,6 +66,7 @@ def spot_check(study, agent: str, seed: int, perturbation: str = "none", level: 
     torch.set_num_threads(int(study.manifest.get("platform", {}).get("torch_threads", 1) or 1))
     sweep = _sweep_settings(study)
     eval_seed, max_steps, part, env_id = int(cond["eval_seed"].iloc[0]), sweep["max_steps"], sweep["part"], sweep["env_id"]
+    clip = sweep["clip"]
     t0 = time.perf_counter()
     if whole_unit:
         unit = stored_unit(res, agent, seed, perturbation, level)
@@ -73,13 +74,14 @@ def spot_check(study, agent: str, seed: int, perturbation: str = "none", level: 
             raise ValueError("the condition's episodes ran in more than one unit; use whole_unit=False")
         runs = [(p, float(lv), int(k)) for p, lv, k in zip(unit["perturbation"], unit["level"], unit["episode"])]
         rows = run_unit({"agent": agent, "train_seed": seed, "checkpoint": str(checkpoint_file(ckpt)), "part": part,
-                         "runs": runs, "eval_seed": eval_seed, "max_steps": max_steps, "env_id": env_id})
+                         "runs": runs, "eval_seed": eval_seed, "max_steps": max_steps, "env_id": env_id, "clip": clip})
         stored = unit
     else:
         stored = cond if episodes is None else cond.iloc[:episodes]
         agent_obj = load_agent(ckpt)
         rows = evaluate_lockstep(agent_obj, [int(k) for k in stored["episode"]], eval_seed,
-                                 Perturbation(perturbation, float(level), part), env_id=env_id, max_steps=max_steps)
+                                 Perturbation(perturbation, float(level), part, clip=clip if perturbation == "gaussian" else True),
+                                 env_id=env_id, max_steps=max_steps)
         rows = [{**r, "level": float(level)} for r in rows]
     wall = time.perf_counter() - t0
     key = lambda r: (r["perturbation"], round(float(r["level"]), 12), int(r["episode"]))  # noqa: E731
@@ -101,11 +103,11 @@ def spot_check(study, agent: str, seed: int, perturbation: str = "none", level: 
 
 
 def _sweep_settings(study) -> dict:
-    """Episode length, perturbed part and env of the stored sweep: ``sweep/sweep.json`` where the
-    study folder has it, else the anchors' ``max_steps`` and the sweep's defaults."""
+    """Episode length, perturbed part, Gaussian clipping and env of the stored sweep: ``sweep/sweep.json``
+    where the study folder has it, else the anchors' ``max_steps`` and the sweep's defaults."""
     import json
 
     path = study.path / "sweep" / "sweep.json"
     s = json.loads(path.read_text()) if path.is_file() else {}
     return {"max_steps": s.get("max_steps", study.anchors.get("max_steps")), "part": s.get("part", "all"),
-            "env_id": s.get("env_id", "trustnav/TurtleBot-v0")}
+            "clip": bool(s.get("clip", True)), "env_id": s.get("env_id", "trustnav/TurtleBot-v0")}

@@ -15,9 +15,9 @@ a finished unit's rows are appended to ``results.csv`` in one write and flushed 
 restarted sweep folds the journals in, keeps every complete row, drops a torn last line, and runs
 only the (agent, training seed, perturbation, level, episode) rows that are missing. Raising ``episodes``
 or adding levels or seeds later only adds rows. ``sweep.json`` records what the rows depend on
-(evaluation seed, episode length, perturbed part, env, and the SHA-256 of every checkpoint): a
-sweep over a retrained agent or with other settings is refused (``on_mismatch="error"``) or its
-stale rows are discarded (``"restart"``).
+(evaluation seed, episode length, perturbed part, Gaussian clipping, env, and the SHA-256 of every
+checkpoint): a sweep over a retrained agent or with other settings is refused (``on_mismatch="error"``)
+or its stale rows are discarded (``"restart"``).
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ RESULT_COLUMNS = KEY_COLUMNS + (
     # NaN where the policy propagates no logit moments (point weights, sampled policies)
     "mean_entropy",  # the same of H(μ_a) = −Σ μ_i ln μ_i, the entropy of the mean action probabilities [nats]
     "mean_snr_db",  # mean over frames of Eq. 20 with the applied (clipped) perturbation [dB]; NaN for none
-    "mean_snr_db_nominal",  # the same with the unclipped σn / ε·sign ∇ℓ [dB]
+    "mean_snr_db_nominal",  # the same with the unclipped σn / ε·sign ∇ℓ [dB] (= the applied one for clip=False noise)
     "action_flip_fraction",  # FGSM: share of frames whose action the attack changed; NaN otherwise
     "mean_f_d",  # mean f_D (Eq. 1)
     "wall_s",  # seconds of this episode's unit divided by its episodes (not reproducible)
@@ -78,7 +78,9 @@ STR_COLUMNS = ("agent", "perturbation")
 class SweepConfig:
     """What to sweep. ``preset``: the agents' training preset; ``seeds``: training seeds;
     ``episodes``: evaluation episodes per condition and seed; ``max_steps``: episode length (None:
-    the env's 1,500); ``chunk``: (perturbation, level, episode) runs per work unit (one lockstep)."""
+    the env's 1,500); ``chunk``: (perturbation, level, episode) runs per work unit (one lockstep).
+    ``clip``: Gaussian noise clipped to [0, 1] (default, chapter 9) or zero-mean (``False``, the
+    paper's additive noise; the attacks clip to the box either way), sweep-wide like ``part``."""
 
     preset: str = "teaching"
     seeds: tuple = (0,)
@@ -94,6 +96,7 @@ class SweepConfig:
     clean: bool = True  # also evaluate unperturbed (the baseline of Fig. 6)
     agents: tuple = AGENTS
     part: str = "all"  # perturbed entries: "all" (ranges + pose) or "ranges"
+    clip: bool = True  # Gaussian noise clipped to the observation box [0, 1]; False: zero-mean s + σn
     chunk: int = 128
     env_id: str = "trustnav/TurtleBot-v0"
     notes: str = field(default="", compare=False)
@@ -129,6 +132,8 @@ class SweepConfig:
         object.__setattr__(self, "agents", tuple(self.agents))
         if self.part not in PARTS:
             raise ValueError(f"part must be one of {PARTS}, got {self.part!r}")
+        if not isinstance(self.clip, bool):
+            raise ValueError(f"clip must be True or False, got {self.clip!r}")
 
     def conditions(self) -> list[tuple[str, float]]:
         """``[(perturbation, level), ...]``: clean (level 0), Gaussian stds, FGSM ε, PGD ε, and the
@@ -257,15 +262,16 @@ def _manifest(config: SweepConfig, hashes: dict[str, str]) -> dict:
     from trustnav_core.records import code_hash
 
     m = {"format": FORMAT, "version": VERSION, "eval_seed": config.eval_seed, "max_steps": config.max_steps,
-         "part": config.part, "env_id": config.env_id, "preset": config.preset, "checkpoints": hashes,
+         "part": config.part, "clip": config.clip, "env_id": config.env_id, "preset": config.preset, "checkpoints": hashes,
          "source_sha256": code_hash()}  # the rows are keyed on the code that made them too
     if config.eot_samples != 1:  # written only when used, so manifests of earlier sweeps still match
         m["eot_samples"] = config.eot_samples
     return m
 
 
-FIXED_FIELDS = ("format", "version", "eval_seed", "max_steps", "part", "env_id", "preset", "eot_samples", "source_sha256")
-FIXED_DEFAULTS = {"eot_samples": 1}  # the value a manifest without the key was made with
+FIXED_FIELDS = ("format", "version", "eval_seed", "max_steps", "part", "clip", "env_id", "preset", "eot_samples",
+                "source_sha256")
+FIXED_DEFAULTS = {"eot_samples": 1, "clip": True}  # the value a manifest without the key was made with
 JOURNALS = "journal"  # sub-directory of the units' per-episode journals
 
 
@@ -336,10 +342,10 @@ def run_unit(task: dict) -> list[dict]:
 
     ``task`` keys: agent, train_seed, checkpoint, part, eval_seed, max_steps, env_id, ``runs`` (a
     list of ``(perturbation, level, episode)``, all run in one lockstep, so the batch of forwards
-    stays large while episodes end), optionally ``eot_samples`` (EOT forwards per PGD gradient for a
-    sampled policy) and ``journal`` (a file to which each finished
-    episode's row is appended at once — a killed unit keeps its finished episodes; the sweep folds
-    the journal into ``results.csv``).
+    stays large while episodes end), optionally ``clip`` (Gaussian noise clipped to [0, 1]; default
+    True), ``eot_samples`` (EOT forwards per PGD gradient for a sampled policy) and ``journal`` (a
+    file to which each finished episode's row is appended at once — a killed unit keeps its finished
+    episodes; the sweep folds the journal into ``results.csv``).
 
     A sampled policy (the baselines of chapter 10b) is reseeded from the unit's content (evaluation
     seed and runs), so a unit gives the same rows on every engine and every rerun; a unit that is
@@ -374,8 +380,9 @@ def run_unit(task: dict) -> list[dict]:
         journal.parent.mkdir(parents=True, exist_ok=True)
         _write_all(journal, [])
     eot = int(task.get("eot_samples", 1)) if sampled else 1
-    perts = [Perturbation(kind, level, task["part"], samples=eot if kind.startswith("pgd") else 1)
-             for kind, level, _ in runs]
+    clip = bool(task.get("clip", True))
+    perts = [Perturbation(kind, level, task["part"], samples=eot if kind.startswith("pgd") else 1,
+                          clip=clip if kind == "gaussian" else True) for kind, level, _ in runs]
     res = evaluate_lockstep(agent, [k for _, _, k in runs], task["eval_seed"], perts, env_id=task["env_id"],
                             max_steps=task["max_steps"], on_episode=on_episode)
     wall = (time.perf_counter() - t0) / len(res)
@@ -404,6 +411,8 @@ def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=No
                         "part": config.part, "runs": chunk, "eval_seed": config.eval_seed,
                         "max_steps": config.max_steps, "env_id": config.env_id, "eot_samples": config.eot_samples,
                         "cost": sum(COST[r[0]] for r in chunk) * AGENT_COST.get(agent, 1.0)}
+                if not config.clip:  # only when used: a default unit stays what it was
+                    unit["clip"] = False
                 if journal_dir is not None:
                     unit["journal"] = str(pathlib.Path(journal_dir) / f"{agent}-seed{seed}-{len(units):04d}.csv")
                 units.append(unit)
