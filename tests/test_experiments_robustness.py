@@ -362,3 +362,46 @@ def test_sweep_zero_mean_noise_is_recorded_and_a_clipped_folder_refused(runs, tm
     cols = ["reward", "steps", "mean_snr_db"]
     pd.testing.assert_frame_equal(df[df["perturbation"] == "fgsm"][cols].reset_index(drop=True),
                                   clipped[clipped["perturbation"] == "fgsm"][cols].reset_index(drop=True))
+
+
+def test_sweep_traces_frames_and_their_resume(runs, tmp_path):
+    from trustnav_core.experiments import frames as fr
+
+    cfg = _tiny(trace_conditions=(("none", 0.0), ("gaussian", 1e-3)))
+    cps = sw.checkpoint_paths(runs, cfg.agents, cfg.seeds)
+    df = sw.run_sweep(cfg, cps, tmp_path, engine=CountingEngine(), progress=False)
+    traced = df[[cfg.traced(p, x) for p, x in zip(df["perturbation"], df["level"])]]
+    assert fr.frame_keys(tmp_path) == {tuple(k) for k in traced[list(sw.KEY_COLUMNS)].itertuples(index=False)}
+    assert not (tmp_path / fr.FRAMES / fr.PARTIAL).exists() or not any((tmp_path / fr.FRAMES / fr.PARTIAL).iterdir())
+    for agent in cfg.agents:
+        f = fr.read_frames(tmp_path, agent, 0)
+        off = fr.offsets(f["steps"])
+        assert f["action_variance"].dtype == np.float32 and len(f["entropy"]) == off[-1] and f["with_row"].all()
+        rows = traced[traced["agent"] == agent].set_index(["perturbation", "level", "episode"])
+        for e, key in enumerate(zip(f["perturbation"], f["level"], f["episode"])):
+            row = rows.loc[(str(key[0]), float(key[1]), int(key[2]))]
+            assert (f["steps"][e], f["collisions"][e]) == (row["steps"], row["collisions"])
+            for name, col in (("action_variance", "mean_action_variance"), ("entropy", "mean_entropy")):
+                assert f[name][off[e]:off[e + 1]].astype(np.float64).mean() == pytest.approx(row[col], rel=1e-5, abs=1e-9)
+    before = (tmp_path / "results.csv").read_bytes()
+    # frames lost (a fresh checkout: frames/ is not committed): their episodes re-run for frames only
+    (tmp_path / fr.FRAMES / "det-nav-seed0.npz").unlink()
+    eng = CountingEngine()
+    sw.run_sweep(cfg, cps, tmp_path, engine=eng, progress=False)
+    assert sorted(eng.runs) == sorted(("det-nav", p, x, k) for p, x in cfg.trace_conditions for k in range(cfg.episodes))
+    assert (tmp_path / "results.csv").read_bytes() == before, "a frames-only re-run leaves the rows as they were"
+    assert not fr.read_frames(tmp_path, "det-nav", 0)["with_row"].any()
+    # a killed unit's partial episode is folded in when the sweep restarts, and nothing re-runs
+    f = fr.read_frames(tmp_path, "trust-nav", 0)
+    row = {c: f[c][0] for c in ("perturbation", "level", "episode", "steps", "collisions", "reward")}
+    fr.write_episode(tmp_path / fr.FRAMES / fr.PARTIAL / "trust-nav-seed0", row,
+                     {n: np.zeros(f["steps"][0], np.float32) for n in ("action_variance", "logit_variance", "entropy", "top2_gap")})
+    eng = CountingEngine()
+    sw.run_sweep(cfg, cps, tmp_path, engine=eng, progress=False)
+    assert eng.runs == [] and fr.read_frames(tmp_path, "trust-nav", 0)["entropy"][: f["steps"][0]].max() == 0
+    # other settings on restart: the rows and their frames go together
+    sw.run_sweep(cfg.replace(max_steps=11, trace_conditions=()), cps, tmp_path, engine="serial", progress=False,
+                 on_mismatch="restart")
+    assert fr.frame_keys(tmp_path) == set()
+    with pytest.raises(ValueError, match="not conditions"):
+        _tiny(trace_conditions=(("gaussian", 0.2),))

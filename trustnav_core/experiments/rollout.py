@@ -14,7 +14,9 @@ at what the agent saw — ``mean_action_variance`` (tr Σ_a [prob²]), ``mean_lo
 ``mean_snr_db`` (Eq. 20 per frame with the perturbation actually applied; NaN unperturbed),
 ``mean_snr_db_nominal`` (the same with the unclipped σn or ε·sign ∇ℓ) and ``action_flip_fraction``
 (attacks: share of frames where the attacked action differs from the clean greedy one; NaN
-otherwise). :func:`collect_states` gathers clean states the greedy policy visits (chapter 8's checks).
+otherwise). With ``trace``, an episode's row also carries its per-frame readings (``frames``, for
+the warning analysis of :mod:`~trustnav_core.experiments.uncertainty`). :func:`collect_states`
+gathers clean states the greedy policy visits (chapter 8's checks).
 """
 
 from __future__ import annotations
@@ -27,11 +29,15 @@ from trustnav_core.runtime import Decision, LockstepEnvs, episode_specs, greedy_
 from trustnav_core.runtime.vector import make_env
 
 __all__ = ["evaluate_lockstep", "collect_states", "policy_moments", "policy_readings", "perturbing_decider", "FRAME_COLUMNS",
-           "LOCKSTEP_KEYS"]
+           "LOCKSTEP_KEYS", "TRACE_SCORES"]
 
 FRAME_COLUMNS = ("mean_action_variance", "mean_logit_variance", "mean_entropy", "mean_snr_db", "mean_snr_db_nominal",
                  "action_flip_fraction")
 LOCKSTEP_KEYS = EPISODE_KEYS + ("perturbation", "level") + FRAME_COLUMNS[1:]
+# per-frame readings an episode's trace keeps, ``{trace name: decision frame key}`` (float32 each)
+TRACE_SCORES = {"action_variance": "mean_action_variance", "logit_variance": "mean_logit_variance",
+                "entropy": "mean_entropy", "top2_gap": "top2_gap"}
+
 
 def policy_moments(agent, seen: np.ndarray):
     """``(action moments [B, 3], logit moments [B, 3] or None)`` at ``seen [B, n]``, one forward:
@@ -89,7 +95,7 @@ def perturbing_decider(agent):
 def evaluate_lockstep(agent, episodes=10, seed: int = 0, perturbation: Perturbation | None = None, *,
                       env_id: str = "trustnav/TurtleBot-v0", env_kwargs: dict | None = None,
                       max_steps: int | None = None, first_episode: int = 0, on_episode=None,
-                      slots: int | None = None) -> list[dict]:
+                      slots: int | None = None, trace=False) -> list[dict]:
     """Greedy episodes in lockstep under ``perturbation``; one dict per episode, in the order given.
 
     Parameters
@@ -103,6 +109,10 @@ def evaluate_lockstep(agent, episodes=10, seed: int = 0, perturbation: Perturbat
         stays large while episodes end).
     env_kwargs, max_steps : as in ``evaluate_agent``. on_episode : called with each finished
         episode's dict (progress bars). slots : env slots side by side (default all, at most 32).
+    trace : ``True`` (every episode), ``False`` (none) or one bool per episode: the traced episodes'
+        dicts also hold ``frames``, ``{name: float32 [steps]}`` for each name of :data:`TRACE_SCORES`,
+        entry t the reading at the observation the agent acted on at its (t+1)-th step (t = 0 …
+        steps − 1); the episode's ``collisions`` says whether its last step ended in a collision.
     """
     if isinstance(episodes, (int, np.integer)) and not isinstance(episodes, bool):
         if episodes < 1:
@@ -121,14 +131,34 @@ def evaluate_lockstep(agent, episodes=10, seed: int = 0, perturbation: Perturbat
     runs = [(k, p.kind, p.level, p.part, p.clip) for k, p in zip(ids, perts)]
     if len(set(runs)) != len(runs):
         raise ValueError("an episode index appears twice with the same perturbation")
+    traced = [bool(trace)] * len(ids) if isinstance(trace, (bool, np.bool_)) else [bool(t) for t in trace]
+    if len(traced) != len(ids):
+        raise ValueError(f"trace must be a bool or one bool per episode: {len(ids)} episodes, {len(traced)} flags")
     kwargs = dict(env_kwargs) if env_kwargs is not None else default_env_kwargs(agent)
     if max_steps is not None:
         kwargs["max_episode_steps"] = int(max_steps)
     specs = episode_specs(int(seed), "test", ids, tags=perts)
+    buffers = {id(spec): {name: [] for name in TRACE_SCORES} for spec, t in zip(specs, traced) if t}
+
+    def record(step) -> None:  # the traced episodes' readings, one frame per lockstep step
+        frame = step.decision.frame
+        for j, spec in enumerate(step.specs):
+            buf = buffers.get(id(spec))
+            if buf is not None:
+                for name, key in TRACE_SCORES.items():
+                    buf[name].append(frame[key][j])
+
+    def finished(row: dict, spec) -> None:  # runs before run_episodes returns the row: attach its trace
+        buf = buffers.pop(id(spec), None)
+        if buf is not None:
+            row["frames"] = {name: np.asarray(v, dtype=np.float32) for name, v in buf.items()}
+        if on_episode is not None:
+            on_episode(_labelled(row))
+
     envs = LockstepEnvs(lambda: make_env(env_id, **kwargs), slots or min(len(specs), MAX_SLOTS))
     try:
         rows = run_episodes(envs, perturbing_decider(agent), specs, columns=FRAME_COLUMNS,
-                            on_episode=(lambda row, spec: on_episode(_labelled(row))) if on_episode else None)
+                            on_step=record if buffers else None, on_episode=finished)
     finally:
         envs.close()
     return [_labelled(r) for r in rows]

@@ -18,6 +18,12 @@ or adding levels or seeds later only adds rows. ``sweep.json`` records what the 
 (evaluation seed, episode length, perturbed part, Gaussian clipping, env, and the SHA-256 of every
 checkpoint): a sweep over a retrained agent or with other settings is refused (``on_mismatch="error"``)
 or its stale rows are discarded (``"restart"``).
+
+**Traces.** For the conditions of ``trace_conditions`` (none by default) the sweep also keeps every
+frame's readings (tr Σ_a, tr Σ_z, H(μ_a), the top-two gap) in ``frames/`` (:mod:`.frames`; not for
+git), resumable like the journals. An episode whose row exists but whose frames do not (traces
+asked for later, or a fresh checkout of a committed ``results.csv``) is re-run for its frames only;
+its row is left as it is.
 """
 
 from __future__ import annotations
@@ -80,7 +86,9 @@ class SweepConfig:
     ``episodes``: evaluation episodes per condition and seed; ``max_steps``: episode length (None:
     the env's 1,500); ``chunk``: (perturbation, level, episode) runs per work unit (one lockstep).
     ``clip``: Gaussian noise clipped to [0, 1] (default, chapter 9) or zero-mean (``False``, the
-    paper's additive noise; the attacks clip to the box either way), sweep-wide like ``part``."""
+    paper's additive noise; the attacks clip to the box either way), sweep-wide like ``part``.
+    ``trace_conditions``: ``((perturbation, level), ...)``, conditions of this sweep whose every
+    frame's readings are kept in ``frames/`` (the warning analysis, C5); none by default."""
 
     preset: str = "teaching"
     seeds: tuple = (0,)
@@ -97,6 +105,7 @@ class SweepConfig:
     agents: tuple = AGENTS
     part: str = "all"  # perturbed entries: "all" (ranges + pose) or "ranges"
     clip: bool = True  # Gaussian noise clipped to the observation box [0, 1]; False: zero-mean s + σn
+    trace_conditions: tuple = ()  # (perturbation, level) pairs whose per-frame readings go to frames/
     chunk: int = 128
     env_id: str = "trustnav/TurtleBot-v0"
     notes: str = field(default="", compare=False)
@@ -134,6 +143,14 @@ class SweepConfig:
             raise ValueError(f"part must be one of {PARTS}, got {self.part!r}")
         if not isinstance(self.clip, bool):
             raise ValueError(f"clip must be True or False, got {self.clip!r}")
+        try:
+            traced = tuple(sorted({(str(k), float(x)) for k, x in self.trace_conditions}, key=lambda c: (c[0] != "none", c)))
+        except (TypeError, ValueError):
+            raise ValueError(f"trace_conditions must be (perturbation, level) pairs, got {self.trace_conditions!r}") from None
+        unknown = [c for c in traced if c not in self.conditions()]
+        if unknown:
+            raise ValueError(f"trace_conditions {unknown} are not conditions of this sweep ({self.conditions()})")
+        object.__setattr__(self, "trace_conditions", traced)
 
     def conditions(self) -> list[tuple[str, float]]:
         """``[(perturbation, level), ...]``: clean (level 0), Gaussian stds, FGSM ε, PGD ε, and the
@@ -145,6 +162,10 @@ class SweepConfig:
         out += [("fgsm-common", x) for x in self.fgsm_common_levels]
         out += [("pgd-common", x) for x in self.pgd_common_levels]
         return out
+
+    def traced(self, kind: str, level: float) -> bool:
+        """Whether the condition's frames are kept (``trace_conditions``)."""
+        return (kind, float(level)) in self.trace_conditions
 
     def replace(self, **changes) -> "SweepConfig":
         d = asdict(self)
@@ -277,11 +298,14 @@ JOURNALS = "journal"  # sub-directory of the units' per-episode journals
 
 def _reconcile(out: pathlib.Path, config: SweepConfig, hashes: dict[str, str], on_mismatch: str) -> list[dict]:
     """Rows already in ``out`` (results.csv plus the journals of killed units) that are valid for
-    ``config`` and ``hashes``; stale ones are refused or dropped. Rewrites results.csv cleanly."""
+    ``config`` and ``hashes``; stale ones are refused or dropped, with their frames. Rewrites
+    results.csv cleanly and folds the frames of killed units."""
+    from trustnav_core.experiments import frames
     from trustnav_core.records import remove_temporaries
 
     results, manifest_path = out / "results.csv", out / "sweep.json"
     remove_temporaries(out)  # a kill during an atomic rewrite
+    remove_temporaries(out / frames.FRAMES)
     rows = read_results(results, torn_tail="drop")  # a kill during an append tears the last line only
     journals = sorted((out / JOURNALS).glob("*.csv")) if (out / JOURNALS).is_dir() else []
     for j in journals:
@@ -307,8 +331,13 @@ def _reconcile(out: pathlib.Path, config: SweepConfig, hashes: dict[str, str], o
                                      "use another output directory or on_mismatch='restart' (--restart-mismatched)")
         if any(not p.startswith("checkpoint") for p in problems):
             rows = []
+            frames.drop_runs(out)
         else:
             rows = [r for r in rows if f"{r['agent']}-seed{r['train_seed']}" not in stale_runs]
+            frames.drop_runs(out, stale_runs)
+    elif not rows and old is None:
+        frames.drop_runs(out)  # frames without the rows and manifest they belong to
+    frames.fold_all(out)
     unique = {}
     for r in rows:
         unique.setdefault(_key(r), r)
@@ -343,9 +372,12 @@ def run_unit(task: dict) -> list[dict]:
     ``task`` keys: agent, train_seed, checkpoint, part, eval_seed, max_steps, env_id, ``runs`` (a
     list of ``(perturbation, level, episode)``, all run in one lockstep, so the batch of forwards
     stays large while episodes end), optionally ``clip`` (Gaussian noise clipped to [0, 1]; default
-    True), ``eot_samples`` (EOT forwards per PGD gradient for a sampled policy) and ``journal`` (a
-    file to which each finished episode's row is appended at once — a killed unit keeps its finished
-    episodes; the sweep folds the journal into ``results.csv``).
+    True), ``eot_samples`` (EOT forwards per PGD gradient for a sampled policy), ``journal`` (a file
+    to which each finished episode's row is appended at once — a killed unit keeps its finished
+    episodes; the sweep folds the journal into ``results.csv``), and for traces ``frames`` (the run's
+    partial folder, :mod:`.frames`), ``trace`` (indices of ``runs`` whose frames are written there
+    as each episode ends, before its journal row) and ``frames_only`` (indices of ``runs`` whose row
+    exists already: run for their frames, no row returned).
 
     A sampled policy (the baselines of chapter 10b) is reseeded from the unit's content (evaluation
     seed and runs), so a unit gives the same rows on every engine and every rerun; a unit that is
@@ -383,10 +415,25 @@ def run_unit(task: dict) -> list[dict]:
     clip = bool(task.get("clip", True))
     perts = [Perturbation(kind, level, task["part"], samples=eot if kind.startswith("pgd") else 1,
                           clip=clip if kind == "gaussian" else True) for kind, level, _ in runs]
+    traced = set(task.get("trace", ()))
+    frames_only = set(task.get("frames_only", ()))
+    if frames_only - traced:
+        raise ValueError("a frames-only run must be traced")
+    position = {(kind, float(level), int(k)): i for i, (kind, level, k) in enumerate(runs)}
+
+    def finished(r: dict) -> None:
+        i = position[(r["perturbation"], float(r["level"]), int(r["episode"]))]
+        if i in traced:  # the frames first: a row in the journal always has its frames on disk
+            from trustnav_core.experiments.frames import write_episode
+
+            write_episode(task["frames"], r, r["frames"], with_row=i not in frames_only)
+        if i not in frames_only:
+            on_episode(r)
+
     res = evaluate_lockstep(agent, [k for _, _, k in runs], task["eval_seed"], perts, env_id=task["env_id"],
-                            max_steps=task["max_steps"], on_episode=on_episode)
+                            max_steps=task["max_steps"], on_episode=finished, trace=[i in traced for i in range(len(runs))])
     wall = (time.perf_counter() - t0) / len(res)
-    return [{**row_of(r), "wall_s": wall} for r in res]
+    return [{**row_of(r), "wall_s": wall} for i, r in enumerate(res) if i not in frames_only]
 
 
 COST_OF_CLASS = {"moments": 2.0, "point": 1.0, "sampled": 6.0}  # relative cost per forward (registry cost class; k = 10)
@@ -394,16 +441,25 @@ AGENT_COST = {name: COST_OF_CLASS[spec.cost] for name, spec in REGISTRY.items()}
 COST = {"pgd": 12.0, "pgd-common": 12.0, "fgsm": 2.0, "fgsm-common": 2.0, "gaussian": 1.2, "none": 1.0}  # relative cost per frame (bench robustness; longest units first)
 
 
-def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=None) -> list[dict]:
+def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=None, framed: set | None = None,
+               frames_dir=None) -> list[dict]:
     """Work units for the rows of ``config`` not in ``done`` (keys as :data:`KEY_COLUMNS`): per agent
     and training seed, the missing (perturbation, level, episode) runs, FGSM first, in chunks of
-    ``config.chunk`` runs (one lockstep each); the most expensive units first."""
+    ``config.chunk`` runs (one lockstep each); the most expensive units first. With
+    ``trace_conditions``, a traced run whose key is not in ``framed`` (the episodes with frames)
+    runs too, for its frames only if its row is ``done``; ``frames_dir``: the sweep's frames folder."""
+    from trustnav_core.experiments.frames import PARTIAL, run_name
+
     units = []
+    framed = framed or set()
     order = {"pgd": -1, "pgd-common": -1, "fgsm": 0, "fgsm-common": 0, "gaussian": 1, "none": 2}
     for agent in config.agents:
         for seed in config.seeds:
+            def needs_frames(kind, level, k):
+                return config.traced(kind, level) and (agent, seed, kind, float(level), k) not in framed
+
             runs = [(kind, float(level), k) for kind, level in config.conditions() for k in range(config.episodes)
-                    if (agent, seed, kind, float(level), k) not in done]
+                    if (agent, seed, kind, float(level), k) not in done or needs_frames(kind, level, k)]
             runs.sort(key=lambda r: (order[r[0]], r[1], r[2]))
             for i in range(0, len(runs), config.chunk):
                 chunk = runs[i:i + config.chunk]
@@ -413,6 +469,13 @@ def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=No
                         "cost": sum(COST[r[0]] for r in chunk) * AGENT_COST.get(agent, 1.0)}
                 if not config.clip:  # only when used: a default unit stays what it was
                     unit["clip"] = False
+                trace = [j for j, r in enumerate(chunk) if config.traced(r[0], r[1])]
+                if trace:
+                    if frames_dir is None:
+                        raise ValueError("a sweep with trace_conditions needs frames_dir")
+                    unit["trace"] = trace
+                    unit["frames_only"] = [j for j in trace if (agent, seed, *chunk[j]) in done]
+                    unit["frames"] = str(pathlib.Path(frames_dir) / PARTIAL / run_name(agent, seed))
                 if journal_dir is not None:
                     unit["journal"] = str(pathlib.Path(journal_dir) / f"{agent}-seed{seed}-{len(units):04d}.csv")
                 units.append(unit)
@@ -460,15 +523,21 @@ def _sweep_into(out: pathlib.Path, config: SweepConfig, checkpoints: dict, hashe
     """The missing rows of ``config`` run and appended to ``out/results.csv`` (the caller holds the lock)."""
     from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
 
+    from trustnav_core.experiments import frames
+
     rows = _reconcile(out, config, hashes, on_mismatch)
     done = {_key(r) for r in rows}
-    units = plan_units(config, checkpoints, done, journal_dir=out / JOURNALS)
-    todo = sum(len(u["runs"]) for u in units)
+    framed = frames.frame_keys(out) if config.trace_conditions else set()
+    units = plan_units(config, checkpoints, done, journal_dir=out / JOURNALS, framed=framed,
+                       frames_dir=out / frames.FRAMES)
+    todo = sum(len(u["runs"]) - len(u.get("frames_only", ())) for u in units)
     total = config.n_rows()
     bar = tqdm(total=total, initial=total - todo, unit="episode", desc="robustness sweep", disable=not progress,
                dynamic_ncols=True)
     try:
         for unit, new in eng.map(run_unit, units):
+            if unit.get("trace"):  # the frames before the rows, as in the unit
+                frames.fold(out, unit["agent"], unit["train_seed"])
             _append(out / "results.csv", new)
             pathlib.Path(unit["journal"]).unlink(missing_ok=True)
             bar.update(len(new))
