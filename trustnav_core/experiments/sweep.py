@@ -15,9 +15,15 @@ a finished unit's rows are appended to ``results.csv`` in one write and flushed 
 restarted sweep folds the journals in, keeps every complete row, drops a torn last line, and runs
 only the (agent, training seed, perturbation, level, episode) rows that are missing. Raising ``episodes``
 or adding levels or seeds later only adds rows. ``sweep.json`` records what the rows depend on
-(evaluation seed, episode length, perturbed part, env, and the SHA-256 of every checkpoint): a
-sweep over a retrained agent or with other settings is refused (``on_mismatch="error"``) or its
-stale rows are discarded (``"restart"``).
+(evaluation seed, episode length, perturbed part, Gaussian clipping, env, and the SHA-256 of every
+checkpoint): a sweep over a retrained agent or with other settings is refused (``on_mismatch="error"``)
+or its stale rows are discarded (``"restart"``).
+
+**Traces.** For the conditions of ``trace_conditions`` (none by default) the sweep also keeps every
+frame's readings (tr Σ_a, tr Σ_z, H(μ_a), the top-two gap) in ``frames/`` (:mod:`.frames`; not for
+git), resumable like the journals. An episode whose row exists but whose frames do not (traces
+asked for later, or a fresh checkout of a committed ``results.csv``) is re-run for its frames only;
+its row is left as it is.
 """
 
 from __future__ import annotations
@@ -57,14 +63,20 @@ RESULT_COLUMNS = KEY_COLUMNS + (
     "truncated",  # 1 if it reached the step limit
     "forward_fraction",  # share of forward actions
     "distance",  # distance driven [m] (true pose)
-    "mean_action_variance",  # mean over the episode's frames of tr Σ_a at the perturbed state [prob²]
+    "mean_action_variance",  # mean over the episode's frames of tr Σ_a at the perturbed state [prob²]; BBB and
+    # MC dropout: the trace of the unbiased sample covariance of their k probability vectors
+    "mean_logit_variance",  # the same of tr Σ_z, the covariance of the logits before the softmax [logit²];
+    # NaN where the policy propagates no logit moments (point weights, sampled policies)
+    "mean_entropy",  # the same of H(μ_a) = −Σ μ_i ln μ_i, the entropy of the mean action probabilities [nats]
     "mean_snr_db",  # mean over frames of Eq. 20 with the applied (clipped) perturbation [dB]; NaN for none
-    "mean_snr_db_nominal",  # the same with the unclipped σn / ε·sign ∇ℓ [dB]
+    "mean_snr_db_nominal",  # the same with the unclipped σn / ε·sign ∇ℓ [dB] (= the applied one for clip=False noise)
     "action_flip_fraction",  # FGSM: share of frames whose action the attack changed; NaN otherwise
     "mean_f_d",  # mean f_D (Eq. 1)
     "wall_s",  # seconds of this episode's unit divided by its episodes (not reproducible)
 )
 INT_COLUMNS = ("train_seed", "episode", "eval_seed", "env_seed", "steps", "collisions", "truncated")
+ADDED_COLUMNS = ("mean_logit_variance", "mean_entropy")  # added to version 1: NaN in files written before them
+LEGACY_COLUMNS = (tuple(c for c in RESULT_COLUMNS if c not in ADDED_COLUMNS),)  # earlier headers read_results accepts
 STR_COLUMNS = ("agent", "perturbation")
 
 
@@ -72,7 +84,11 @@ STR_COLUMNS = ("agent", "perturbation")
 class SweepConfig:
     """What to sweep. ``preset``: the agents' training preset; ``seeds``: training seeds;
     ``episodes``: evaluation episodes per condition and seed; ``max_steps``: episode length (None:
-    the env's 1,500); ``chunk``: (perturbation, level, episode) runs per work unit (one lockstep)."""
+    the env's 1,500); ``chunk``: (perturbation, level, episode) runs per work unit (one lockstep).
+    ``clip``: Gaussian noise clipped to [0, 1] (default, chapter 9) or zero-mean (``False``, the
+    paper's additive noise; the attacks clip to the box either way), sweep-wide like ``part``.
+    ``trace_conditions``: ``((perturbation, level), ...)``, conditions of this sweep whose every
+    frame's readings are kept in ``frames/`` (the warning analysis, C5); none by default."""
 
     preset: str = "teaching"
     seeds: tuple = (0,)
@@ -88,6 +104,8 @@ class SweepConfig:
     clean: bool = True  # also evaluate unperturbed (the baseline of Fig. 6)
     agents: tuple = AGENTS
     part: str = "all"  # perturbed entries: "all" (ranges + pose) or "ranges"
+    clip: bool = True  # Gaussian noise clipped to the observation box [0, 1]; False: zero-mean s + σn
+    trace_conditions: tuple = ()  # (perturbation, level) pairs whose per-frame readings go to frames/
     chunk: int = 128
     env_id: str = "trustnav/TurtleBot-v0"
     notes: str = field(default="", compare=False)
@@ -123,6 +141,16 @@ class SweepConfig:
         object.__setattr__(self, "agents", tuple(self.agents))
         if self.part not in PARTS:
             raise ValueError(f"part must be one of {PARTS}, got {self.part!r}")
+        if not isinstance(self.clip, bool):
+            raise ValueError(f"clip must be True or False, got {self.clip!r}")
+        try:
+            traced = tuple(sorted({(str(k), float(x)) for k, x in self.trace_conditions}, key=lambda c: (c[0] != "none", c)))
+        except (TypeError, ValueError):
+            raise ValueError(f"trace_conditions must be (perturbation, level) pairs, got {self.trace_conditions!r}") from None
+        unknown = [c for c in traced if c not in self.conditions()]
+        if unknown:
+            raise ValueError(f"trace_conditions {unknown} are not conditions of this sweep ({self.conditions()})")
+        object.__setattr__(self, "trace_conditions", traced)
 
     def conditions(self) -> list[tuple[str, float]]:
         """``[(perturbation, level), ...]``: clean (level 0), Gaussian stds, FGSM ε, PGD ε, and the
@@ -134,6 +162,10 @@ class SweepConfig:
         out += [("fgsm-common", x) for x in self.fgsm_common_levels]
         out += [("pgd-common", x) for x in self.pgd_common_levels]
         return out
+
+    def traced(self, kind: str, level: float) -> bool:
+        """Whether the condition's frames are kept (``trace_conditions``)."""
+        return (kind, float(level)) in self.trace_conditions
 
     def replace(self, **changes) -> "SweepConfig":
         d = asdict(self)
@@ -200,19 +232,22 @@ def read_results(path, torn_tail: str = "error") -> list[dict]:
     from trustnav_core.records import read_table
 
     path = pathlib.Path(path)
+    columns = RESULT_COLUMNS
     if path.is_file():
         with open(path, newline="") as f:
             header = next(csv.reader(f), None)
-        if header is not None and tuple(header) != RESULT_COLUMNS:
+        if header is not None and tuple(header) in LEGACY_COLUMNS:
+            columns = tuple(header)  # a file from before ADDED_COLUMNS: those read as NaN
+        elif header is not None and tuple(header) != RESULT_COLUMNS:
             raise SweepMismatchError(f"{path} is not a results file of this version (columns {header[:6]}…); "
                                      "choose another output directory")
-    _, rows = read_table(path, columns=RESULT_COLUMNS, numeric=RESULT_COLUMNS[3:], integer=INT_COLUMNS,
+    _, rows = read_table(path, columns=columns, numeric=columns[3:], integer=INT_COLUMNS,
                          torn_tail=torn_tail, missing_ok=True)
     for r in rows:
         for c in RESULT_COLUMNS[3:]:
             if c not in INT_COLUMNS:
-                r[c] = float(r[c])
-    return rows
+                r[c] = float(r.get(c, math.nan))
+    return [{c: r[c] for c in RESULT_COLUMNS} for r in rows]
 
 
 def _format(row: dict) -> list[str]:
@@ -248,25 +283,29 @@ def _manifest(config: SweepConfig, hashes: dict[str, str]) -> dict:
     from trustnav_core.records import code_hash
 
     m = {"format": FORMAT, "version": VERSION, "eval_seed": config.eval_seed, "max_steps": config.max_steps,
-         "part": config.part, "env_id": config.env_id, "preset": config.preset, "checkpoints": hashes,
+         "part": config.part, "clip": config.clip, "env_id": config.env_id, "preset": config.preset, "checkpoints": hashes,
          "source_sha256": code_hash()}  # the rows are keyed on the code that made them too
     if config.eot_samples != 1:  # written only when used, so manifests of earlier sweeps still match
         m["eot_samples"] = config.eot_samples
     return m
 
 
-FIXED_FIELDS = ("format", "version", "eval_seed", "max_steps", "part", "env_id", "preset", "eot_samples", "source_sha256")
-FIXED_DEFAULTS = {"eot_samples": 1}  # the value a manifest without the key was made with
+FIXED_FIELDS = ("format", "version", "eval_seed", "max_steps", "part", "clip", "env_id", "preset", "eot_samples",
+                "source_sha256")
+FIXED_DEFAULTS = {"eot_samples": 1, "clip": True}  # the value a manifest without the key was made with
 JOURNALS = "journal"  # sub-directory of the units' per-episode journals
 
 
 def _reconcile(out: pathlib.Path, config: SweepConfig, hashes: dict[str, str], on_mismatch: str) -> list[dict]:
     """Rows already in ``out`` (results.csv plus the journals of killed units) that are valid for
-    ``config`` and ``hashes``; stale ones are refused or dropped. Rewrites results.csv cleanly."""
+    ``config`` and ``hashes``; stale ones are refused or dropped, with their frames. Rewrites
+    results.csv cleanly and folds the frames of killed units."""
+    from trustnav_core.experiments import frames
     from trustnav_core.records import remove_temporaries
 
     results, manifest_path = out / "results.csv", out / "sweep.json"
     remove_temporaries(out)  # a kill during an atomic rewrite
+    remove_temporaries(out / frames.FRAMES)
     rows = read_results(results, torn_tail="drop")  # a kill during an append tears the last line only
     journals = sorted((out / JOURNALS).glob("*.csv")) if (out / JOURNALS).is_dir() else []
     for j in journals:
@@ -292,8 +331,13 @@ def _reconcile(out: pathlib.Path, config: SweepConfig, hashes: dict[str, str], o
                                      "use another output directory or on_mismatch='restart' (--restart-mismatched)")
         if any(not p.startswith("checkpoint") for p in problems):
             rows = []
+            frames.drop_runs(out)
         else:
             rows = [r for r in rows if f"{r['agent']}-seed{r['train_seed']}" not in stale_runs]
+            frames.drop_runs(out, stale_runs)
+    elif not rows and old is None:
+        frames.drop_runs(out)  # frames without the rows and manifest they belong to
+    frames.fold_all(out)
     unique = {}
     for r in rows:
         unique.setdefault(_key(r), r)
@@ -327,10 +371,13 @@ def run_unit(task: dict) -> list[dict]:
 
     ``task`` keys: agent, train_seed, checkpoint, part, eval_seed, max_steps, env_id, ``runs`` (a
     list of ``(perturbation, level, episode)``, all run in one lockstep, so the batch of forwards
-    stays large while episodes end), optionally ``eot_samples`` (EOT forwards per PGD gradient for a
-    sampled policy) and ``journal`` (a file to which each finished
-    episode's row is appended at once — a killed unit keeps its finished episodes; the sweep folds
-    the journal into ``results.csv``).
+    stays large while episodes end), optionally ``clip`` (Gaussian noise clipped to [0, 1]; default
+    True), ``eot_samples`` (EOT forwards per PGD gradient for a sampled policy), ``journal`` (a file
+    to which each finished episode's row is appended at once — a killed unit keeps its finished
+    episodes; the sweep folds the journal into ``results.csv``), and for traces ``frames`` (the run's
+    partial folder, :mod:`.frames`), ``trace`` (indices of ``runs`` whose frames are written there
+    as each episode ends, before its journal row) and ``frames_only`` (indices of ``runs`` whose row
+    exists already: run for their frames, no row returned).
 
     A sampled policy (the baselines of chapter 10b) is reseeded from the unit's content (evaluation
     seed and runs), so a unit gives the same rows on every engine and every rerun; a unit that is
@@ -365,12 +412,28 @@ def run_unit(task: dict) -> list[dict]:
         journal.parent.mkdir(parents=True, exist_ok=True)
         _write_all(journal, [])
     eot = int(task.get("eot_samples", 1)) if sampled else 1
-    perts = [Perturbation(kind, level, task["part"], samples=eot if kind.startswith("pgd") else 1)
-             for kind, level, _ in runs]
+    clip = bool(task.get("clip", True))
+    perts = [Perturbation(kind, level, task["part"], samples=eot if kind.startswith("pgd") else 1,
+                          clip=clip if kind == "gaussian" else True) for kind, level, _ in runs]
+    traced = set(task.get("trace", ()))
+    frames_only = set(task.get("frames_only", ()))
+    if frames_only - traced:
+        raise ValueError("a frames-only run must be traced")
+    position = {(kind, float(level), int(k)): i for i, (kind, level, k) in enumerate(runs)}
+
+    def finished(r: dict) -> None:
+        i = position[(r["perturbation"], float(r["level"]), int(r["episode"]))]
+        if i in traced:  # the frames first: a row in the journal always has its frames on disk
+            from trustnav_core.experiments.frames import write_episode
+
+            write_episode(task["frames"], r, r["frames"], with_row=i not in frames_only)
+        if i not in frames_only:
+            on_episode(r)
+
     res = evaluate_lockstep(agent, [k for _, _, k in runs], task["eval_seed"], perts, env_id=task["env_id"],
-                            max_steps=task["max_steps"], on_episode=on_episode)
+                            max_steps=task["max_steps"], on_episode=finished, trace=[i in traced for i in range(len(runs))])
     wall = (time.perf_counter() - t0) / len(res)
-    return [{**row_of(r), "wall_s": wall} for r in res]
+    return [{**row_of(r), "wall_s": wall} for i, r in enumerate(res) if i not in frames_only]
 
 
 COST_OF_CLASS = {"moments": 2.0, "point": 1.0, "sampled": 6.0}  # relative cost per forward (registry cost class; k = 10)
@@ -378,16 +441,25 @@ AGENT_COST = {name: COST_OF_CLASS[spec.cost] for name, spec in REGISTRY.items()}
 COST = {"pgd": 12.0, "pgd-common": 12.0, "fgsm": 2.0, "fgsm-common": 2.0, "gaussian": 1.2, "none": 1.0}  # relative cost per frame (bench robustness; longest units first)
 
 
-def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=None) -> list[dict]:
+def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=None, framed: set | None = None,
+               frames_dir=None) -> list[dict]:
     """Work units for the rows of ``config`` not in ``done`` (keys as :data:`KEY_COLUMNS`): per agent
     and training seed, the missing (perturbation, level, episode) runs, FGSM first, in chunks of
-    ``config.chunk`` runs (one lockstep each); the most expensive units first."""
+    ``config.chunk`` runs (one lockstep each); the most expensive units first. With
+    ``trace_conditions``, a traced run whose key is not in ``framed`` (the episodes with frames)
+    runs too, for its frames only if its row is ``done``; ``frames_dir``: the sweep's frames folder."""
+    from trustnav_core.experiments.frames import PARTIAL, run_name
+
     units = []
+    framed = framed or set()
     order = {"pgd": -1, "pgd-common": -1, "fgsm": 0, "fgsm-common": 0, "gaussian": 1, "none": 2}
     for agent in config.agents:
         for seed in config.seeds:
+            def needs_frames(kind, level, k):
+                return config.traced(kind, level) and (agent, seed, kind, float(level), k) not in framed
+
             runs = [(kind, float(level), k) for kind, level in config.conditions() for k in range(config.episodes)
-                    if (agent, seed, kind, float(level), k) not in done]
+                    if (agent, seed, kind, float(level), k) not in done or needs_frames(kind, level, k)]
             runs.sort(key=lambda r: (order[r[0]], r[1], r[2]))
             for i in range(0, len(runs), config.chunk):
                 chunk = runs[i:i + config.chunk]
@@ -395,6 +467,15 @@ def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=No
                         "part": config.part, "runs": chunk, "eval_seed": config.eval_seed,
                         "max_steps": config.max_steps, "env_id": config.env_id, "eot_samples": config.eot_samples,
                         "cost": sum(COST[r[0]] for r in chunk) * AGENT_COST.get(agent, 1.0)}
+                if not config.clip:  # only when used: a default unit stays what it was
+                    unit["clip"] = False
+                trace = [j for j, r in enumerate(chunk) if config.traced(r[0], r[1])]
+                if trace:
+                    if frames_dir is None:
+                        raise ValueError("a sweep with trace_conditions needs frames_dir")
+                    unit["trace"] = trace
+                    unit["frames_only"] = [j for j in trace if (agent, seed, *chunk[j]) in done]
+                    unit["frames"] = str(pathlib.Path(frames_dir) / PARTIAL / run_name(agent, seed))
                 if journal_dir is not None:
                     unit["journal"] = str(pathlib.Path(journal_dir) / f"{agent}-seed{seed}-{len(units):04d}.csv")
                 units.append(unit)
@@ -442,15 +523,21 @@ def _sweep_into(out: pathlib.Path, config: SweepConfig, checkpoints: dict, hashe
     """The missing rows of ``config`` run and appended to ``out/results.csv`` (the caller holds the lock)."""
     from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
 
+    from trustnav_core.experiments import frames
+
     rows = _reconcile(out, config, hashes, on_mismatch)
     done = {_key(r) for r in rows}
-    units = plan_units(config, checkpoints, done, journal_dir=out / JOURNALS)
-    todo = sum(len(u["runs"]) for u in units)
+    framed = frames.frame_keys(out) if config.trace_conditions else set()
+    units = plan_units(config, checkpoints, done, journal_dir=out / JOURNALS, framed=framed,
+                       frames_dir=out / frames.FRAMES)
+    todo = sum(len(u["runs"]) - len(u.get("frames_only", ())) for u in units)
     total = config.n_rows()
     bar = tqdm(total=total, initial=total - todo, unit="episode", desc="robustness sweep", disable=not progress,
                dynamic_ncols=True)
     try:
         for unit, new in eng.map(run_unit, units):
+            if unit.get("trace"):  # the frames before the rows, as in the unit
+                frames.fold(out, unit["agent"], unit["train_seed"])
             _append(out / "results.csv", new)
             pathlib.Path(unit["journal"]).unlink(missing_ok=True)
             bar.update(len(new))
