@@ -32,8 +32,10 @@ errors are measured on inputs of the right scale.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
+import pathlib
 import time
 
 TARGET_MOMENT_OVER_DET = 2.5  # moment forward (diag trunk, full action cov) ≤ 2.5× deterministic
@@ -132,6 +134,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="multiply every initial weight variance (default 1: σ_j = 0.01 / fan-in)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads for the timed contenders (default 1)")
     parser.add_argument("--repeats", type=int, default=9, help="interleaved timing rounds (min/median/max)")
+    parser.add_argument("--json", metavar="PATH", help="also write every round's time per call [µs] of the moment pass "
+                        "(diag trunk), the deterministic forward, k = 10 samples and the samples at the moment pass's "
+                        "accuracy (the claims study's C6c/C7 input)")
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 32], help="batch sizes timed side by side (default 1 32)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--with-full-trunk", action="store_true", help="also time the exact full-covariance trunk (slow)")
@@ -250,6 +255,16 @@ def main(argv: list[str] | None = None) -> int:
         dominated = " and is dominated by the diag trunk (slower and no more accurate)" if mid >= lo and tm_ >= tl else ""
         print(f"the low-rank trunk sits {between} the diag and channel trunks in error ({100 * mid:.1f} % vs "
               f"{100 * lo:.1f} % and {100 * hi:.1f} %) at {tm_:.1f}× det (diag {tl:.1f}×, channel {th:.0f}×){dominated}")
+    if args.json:
+        n_star = MC_SIZES[-1] * (e_big / moment_err["diag"]) ** 2
+        us = lambda v, scale=1.0: [1e6 * scale * t for t in v]  # noqa: E731  s per call -> µs per call
+        timing = {"moment": {b: us(times[b]["diag"]) for b in args.batches},
+                  "deterministic": {b: us(det_times[b]["diag"]) for b in args.batches},
+                  "sampled_k10": {b0: us(times[b0][10])} if 10 in times[b0] else {},
+                  # Monte Carlo at the diag trunk's error: N* samples, timed as N = max at N*/max per round
+                  "sampled_equal_accuracy": {b0: us(times[b0][MC_SIZES[-1]], n_star / MC_SIZES[-1])},
+                  "samples_equal_accuracy": n_star, "moment_cov_error": moment_err["diag"], "repeats": args.repeats}
+        pathlib.Path(args.json).write_text(json.dumps(timing, indent=2) + "\n")
     print(f"total benchmark time {time.perf_counter() - t0:.0f} s")
     return 0  # a benchmark reports; it does not fail (MET/MISSED is printed above)
 

@@ -34,7 +34,7 @@ import shutil
 import sys
 import time
 
-__all__ = ["MAIN_ARMS", "SAMPLING_ARMS", "ARM_SEEDS", "PRESET", "EPISODES", "EPISODE_STEPS", "TABLE2",
+__all__ = ["SWEEPS", "EVAL_DIR", "expected_conditions", "export_sweeps", "MAIN_ARMS", "SAMPLING_ARMS", "ARM_SEEDS", "PRESET", "EPISODES", "EPISODE_STEPS", "TABLE2",
            "BAND_CANDIDATES", "BAND_RULE", "PILOT_ARM", "PILOT_SEEDS", "SECONDARY", "TRAINING_COMMIT",
            "pilot_config", "band_levels", "primary_config", "exported_units", "export_runs", "run_phases", "main"]
 
@@ -105,8 +105,8 @@ def primary_config(band: dict, arms=None, seeds=None):
     seeds = tuple(seeds if seeds is not None else sorted(set.intersection(*(set(ARM_SEEDS[a]) for a in arms))))
     gaussian = tuple(sorted(set(TABLE2["gaussian"]) | set(band.get("gaussian", ()))))
     fgsm = tuple(sorted(set(TABLE2["fgsm"]) | set(band.get("fgsm", ()))))
-    trace = (0.0,) + tuple(x for x in gaussian if x <= TRACE_MAX_LEVEL)
-    return _sweep(agents=arms, seeds=seeds, gaussian_levels=gaussian, fgsm_levels=fgsm, trace_levels=trace)
+    trace = (("none", 0.0),) + tuple(("gaussian", x) for x in gaussian if x <= TRACE_MAX_LEVEL)
+    return _sweep(agents=arms, seeds=seeds, gaussian_levels=gaussian, fgsm_levels=fgsm, trace_conditions=trace)
 
 
 # secondary perturbations (PROTOCOL.md §2): the main arms' seeds 0–9, no clean rerun needed
@@ -186,15 +186,69 @@ def _write_rows(path: pathlib.Path, rows: list[dict]) -> None:
     tmp.replace(path)
 
 
+SWEEPS = ("pilot", "sweep", "sweep-clip", "sweep-all")  # the evaluation folders, under EVAL_DIR of the runs folder
+EVAL_DIR = "evaluation"  # beside the trained runs: journals, frames and locks stay out of git
+
+
+def expected_conditions(folder: str, band: dict | None) -> list[tuple[str, float]]:
+    """The conditions every run of evaluation ``folder`` must have (``band``: the pilot's levels)."""
+    if folder == "pilot":
+        return pilot_config().conditions()
+    if folder == "sweep":
+        return primary_config(band or {}, MAIN_ARMS, (0,)).conditions()
+    return _sweep(agents=MAIN_ARMS, seeds=(0,), clean=False, **SECONDARY[folder]).conditions()
+
+
+def export_sweeps(eval_dir, results_dir, band: dict | None) -> dict[str, list[str]]:
+    """Copy each evaluation folder's rows of the runs it has *finished* (every expected condition ×
+    :data:`EPISODES` episodes) into ``results_dir/<folder>/results.csv`` with its ``sweep.json``
+    (only those runs' checkpoint hashes), and C5's ``warning.csv`` from the main sweep's traces.
+    A run still being evaluated is left out whole, so a committed part never holds half a run.
+    Returns ``{folder: runs exported}``."""
+    import numpy as np
+
+    from trustnav_core.experiments.sweep import _write_all, read_results
+    from trustnav_core.experiments.uncertainty import warning_table
+
+    src, res = pathlib.Path(eval_dir), pathlib.Path(results_dir)
+    out = {}
+    for folder in SWEEPS:
+        if not (src / folder / "results.csv").is_file() or (folder != "pilot" and band is None):
+            continue
+        want = {(k, float(x)) for k, x in expected_conditions(folder, band)}
+        rows = read_results(src / folder / "results.csv")
+        run_of = lambda r: f"{r['agent']}-seed{r['train_seed']}"  # noqa: E731
+        wanted = [r for r in rows if (r["perturbation"], float(r["level"])) in want and r["episode"] < EPISODES]
+        cells: dict[str, set] = {}
+        for r in wanted:
+            cells.setdefault(run_of(r), set()).add((r["perturbation"], float(r["level"]), r["episode"]))
+        done = sorted(run for run, c in cells.items() if len(c) == len(want) * EPISODES)
+        kept = [r for r in wanted if run_of(r) in set(done)]
+        meta = json.loads((src / folder / "sweep.json").read_text())
+        meta["checkpoints"] = {run: meta["checkpoints"][run] for run in done}
+        (res / folder).mkdir(parents=True, exist_ok=True)
+        _write_all(res / folder / "results.csv", sorted(kept, key=lambda r: (r["agent"], r["train_seed"], r["perturbation"],
+                                                                                r["level"], r["episode"])))
+        (res / folder / "sweep.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        out[folder] = done
+        if folder == "sweep" and (src / folder / "frames").is_dir():
+            table = warning_table(src / folder, rows=kept)
+            table = table[[f"{a}-seed{s}" in set(done) for a, s in zip(table["agent"], table["train_seed"])]]
+            table.to_csv(res / "warning.csv", index=False, float_format=lambda x: repr(float(x)) if np.isfinite(x) else "nan")
+    return out
+
+
 def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str = "local", progress: bool = True,
                argv=()) -> None:
-    """Run the named phases in order (see the module docstring); each skips what is done."""
+    """Run the named phases in order (see the module docstring); each skips what is done. The
+    evaluations run into ``runs_dir/evaluation/<folder>`` and ``export`` copies their finished runs."""
     from trustnav_core.experiments.competence import run_competence
     from trustnav_core.experiments.engine import get_engine
     from trustnav_core.experiments.study import random_anchor
     from trustnav_core.experiments.sweep import checkpoint_paths, run_sweep
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
+    ev = runs / EVAL_DIR
     res.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     command = "python -m trustnav_core.experiments.canonical " + " ".join(argv)
@@ -209,26 +263,28 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
         tmp = anchors_path.with_suffix(".tmp")
         tmp.write_text(json.dumps(random_anchor(_sweep(agents=(PILOT_ARM,), seeds=(0,))), indent=2) + "\n")
         tmp.replace(anchors_path)
+    sweep = lambda cfg, folder: run_sweep(cfg, checkpoint_paths(res / "runs", cfg.agents, cfg.seeds), ev / folder,  # noqa: E731
+                                          engine=get_engine(engine, workers), workers=workers, progress=progress)
     if "pilot" in phases:
-        cfg = pilot_config()
-        run_sweep(cfg, checkpoint_paths(res / "runs", cfg.agents, cfg.seeds), res / "pilot",
-                  engine=get_engine(engine, workers), workers=workers, progress=progress)
+        sweep(pilot_config(), "pilot")
+    band = None
+    if (ev / "pilot" / "results.csv").is_file() or (res / "pilot" / "results.csv").is_file():
+        band = band_levels(ev / "pilot" if (ev / "pilot" / "results.csv").is_file() else res / "pilot",
+                           json.loads(anchors_path.read_text()))
     if "sweep" in phases:
-        band = band_levels(res / "pilot", json.loads(anchors_path.read_text()))
+        if band is None:
+            raise FileNotFoundError("the band levels need the pilot first (--phases pilot)")
         for arms in (MAIN_ARMS, SAMPLING_ARMS):
             seeds = sorted(set.intersection(*(set(have.get(a, ())) for a in arms)))
-            if seeds:
-                cfg = primary_config(band, arms, seeds)
-                # one folder: both groups share conditions and episodes (PROTOCOL.md, amendment 2)
-                run_sweep(cfg, checkpoint_paths(res / "runs", arms, seeds), res / "sweep",
-                          engine=get_engine(engine, workers), workers=workers, progress=progress)
+            if seeds:  # one folder: both groups share conditions and episodes (PROTOCOL.md, amendment 2)
+                sweep(primary_config(band, arms, seeds), "sweep")
     if "secondary" in phases:
         seeds = sorted(set.intersection(*(set(have.get(a, ())) for a in MAIN_ARMS)) & set(range(10)))
         for folder, changes in SECONDARY.items():
             if seeds:
-                cfg = _sweep(agents=MAIN_ARMS, seeds=tuple(seeds), clean=False, **changes)
-                run_sweep(cfg, checkpoint_paths(res / "runs", MAIN_ARMS, seeds), res / folder,
-                          engine=get_engine(engine, workers), workers=workers, progress=progress)
+                sweep(_sweep(agents=MAIN_ARMS, seeds=tuple(seeds), clean=False, **changes), folder)
+    if "export" in phases and ev.is_dir():
+        export_sweeps(ev, res, band)
 
 
 PHASES = ("train", "export", "anchor", "pilot", "sweep", "secondary")
