@@ -231,11 +231,24 @@ def export_sweeps(eval_dir, results_dir, band: dict | None) -> dict[str, list[st
                                                                                 r["level"], r["episode"])))
         (res / folder / "sweep.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         out[folder] = done
+        if folder == "sweep" and done:  # what load_study checks the rows against: these runs, every condition
+            _write_study_manifest(res, meta, sorted(want, key=lambda c: (c[0] != "none", c)), done)
         if folder == "sweep" and (src / folder / "frames").is_dir():
             table = warning_table(src / folder, rows=kept)
             table = table[[f"{a}-seed{s}" in set(done) for a, s in zip(table["agent"], table["train_seed"])]]
             table.to_csv(res / "warning.csv", index=False, float_format=lambda x: repr(float(x)) if np.isfinite(x) else "nan")
     return out
+
+
+def _write_study_manifest(res: pathlib.Path, meta: dict, conditions: list, runs: list[str]) -> None:
+    """``manifest.json`` of the study folder as :func:`~trustnav_core.experiments.study_analysis.load_study`
+    reads it: the training manifest's provenance plus the primary sweep's runs, conditions and episodes."""
+    training = json.loads((res / "manifest-training.json").read_text())
+    manifest = {**training, "sweep": {"checkpoints": {r: meta["checkpoints"][r] for r in runs}, "conditions": [list(c) for c in conditions],
+                                      "episodes": EPISODES, "max_steps": meta.get("max_steps"), "eval_seed": meta.get("eval_seed"),
+                                      "part": meta.get("part"), "clip": meta.get("clip"),
+                                      "evaluated_by": meta.get("source_sha256")}}
+    (res / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
 
 
 def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str = "local", progress: bool = True,
