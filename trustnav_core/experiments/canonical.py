@@ -279,9 +279,12 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
     sweep = lambda cfg, folder: run_sweep(cfg, checkpoint_paths(res / "runs", cfg.agents, cfg.seeds), ev / folder,  # noqa: E731
                                           engine=get_engine(engine, workers), workers=workers, progress=progress)
     if "pilot" in phases:
-        sweep(pilot_config(), "pilot")
+        seeds = tuple(s for s in PILOT_SEEDS if s in have.get(PILOT_ARM, ()))  # those exported so far
+        if seeds:
+            sweep(pilot_config().replace(seeds=seeds), "pilot")
+    pilot_done = set(PILOT_SEEDS) <= set(have.get(PILOT_ARM, ()))
     band = None
-    if (ev / "pilot" / "results.csv").is_file() or (res / "pilot" / "results.csv").is_file():
+    if pilot_done and ((ev / "pilot" / "results.csv").is_file() or (res / "pilot" / "results.csv").is_file()):
         band = band_levels(ev / "pilot" if (ev / "pilot" / "results.csv").is_file() else res / "pilot",
                            json.loads(anchors_path.read_text()))
     if "sweep" in phases:
