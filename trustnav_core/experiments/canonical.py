@@ -251,6 +251,40 @@ def _write_study_manifest(res: pathlib.Path, meta: dict, conditions: list, runs:
     (res / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
 
 
+def run_decomposition(results_dir, seeds=None) -> pathlib.Path:
+    """C4's mechanism on every exported Trust-Nav seed (PROTOCOL.md §3, C4): 200 clean states from
+    the seed's greedy test episodes at the evaluation seed (every 10th frame), 8 draws per state at
+    every Gaussian level of the primary sweep, the quantities of
+    :func:`~trustnav_core.experiments.uncertainty.variance_decomposition`. Writes and returns
+    ``decomposition.csv`` (rows of seeds already there are kept; a seed is added whole)."""
+    import pandas as pd
+
+    from trustnav_core.agents.checkpoint import load_agent
+    from trustnav_core.experiments.evaluate import default_env_kwargs
+    from trustnav_core.experiments.rollout import collect_states
+    from trustnav_core.experiments.sweep import EVAL_SEED
+    from trustnav_core.experiments.uncertainty import (DECOMPOSITION_COLUMNS, DECOMPOSITION_EVERY,
+                                                       DECOMPOSITION_STATES, variance_decomposition)
+
+    res = pathlib.Path(results_dir)
+    path = res / "decomposition.csv"
+    old = pd.read_csv(path) if path.is_file() else pd.DataFrame(columns=list(DECOMPOSITION_COLUMNS))
+    levels = tuple(sorted(set(TABLE2["gaussian"]) | set(BAND_CANDIDATES["gaussian"])))
+    frames = [old]
+    for seed in (seeds if seeds is not None else exported_units(res).get("trust-nav", ())):
+        if int(seed) in set(old["train_seed"].astype(int)):
+            continue
+        agent = load_agent(res / "runs" / f"trust-nav-seed{seed}")
+        states = collect_states(agent, DECOMPOSITION_STATES, seed=EVAL_SEED, every=DECOMPOSITION_EVERY,
+                                env_kwargs={"max_episode_steps": EPISODE_STEPS, **default_env_kwargs(agent)})
+        frames.append(pd.DataFrame(variance_decomposition(agent, states, levels, draws=8, rng=int(seed), train_seed=int(seed))))
+    out = pd.concat([f for f in frames if len(f)], ignore_index=True).sort_values(["train_seed", "level", "quantity"])
+    tmp = path.with_suffix(".tmp")
+    out.to_csv(tmp, index=False)
+    tmp.replace(path)
+    return path
+
+
 def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str = "local", progress: bool = True,
                argv=()) -> None:
     """Run the named phases in order (see the module docstring); each skips what is done. The
@@ -301,9 +335,11 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
                 sweep(_sweep(agents=MAIN_ARMS, seeds=tuple(seeds), clean=False, **changes), folder)
     if "export" in phases and ev.is_dir():
         export_sweeps(ev, res, band)
+    if "decomposition" in phases:
+        run_decomposition(res)
 
 
-PHASES = ("train", "export", "anchor", "pilot", "sweep", "secondary")
+PHASES = ("train", "export", "anchor", "pilot", "sweep", "secondary", "decomposition")
 
 
 def main(argv: list[str] | None = None) -> int:
