@@ -109,3 +109,29 @@ def test_policy_file_acts_as_the_snapshot_and_has_no_critic(tmp_path, name):
     assert policy.critic is None
     with pytest.raises(RuntimeError, match="policy file"):
         policy.value(torch.as_tensor(obs))
+
+
+def test_run_differences_compares_a_policy_file_with_the_kept_snapshot(tmp_path):
+    """A committed study's run folder keeps only ``policy.pt``: the verification compares a retrain's
+    kept actor with it, and a changed weight is a difference."""
+    import pathlib
+    import shutil
+
+    from trustnav_core.agents.checkpoint import POLICY_FILE, atomic_save, load_checkpoint, save_policy
+    from trustnav_core.agents.runfiles import run_differences
+
+    run = pathlib.Path(__file__).resolve().parents[1] / "results" / "book-agents" / "runs" / "trust-nav-seed1"
+    if not (run / "best.pt").is_file():
+        pytest.skip("committed book agents not present")
+    ref = tmp_path / "committed"
+    ref.mkdir()
+    for name in ("config.json", "run.json", "metrics.csv", "validation.csv"):
+        shutil.copy2(run / name, ref / name)
+    save_policy(run, ref)
+    assert run_differences(run, ref) == []
+    policy = load_checkpoint(ref / POLICY_FILE)
+    key = next(iter(policy["actor"]))
+    policy["actor"][key] = policy["actor"][key].clone()
+    policy["actor"][key].view(-1)[0] += 1e-6
+    atomic_save(policy, ref / POLICY_FILE)
+    assert run_differences(run, ref) == [POLICY_FILE]

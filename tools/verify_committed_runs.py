@@ -1,6 +1,6 @@
 """Retrain the committed runs the book reuses and compare them with the committed files, bit for bit.
 
-``python tools/verify_committed_runs.py [STUDY ...] [--jobs N] [--stamp] [--against REV] [--keep DIR]``
+``python tools/verify_committed_runs.py [STUDY ...] [--jobs N] [--stamp] [--against REV] [--keep DIR] [--units RUN ...]``
 
 Chapters 7b–10b reuse a committed run (``ensure_trained(..., committed=...)``) instead of training
 it when its study's manifest records the code running now (``source_sha256``). That shortcut is
@@ -24,6 +24,9 @@ It is not a retrain on the committed files' platform, and the stamped note says 
 manifest of this code, platform and mode: how the runs move to a change that moves their floats.
 In the reproducibility mode (:mod:`trustnav_core.reproducible`) a study's platform is any CPU with
 its baseline, so the plain check then runs on any such CPU.
+A study that keeps only policy files (``results/canonical``: ``policy.pt``, the kept snapshot
+without its critic) is retrained from the config and seed in them, and the retrain's kept actor is
+compared with the policy's; ``--units`` picks a sample of its runs (each is minutes of CPU).
 Exit status: 0 all equal, 1 a difference, 2 not verifiable here.
 """
 
@@ -53,8 +56,8 @@ import trustnav_core
 assert pathlib.Path(trustnav_core.__file__).is_relative_to(sys.argv[3]), f"imported {trustnav_core.__file__}, not {sys.argv[3]}"
 torch.set_num_threads(1)  # as the book's kernels and the studies' workers
 from trustnav_core.agents import TrainConfig, train
-from trustnav_core.agents.checkpoint import load_checkpoint
-c = load_checkpoint(sys.argv[1])
+from trustnav_core.agents.checkpoint import checkpoint_file, load_checkpoint
+c = load_checkpoint(checkpoint_file(sys.argv[1]))  # a run's checkpoint.pt, or a committed study's policy.pt
 train(c["agent"], TrainConfig.from_dict(c["config"]), c["seed"], sys.argv[2], progress=False)
 """
 
@@ -62,7 +65,7 @@ train(c["agent"], TrainConfig.from_dict(c["config"]), c["seed"], sys.argv[2], pr
 def _train_with(code_root: pathlib.Path, run: str, out: str) -> None:
     """Retrain committed ``run`` into ``out`` with the ``trustnav_core`` under ``code_root``."""
     env = {**os.environ, "PYTHONPATH": str(code_root), "OMP_NUM_THREADS": "1"}
-    subprocess.run([sys.executable, "-c", _TRAIN, str(pathlib.Path(run) / "checkpoint.pt"), out, str(code_root)],
+    subprocess.run([sys.executable, "-c", _TRAIN, str(pathlib.Path(run)), out, str(code_root)],
                    cwd=code_root, env=env, check=True)
 
 
@@ -96,10 +99,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--against", metavar="REV", help="off the studies' platform: the git revision of the code that "
                         "trained them; each run is trained by it and by this code, and the two are compared")
     parser.add_argument("--keep", metavar="DIR", help="keep the retrained runs in DIR/now and DIR/before")
+    parser.add_argument("--units", nargs="+", metavar="RUN", help="only these runs (e.g. trust-nav-seed0): a study of "
+                        "80 units (results/canonical, policy files) is verified by a sample")
     parser.add_argument("--replace", metavar="WHY", help="retrain every run here and put the retrain in place of the "
                         "committed files (any platform), with a manifest of this code, platform and mode; WHY goes "
                         "into its 'retrained' note")
     args = parser.parse_args(argv)
+    if args.stamp and args.units:
+        parser.error("--stamp moves a manifest for all of its runs; it cannot follow from a sample (--units)")
     if args.replace:
         return replace(args.studies, args.jobs, args.replace)
 
@@ -109,13 +116,18 @@ def main(argv: list[str] | None = None) -> int:
     runs, manifests = [], {}
     for study in args.studies:
         folder = ROOT / "results" / study
-        manifests[study] = read_manifest(folder / "manifest.json")
+        # a study committed in parts keeps its training provenance in manifest-training.json
+        training = folder / "manifest-training.json"
+        manifests[study] = read_manifest(training if training.is_file() else folder / "manifest.json")
         if not same_platform(manifests[study]) and not args.against:
             print(f"{study}: trained on another platform ({manifests[study]['platform'].get('cpu')}); "
                   "a retrain here cannot be expected to be bit for bit — nothing verified "
                   "(--against REV runs the differential check instead)")
             return 2
         runs += [str(p.parent) for p in sorted((folder / "runs").glob("*/checkpoint.pt"))]
+        runs += [str(p.parent) for p in sorted((folder / "runs").glob("*/policy.pt")) if not (p.parent / "checkpoint.pt").is_file()]
+    if args.units:
+        runs = [r for r in runs if pathlib.Path(r).name in set(args.units)]
     if not runs:
         print("no committed run with a checkpoint.pt in", ", ".join(args.studies))
         return 2

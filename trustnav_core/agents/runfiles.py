@@ -272,7 +272,8 @@ def run_differences(run, reference) -> list[str]:
     """The files in which training run ``run`` differs from run ``reference`` (both run directories):
     ``metrics.csv`` (:data:`REPRODUCIBLE_METRICS`), ``validation.csv`` (the columns ``reference``
     has: a column added later is not a difference, as a config field added later is not), and the
-    network weights of ``checkpoint.pt`` and ``best.pt`` where ``reference`` has them. Empty: the same
+    network weights of ``checkpoint.pt`` and ``best.pt`` where ``reference`` has them (of a policy
+    file, ``policy.pt``: its actor against ``run``'s kept snapshot's). Empty: the same
     run, bit for bit."""
     import torch
 
@@ -284,6 +285,12 @@ def run_differences(run, reference) -> list[str]:
     va, vb = read_validation(run), read_validation(reference)
     if not set(vb.columns) <= set(va.columns) or not va[list(vb.columns)].equals(vb):  # equals: shape and values
         diffs.append("validation.csv")
+    from trustnav_core.agents.checkpoint import POLICY_FILE, checkpoint_file
+
+    if (reference / POLICY_FILE).is_file():  # a committed study's policy file: the kept snapshot's actor
+        x, y = load_checkpoint(checkpoint_file(run)), load_checkpoint(reference / POLICY_FILE)
+        if not (x["actor"].keys() == y["actor"].keys() and all(torch.equal(x["actor"][k], y["actor"][k]) for k in y["actor"])):
+            diffs.append(POLICY_FILE)
     for name in ("checkpoint.pt", "best.pt"):
         if not (reference / name).is_file():
             continue
