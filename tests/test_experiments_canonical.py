@@ -112,3 +112,15 @@ def test_export_refuses_a_unit_trained_outside_the_mode(tmp_path):
     runs, _ = _gated_runs(tmp_path, reproducible=False)
     with pytest.raises(RecordError, match="reproducibility mode"):
         cs.export_runs(runs, tmp_path / "results", "test", 1.0)
+
+
+def test_one_committed_evaluation_unit_reruns_bit_for_bit():
+    """The study's live spot check: the cheapest committed work unit of the primary sweep, evaluated
+    again by the code running now from the committed policy file, gives the committed rows exactly
+    (every column but the wall time)."""
+    res = pathlib.Path(__file__).resolve().parents[1] / "results" / "canonical"
+    if not (res / "sweep" / "results.csv").is_file():
+        pytest.skip("no committed primary sweep yet")
+    unit = cs.committed_units(res)[0]
+    assert len(unit["runs"]) >= 1 and unit["steps"] > 0
+    assert cs.rerun_differences(unit) == []

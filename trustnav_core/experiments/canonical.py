@@ -34,7 +34,7 @@ import shutil
 import sys
 import time
 
-__all__ = ["SWEEPS", "EVAL_DIR", "expected_conditions", "export_sweeps", "MAIN_ARMS", "SAMPLING_ARMS", "ARM_SEEDS", "PRESET", "EPISODES", "EPISODE_STEPS", "TABLE2",
+__all__ = ["committed_units", "rerun_differences", "SWEEPS", "EVAL_DIR", "expected_conditions", "export_sweeps", "MAIN_ARMS", "SAMPLING_ARMS", "ARM_SEEDS", "PRESET", "EPISODES", "EPISODE_STEPS", "TABLE2",
            "BAND_CANDIDATES", "BAND_RULE", "PILOT_ARM", "PILOT_SEEDS", "SECONDARY", "TRAINING_COMMIT",
            "pilot_config", "band_levels", "primary_config", "exported_units", "export_runs", "run_phases", "main"]
 
@@ -283,6 +283,54 @@ def run_decomposition(results_dir, seeds=None) -> pathlib.Path:
     out.to_csv(tmp, index=False)
     tmp.replace(path)
     return path
+
+
+def committed_units(results_dir, folder: str = "sweep") -> list[dict]:
+    """The work units of a committed evaluation folder, rebuilt from its rows: every row of one unit
+    carries that unit's ``wall_s`` (its seconds over its episodes), so the rows of an (arm, seed)
+    grouped by it are the unit's runs, in the sweep's plan order (FGSM, then Gaussian, then clean;
+    by level, then episode). Each is a :func:`~trustnav_core.experiments.sweep.run_unit` task with
+    its rows under ``"rows"`` and its env steps under ``"steps"``, cheapest first."""
+    from trustnav_core.experiments.sweep import read_results
+
+    res = pathlib.Path(results_dir)
+    meta = json.loads((res / folder / "sweep.json").read_text())
+    order = {"fgsm": 0, "gaussian": 1, "none": 2}
+    groups: dict[tuple, list[dict]] = {}
+    for r in read_results(res / folder / "results.csv"):
+        groups.setdefault((r["agent"], r["train_seed"], r["wall_s"]), []).append(r)
+    units = []
+    for (agent, seed, _), rows in groups.items():
+        rows.sort(key=lambda r: (order[r["perturbation"]], r["level"], r["episode"]))
+        task = {"agent": agent, "train_seed": seed, "checkpoint": str(res / "runs" / f"{agent}-seed{seed}" / "policy.pt"),
+                "part": meta["part"], "clip": meta.get("clip", True), "eval_seed": meta["eval_seed"],
+                "max_steps": meta["max_steps"], "env_id": meta["env_id"], "eot_samples": meta.get("eot_samples", 1),
+                "runs": [(r["perturbation"], float(r["level"]), r["episode"]) for r in rows],
+                "rows": rows, "steps": sum(r["steps"] for r in rows)}
+        units.append(task)
+    return sorted(units, key=lambda u: u["steps"])
+
+
+def rerun_differences(unit: dict) -> list[str]:
+    """Evaluate a :func:`committed_units` unit again with the code running now and list the
+    (perturbation, level, episode, column) cells that differ from the committed rows (every column
+    but ``wall_s``); empty: bit for bit."""
+    from trustnav_core.experiments.sweep import RESULT_COLUMNS, run_unit
+
+    task = {k: v for k, v in unit.items() if k not in ("rows", "steps")}
+    now = {(r["perturbation"], float(r["level"]), r["episode"]): r for r in run_unit(task)}
+    diffs = []
+    for old in unit["rows"]:
+        key = (old["perturbation"], float(old["level"]), old["episode"])
+        new = now.get(key)
+        for c in RESULT_COLUMNS:
+            if c == "wall_s":
+                continue
+            a, b = old[c], (new or {}).get(c)
+            same = a == b or (isinstance(a, float) and isinstance(b, float) and a != a and b != b)  # NaN == NaN
+            if not same:
+                diffs.append(f"{key} {c}: {a!r} committed, {b!r} now")
+    return diffs
 
 
 def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str = "local", progress: bool = True,
