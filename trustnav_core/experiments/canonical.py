@@ -289,7 +289,8 @@ def committed_units(results_dir, folder: str = "sweep") -> list[dict]:
     """The work units of a committed evaluation folder, rebuilt from its rows: every row of one unit
     carries that unit's ``wall_s`` (its seconds over its episodes), so the rows of an (arm, seed)
     grouped by it are the unit's runs, in the sweep's plan order (FGSM, then Gaussian, then clean;
-    by level, then episode). Each is a :func:`~trustnav_core.experiments.sweep.run_unit` task with
+    by level, then episode). Rows folded in from a killed unit's journal carry a wall time each and
+    are not rebuilt. Each is a :func:`~trustnav_core.experiments.sweep.run_unit` task with
     its rows under ``"rows"`` and its env steps under ``"steps"``, cheapest first."""
     from trustnav_core.experiments.sweep import read_results
 
@@ -301,6 +302,8 @@ def committed_units(results_dir, folder: str = "sweep") -> list[dict]:
         groups.setdefault((r["agent"], r["train_seed"], r["wall_s"]), []).append(r)
     units = []
     for (agent, seed, _), rows in groups.items():
+        if len(rows) < 2:  # rows folded from a killed unit's journal: each has a wall time of its own
+            continue
         rows.sort(key=lambda r: (order[r["perturbation"]], r["level"], r["episode"]))
         task = {"agent": agent, "train_seed": seed, "checkpoint": str(res / "runs" / f"{agent}-seed{seed}" / "policy.pt"),
                 "part": meta["part"], "clip": meta.get("clip", True), "eval_seed": meta["eval_seed"],
