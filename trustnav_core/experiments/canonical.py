@@ -386,6 +386,10 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
                 sweep(_sweep(agents=MAIN_ARMS, seeds=tuple(seeds), clean=False, **changes), folder)
     if "export" in phases and ev.is_dir():
         export_sweeps(ev, res, band)
+        if band is not None:  # the rule's outcome, beside the pilot rows it follows from
+            (res / "band.json").write_text(json.dumps({"rule": f"control's median normalised score over seeds "
+                                                       f"{PILOT_SEEDS[0]}-{PILOT_SEEDS[-1]} in {list(BAND_RULE)}",
+                                                       "candidates": BAND_CANDIDATES, "kept": band}, indent=2) + "\n")
     if "decomposition" in phases:
         run_decomposition(res)
 
