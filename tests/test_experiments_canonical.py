@@ -121,6 +121,9 @@ def test_one_committed_evaluation_unit_reruns_bit_for_bit():
     res = pathlib.Path(__file__).resolve().parents[1] / "results" / "canonical"
     if not (res / "sweep" / "results.csv").is_file():
         pytest.skip("no committed primary sweep yet")
-    unit = cs.committed_units(res)[0]
+    units = cs.committed_units(res)
+    if not units:
+        pytest.skip("the committed primary sweep holds no finished run yet")
+    unit = units[0]
     assert len(unit["runs"]) >= 1 and unit["steps"] > 0
     assert cs.rerun_differences(unit) == []
