@@ -376,9 +376,11 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
         if band is None:
             raise FileNotFoundError("the band levels need the pilot first (--phases pilot)")
         for arms in (MAIN_ARMS, SAMPLING_ARMS):
-            seeds = sorted(set.intersection(*(set(have.get(a, ())) for a in arms)))
-            if seeds:  # one folder: both groups share conditions and episodes (PROTOCOL.md, amendment 2)
-                sweep(primary_config(band, arms, seeds), "sweep")
+            # seed by seed: a seed's arms finish before the next seed starts (the sweep runs its
+            # costliest units first), so a study stopped early holds whole seeds
+            for seed in sorted(set.intersection(*(set(have.get(a, ())) for a in arms))):
+                # one folder: both groups share conditions and episodes (PROTOCOL.md, amendment 2)
+                sweep(primary_config(band, arms, (seed,)), "sweep")
     if "secondary" in phases:
         seeds = sorted(set.intersection(*(set(have.get(a, ())) for a in MAIN_ARMS)) & set(range(10)))
         for folder, changes in SECONDARY.items():
