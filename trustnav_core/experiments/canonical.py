@@ -337,7 +337,7 @@ def rerun_differences(unit: dict) -> list[str]:
 
 
 def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str = "local", progress: bool = True,
-               argv=()) -> None:
+               argv=(), address: str | None = None) -> None:
     """Run the named phases in order (see the module docstring); each skips what is done. The
     evaluations run into ``runs_dir/evaluation/<folder>`` and ``export`` copies their finished runs."""
     from trustnav_core.experiments.competence import run_competence
@@ -347,6 +347,7 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
     ev = runs / EVAL_DIR
+    engine = get_engine(engine, workers, address)  # a Ray cluster at address, or local processes
     res.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     command = "python -m trustnav_core.experiments.canonical " + " ".join(argv)
@@ -362,7 +363,7 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
         tmp.write_text(json.dumps(random_anchor(_sweep(agents=(PILOT_ARM,), seeds=(0,))), indent=2) + "\n")
         tmp.replace(anchors_path)
     sweep = lambda cfg, folder: run_sweep(cfg, checkpoint_paths(res / "runs", cfg.agents, cfg.seeds), ev / folder,  # noqa: E731
-                                          engine=get_engine(engine, workers), workers=workers, progress=progress)
+                                          engine=engine, workers=workers, progress=progress)
     if "pilot" in phases:
         seeds = tuple(s for s in PILOT_SEEDS if s in have.get(PILOT_ARM, ()))  # those exported so far
         if seeds:
@@ -408,12 +409,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", default="results/canonical", help="the folder to commit")
     parser.add_argument("--phases", nargs="+", default=list(PHASES), choices=PHASES)
     parser.add_argument("--workers", type=positive_int, default=2)
-    parser.add_argument("--engine", default="local")
+    parser.add_argument("--engine", default="local", choices=("local", "serial", "ray"))
+    parser.add_argument("--address", default=None, help="a running Ray cluster for --engine ray (HOST:6379, auto, "
+                        "ray://HOST:10001); without it Ray starts locally")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     try:
         run_phases(args.runs, args.results, args.phases, workers=args.workers, engine=args.engine,
-                   progress=not args.quiet, argv=argv)
+                   progress=not args.quiet, argv=argv, address=args.address)
     except (ValueError, FileNotFoundError) as err:
         print(f"canonical study: error: {err}", file=sys.stderr)
         return 2
