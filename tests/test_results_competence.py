@@ -154,6 +154,29 @@ def test_chapter_10b_agents_are_what_the_chapter_asks_for():
         assert ckpt["finished"] and ckpt["seed"] == 0 and config_diff(ckpt["config"], want) == [], run.name
 
 
+def test_chapter_10b_sweep_is_over_the_committed_agents_and_their_code():
+    """``results/ch10b-agents/sweep``: the sweep chapter 10b reads is keyed on these four checkpoints
+    and on the code the runs' manifest records, and holds every row its config asks for — so a
+    stamp of the runs alone (the sweep left on older code) fails here instead of leaving the
+    chapter to evaluate the sweep again in every build."""
+    from trustnav_core.experiments.sweep import SweepConfig, file_sha256, read_results
+
+    folder = RESULTS / "ch10b-agents"
+    config = SweepConfig(**json.loads((folder / "sweep" / "config.json").read_text()))
+    meta = json.loads((folder / "sweep" / "sweep.json").read_text())
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert meta["source_sha256"] == manifest["source_sha256"], \
+        "the sweep's code hash is not the runs': python tools/verify_committed_runs.py ch10b-agents --sweeps-only --stamp"
+    assert meta["checkpoints"] == {f"{a}-seed0": file_sha256(folder / "runs" / f"{a}-seed0" / "checkpoint.pt")
+                                   for a in config.agents}
+    assert (meta["max_steps"], meta["eval_seed"], meta.get("eot_samples", 1)) == (config.max_steps, config.eval_seed,
+                                                                                  config.eot_samples)
+    rows = read_results(folder / "sweep" / "results.csv")
+    keys = {(r["agent"], r["perturbation"], r["level"], r["episode"]) for r in rows}
+    assert len(rows) == len(keys) == config.n_rows()
+    assert keys == {(a, k, float(x), e) for a in config.agents for k, x in config.conditions() for e in range(config.episodes)}
+
+
 def test_paper_preset_beta0_diagnostic_is_the_same_run_without_the_kl():
     """``results/paper-preset/runs/trust-nav-beta0-seed0``: Table 1's Trust-Nav preset and seed with
     β = 0 and a 41,000-step budget, and nothing else changed — what chapter 7b's comparison needs."""

@@ -24,6 +24,17 @@ It is not a retrain on the committed files' platform, and the stamped note says 
 manifest of this code, platform and mode: how the runs move to a change that moves their floats.
 In the reproducibility mode (:mod:`trustnav_core.reproducible`) a study's platform is any CPU with
 its baseline, so the plain check then runs on any such CPU.
+
+**A committed sweep.** A study may also keep the robustness sweep of its runs (``sweep/``: the
+sweep's ``config.json``, and ``results.csv``, ``sweep.json`` and ``manifest.json`` as written by
+:func:`~trustnav_core.experiments.sweep.run_sweep`); chapter 10b reads its rows instead of
+evaluating the agents again while ``sweep.json`` records the code running now (the sweep's own
+rule for reusing rows). The sweep's rows are keyed on the code like the runs, so the tool checks
+it with them: after the runs are equal it re-runs the sweep from ``config.json`` on the committed
+checkpoints (``--jobs`` processes) and compares every row, every column but ``wall_s``, bit for
+bit; ``--stamp`` then moves the sweep's hash too and ``--replace`` writes the re-run in its place.
+``--sweeps-only`` does only this part, for runs whose manifest already records this code (with
+``--replace WHY`` it writes a study's sweep afresh: how one is made).
 Exit status: 0 all equal, 1 a difference, 2 not verifiable here.
 """
 
@@ -99,9 +110,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--replace", metavar="WHY", help="retrain every run here and put the retrain in place of the "
                         "committed files (any platform), with a manifest of this code, platform and mode; WHY goes "
                         "into its 'retrained' note")
+    parser.add_argument("--sweeps-only", action="store_true", help="only the studies' committed sweeps: re-run and "
+                        "compare (--stamp: move their hash; --replace WHY: write them afresh); the runs must be this code's")
     args = parser.parse_args(argv)
+    if args.sweeps_only:
+        return sweeps_only(args.studies, args.jobs, stamp=args.stamp, replace_why=args.replace)
     if args.replace:
-        return replace(args.studies, args.jobs, args.replace)
+        status = replace(args.studies, args.jobs, args.replace)
+        for study in args.studies if status == 0 else []:
+            if sweep_config(ROOT / "results" / study) is not None:
+                write_sweep(ROOT / "results" / study, args.jobs, args.replace)
+        return status
 
     from trustnav_core.experiments.manifest import (git_commit, platform_fingerprint, read_manifest, same_platform,
                                                     source_hash)
@@ -140,6 +159,22 @@ def main(argv: list[str] | None = None) -> int:
                 subprocess.run(["git", "worktree", "remove", "--force", str(before)], cwd=ROOT)
     if status:
         return status
+    sweeps = []
+    for study in args.studies:  # the runs are what this code trains: is the sweep over them what it evaluates?
+        folder = ROOT / "results" / study
+        if sweep_config(folder) is None:
+            continue
+        if not same_platform(read_manifest(folder / SWEEP / "manifest.json")):
+            print(f"  {study}/{SWEEP}: made on another platform, not re-run here; it is not stamped (the chapter "
+                  "evaluates its agents itself until it is)")
+            continue
+        diffs, wall = verify_sweep(folder, args.jobs)
+        print(f"  {study}/{SWEEP}: {'equal' if not diffs else 'DIFFERS: ' + '; '.join(diffs[:10])} ({wall:.0f} s)", flush=True)
+        if diffs:
+            print(f"{len(diffs)} differences: the committed sweep is not what this code evaluates — nothing stamped "
+                  "(--replace WHY rewrites it)")
+            return 1
+        sweeps.append(folder)
     if args.stamp:
         commit = git_commit()
         today = datetime.date.today().isoformat()
@@ -155,6 +190,8 @@ def main(argv: list[str] | None = None) -> int:
             manifest["source_sha256_note"] = "; ".join(filter(None, [manifest.get("source_sha256_note"), note]))
             (ROOT / "results" / study / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
             print(f"{study}: manifest stamped with {code}")
+        for folder in sweeps:
+            stamp_sweep(folder, how)
     return 0
 
 
@@ -206,6 +243,138 @@ def replace(studies: list[str], jobs: int, why: str) -> int:
         manifest.pop("source_sha256_note", None)
         (folder / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
         print(f"{study}: {len(runs)} runs replaced, manifest rewritten")
+    return 0
+
+
+SWEEP = "sweep"  # a study's committed robustness sweep over its runs: results/<study>/sweep
+SWEEP_FILES = ("results.csv", "sweep.json")  # what run_sweep writes (config.json is the input, manifest.json the record)
+
+
+def sweep_config(folder: pathlib.Path):
+    """The :class:`~trustnav_core.experiments.sweep.SweepConfig` of ``folder/sweep/config.json``, or None."""
+    path = pathlib.Path(folder) / SWEEP / "config.json"
+    if not path.is_file():
+        return None
+    from trustnav_core.experiments.sweep import SweepConfig
+
+    return SweepConfig(**json.loads(path.read_text()))
+
+
+def run_committed_sweep(folder: pathlib.Path, out: pathlib.Path, jobs: int):
+    """The sweep of ``folder/sweep/config.json`` over the committed runs ``folder/runs``, run afresh
+    into ``out`` (``jobs`` processes; the engine does not change a row): its rows as a DataFrame."""
+    from trustnav_core.experiments.sweep import checkpoint_paths, run_sweep
+
+    config = sweep_config(folder)
+    checkpoints = checkpoint_paths(pathlib.Path(folder) / "runs", config.agents, config.seeds)
+    return run_sweep(config, checkpoints, out, engine="local" if jobs > 1 else "serial", workers=max(1, jobs),
+                     progress=False)
+
+
+def sweep_differences(new, old) -> list[str]:
+    """What differs between two sweeps' rows (DataFrames): missing or extra rows, and every
+    (row, column) whose value is not the same — all columns but ``wall_s``, NaN equal to NaN."""
+    import pandas as pd
+
+    from trustnav_core.experiments.sweep import KEY_COLUMNS, RESULT_COLUMNS
+
+    key = list(KEY_COLUMNS)
+    a, b = new.set_index(key).sort_index(), old.set_index(key).sort_index()
+    if not a.index.equals(b.index):
+        return [f"rows: {len(a.index.difference(b.index))} new only, {len(b.index.difference(a.index))} committed only"]
+    diffs = []
+    for col in (c for c in RESULT_COLUMNS if c not in KEY_COLUMNS and c != "wall_s"):
+        x, y = a[col].to_numpy(), b[col].to_numpy()
+        same = (x == y) | (pd.isna(x) & pd.isna(y))
+        diffs += [f"{' '.join(map(str, k))}: {col} {u!r} now, {v!r} committed"
+                  for k, u, v, ok in zip(a.index, x, y, same) if not ok]
+    return diffs
+
+
+def verify_sweep(folder: pathlib.Path, jobs: int) -> tuple[list[str], float]:
+    """Re-run ``folder``'s committed sweep here and list what differs from its rows (empty: bit for bit)."""
+    import pandas as pd
+
+    from trustnav_core.experiments.sweep import RESULT_COLUMNS, read_results
+
+    t0 = time.perf_counter()
+    old = pd.DataFrame(read_results(pathlib.Path(folder) / SWEEP / "results.csv"), columns=list(RESULT_COLUMNS))
+    with tempfile.TemporaryDirectory() as tmp:
+        new = run_committed_sweep(folder, pathlib.Path(tmp) / SWEEP, jobs)
+    return sweep_differences(new, old), time.perf_counter() - t0
+
+
+def write_sweep(folder: pathlib.Path, jobs: int, why: str) -> None:
+    """Run ``folder``'s sweep afresh from its ``config.json`` and put its files in place, with a
+    manifest of this code, platform and mode."""
+    import shutil
+    from dataclasses import asdict
+
+    from trustnav_core.experiments.manifest import write_manifest
+
+    folder = pathlib.Path(folder)
+    config = sweep_config(folder)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        df = run_committed_sweep(folder, pathlib.Path(tmp) / SWEEP, jobs)
+        for name in SWEEP_FILES:
+            shutil.copy2(pathlib.Path(tmp) / SWEEP / name, folder / SWEEP / name)
+    wall = time.perf_counter() - t0
+    write_manifest(folder / SWEEP / "manifest.json", threads=1, wall_s=wall, configs={"sweep": asdict(config)},
+                   command=f"python tools/verify_committed_runs.py {folder.name} --sweeps-only --replace WHY",
+                   extra={"rows": len(df), "written": f"{datetime.date.today().isoformat()}: {why}"})
+    print(f"{folder.name}/{SWEEP}: {len(df)} rows written ({wall:.0f} s)", flush=True)
+
+
+def stamp_sweep(folder: pathlib.Path, how: str) -> None:
+    """Record this code's hash in ``folder``'s sweep (``sweep.json``, which the sweep reuses rows by,
+    and its manifest), with a dated note of how it was verified."""
+    from trustnav_core.experiments.manifest import git_commit, source_hash
+
+    code, commit = source_hash(), git_commit()
+    sweep_json, manifest_path = pathlib.Path(folder) / SWEEP / "sweep.json", pathlib.Path(folder) / SWEEP / "manifest.json"
+    meta, manifest = json.loads(sweep_json.read_text()), json.loads(manifest_path.read_text())
+    if meta.get("source_sha256") == code and manifest.get("source_sha256") == code:
+        return
+    note = (f"{datetime.date.today().isoformat()}: moved from {meta.get('source_sha256')} to {code} by "
+            f"tools/verify_committed_runs.py at {str(commit['commit'])[:10]}{' (uncommitted changes)' if commit['dirty'] else ''}: "
+            f"{how}; its rows re-run bit for bit")
+    meta["source_sha256"] = manifest["source_sha256"] = code
+    manifest["source_sha256_note"] = "; ".join(filter(None, [manifest.get("source_sha256_note"), note]))
+    sweep_json.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
+    print(f"{pathlib.Path(folder).name}/{SWEEP}: stamped with {code}")
+
+
+def sweeps_only(studies: list[str], jobs: int, stamp: bool = False, replace_why: str | None = None) -> int:
+    """``--sweeps-only``: each study's committed sweep re-run and compared (``stamp``: its hash moved
+    if equal) or, with ``replace_why``, written afresh. The study's runs must be this code's."""
+    from trustnav_core.experiments.manifest import read_manifest, same_platform, source_hash
+
+    code = source_hash()
+    folders = [ROOT / "results" / s for s in studies if sweep_config(ROOT / "results" / s) is not None]
+    if not folders:
+        print("no committed sweep (sweep/config.json) in", ", ".join(studies))
+        return 2
+    for folder in folders:
+        manifest = read_manifest(folder / "manifest.json")
+        if manifest.get("source_sha256") != code:
+            print(f"{folder.name}: its runs are recorded for the code {manifest.get('source_sha256')}, not {code}: "
+                  "verify (and stamp) the runs first")
+            return 2
+        if replace_why:
+            write_sweep(folder, jobs, replace_why)
+            continue
+        if (folder / SWEEP / "manifest.json").is_file() and not same_platform(read_manifest(folder / SWEEP / "manifest.json")):
+            print(f"{folder.name}/{SWEEP}: made on another platform: a re-run here cannot be expected to be bit for bit")
+            return 2
+        diffs, wall = verify_sweep(folder, jobs)
+        print(f"  {folder.relative_to(ROOT)}/{SWEEP}: {'equal' if not diffs else 'DIFFERS: ' + '; '.join(diffs[:10])} ({wall:.0f} s)",
+              flush=True)
+        if diffs:
+            return 1
+        if stamp:
+            stamp_sweep(folder, "its runs already this code's")
     return 0
 
 
