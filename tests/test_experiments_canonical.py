@@ -127,3 +127,20 @@ def test_one_committed_evaluation_unit_reruns_bit_for_bit():
     unit = units[0]
     assert len(unit["runs"]) >= 1 and unit["steps"] > 0
     assert cs.rerun_differences(unit) == []
+
+
+@pytest.mark.parametrize("arm", ["trust-nav", "det-nav"])
+def test_the_books_seed_1_agents_are_the_canonical_seed_1(arm):
+    """Chapters 7b and 8's case-study seed is a seed of the canonical set: the same kept actor,
+    bit for bit, and the same validation rows."""
+    import torch
+
+    from trustnav_core.agents.checkpoint import load_checkpoint
+
+    results = pathlib.Path(__file__).resolve().parents[1] / "results"
+    book, canon = results / "book-agents" / "runs" / f"{arm}-seed1", results / "canonical" / "runs" / f"{arm}-seed1"
+    if not (book / "best.pt").is_file() or not (canon / "policy.pt").is_file():
+        pytest.skip("committed runs not present")
+    a, b = load_checkpoint(book / "best.pt")["actor"], load_checkpoint(canon / "policy.pt")["actor"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert (book / "validation.csv").read_bytes() == (canon / "validation.csv").read_bytes()
