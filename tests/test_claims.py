@@ -48,6 +48,8 @@ def make_study(tmp_path, name, seeds, ret, var=None, levels=LEVELS, episodes=2, 
     if var is not None:
         r["mean_action_variance"] = [var(k, lv) * g.lognormal(0, 0.1) if a == "trust-nav" else 0.0
                                      for a, k, lv in zip(r["agent"], r["perturbation"], r["level"])]
+    if "mean_logit_variance" in r:  # a sweep without the logit readings (as before they were recorded)
+        r["mean_logit_variance"] = np.nan
     r[list(RESULT_COLUMNS)].to_csv(path / "sweep" / "results.csv", index=False, na_rep="nan", lineterminator="\n")
     return path
 

@@ -531,8 +531,9 @@ def c4_rows(study, reps: int = REPS, seed: int = 0) -> list[dict]:
             c = claim(f"C4-{kind}{'-logit' if space == 'logit' else ''}")
             n_tn = int(results.loc[results["agent"] == "trust-nav", "train_seed"].nunique())
             n = {"trust-nav": n_tn}
-            if column not in results.columns:
-                rows.append(_open(c, f"the sweep has no column {column!r} (tr Σ_z per frame)", n_per_arm=_n_text(n)))
+            # a sweep made before the logit readings loads with the column all NaN: no readings either
+            if column not in results.columns or results.loc[results["agent"] == "trust-nav", column].isna().all():
+                rows.append(_open(c, f"the sweep has no readings in column {column!r} (tr Σ_z per frame)", n_per_arm=_n_text(n)))
                 continue
             if n_tn == 0:
                 rows.append(_open(c, "no trust-nav rows in the sweep", n_per_arm=_n_text(n)))
