@@ -17,3 +17,16 @@ def committed_runs(study: str) -> list[tuple[str, int, int, dict]]:
         config = json.loads((run / "config.json").read_text())
         out.append((arm, int(seed), config.pop("seed"), config))
     return out
+
+
+def committed_book_run(arm: str):
+    """``results/book-agents/runs/<arm>-seed1``, the book's committed seed-1 run; the test is
+    skipped where the checkout lacks it."""
+    import pathlib
+
+    import pytest
+
+    run = pathlib.Path(__file__).resolve().parents[1] / "results" / "book-agents" / "runs" / f"{arm}-seed1"
+    if not (run / "best.pt").is_file():
+        pytest.skip("committed book agents not present")
+    return run

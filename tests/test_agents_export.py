@@ -97,9 +97,9 @@ def test_policy_file_acts_as_the_snapshot_and_has_no_critic(tmp_path, name):
 
     from trustnav_core.agents.checkpoint import POLICY_FILE, load_agent, save_policy
 
-    run = pathlib.Path(__file__).resolve().parents[1] / "results" / "book-agents" / "runs" / f"{name}-seed1"
-    if not (run / "best.pt").is_file():
-        pytest.skip("committed book agents not present")
+    from results_fixtures import committed_book_run
+
+    run = committed_book_run(name)
     out = save_policy(run, tmp_path)
     assert out.name == POLICY_FILE and out.stat().st_size < 0.6 * (run / "best.pt").stat().st_size
     snapshot, policy = load_agent(run), load_agent(tmp_path)
@@ -120,9 +120,9 @@ def test_run_differences_compares_a_policy_file_with_the_kept_snapshot(tmp_path)
     from trustnav_core.agents.checkpoint import POLICY_FILE, atomic_save, load_checkpoint, save_policy
     from trustnav_core.agents.runfiles import run_differences
 
-    run = pathlib.Path(__file__).resolve().parents[1] / "results" / "book-agents" / "runs" / "trust-nav-seed1"
-    if not (run / "best.pt").is_file():
-        pytest.skip("committed book agents not present")
+    from results_fixtures import committed_book_run
+
+    run = committed_book_run("trust-nav")
     ref = tmp_path / "committed"
     ref.mkdir()
     for name in ("config.json", "run.json", "metrics.csv", "validation.csv"):

@@ -71,9 +71,9 @@ def _gated_runs(tmp_path, reproducible=True):
     import csv
     import shutil
 
-    src = pathlib.Path(__file__).resolve().parents[1] / "results" / "book-agents" / "runs" / "trust-nav-seed1"
-    if not (src / "best.pt").is_file():
-        pytest.skip("committed book agents not present")
+    from results_fixtures import committed_book_run
+
+    src = committed_book_run("trust-nav")
     runs = tmp_path / "runs"
     shutil.copytree(src, runs / "trust-nav-seed1")
     record = json.loads((runs / "trust-nav-seed1" / "run.json").read_text())
