@@ -34,10 +34,14 @@ def book_skeleton(dst: pathlib.Path, toc: str) -> pathlib.Path:
 
 
 def load_tool(name: str):
-    """The module ``tools/<name>.py`` (tools/ is not a package)."""
+    """The module ``tools/<name>.py`` or, for a research script, ``studies/<name>.py`` (neither folder
+    is a package)."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location(name, pathlib.Path(__file__).resolve().parents[1] / "tools" / f"{name}.py")
+    root = pathlib.Path(__file__).resolve().parents[1]
+    path = next((p for p in (root / "tools" / f"{name}.py", root / "studies" / f"{name}.py") if p.is_file()),
+                root / "tools" / f"{name}.py")
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

@@ -17,9 +17,9 @@ criterion on the same 20 test episodes:
 Resumable: finished (agent, seed) rows in OUT/selection.csv are skipped; training resumes from
 checkpoint.pt. Book chapter 7b reads the committed result, ``results/selection-rule/``:
 
-    python tools/selection_rule.py runs/selection-rule 40-59 2          # train and gate (2 workers)
-    python tools/selection_rule.py runs/selection-rule 40-59 2 --drive  # then the "drive" rule
-    python tools/selection_rule.py runs/selection-rule --export results/selection-rule WALL_S
+    python studies/selection_rule.py runs/selection-rule 40-59 2          # train and gate (2 workers)
+    python studies/selection_rule.py runs/selection-rule 40-59 2 --drive  # then the "drive" rule
+    python studies/selection_rule.py runs/selection-rule --export results/selection-rule WALL_S
 
 Seeds 40-59 are fresh: no decision of the teaching preset, nor the idea of this rule, saw them (the
 rule was suggested by the validation rows of seeds 0-39). ``SEL_PRESET`` and ``SEL_OVERRIDES`` (JSON)
@@ -182,9 +182,9 @@ def export(runs: pathlib.Path, results: pathlib.Path, wall_s: float) -> None:
     pd.concat(val).to_csv(results / "validation.csv", index=False)
     agents = sorted(set(table.agent))
     seeds = sorted(set(int(s) for s in table.seed))
-    write_manifest(results / "manifest.json", command=f"python tools/selection_rule.py {runs} {seeds[0]}-{seeds[-1]} 2"
-                   f" && python tools/selection_rule.py {runs} {seeds[0]}-{seeds[-1]} 2 --drive"
-                   f" && python tools/selection_rule.py {runs} --export {results} {wall_s:.0f}",
+    write_manifest(results / "manifest.json", command=f"python studies/selection_rule.py {runs} {seeds[0]}-{seeds[-1]} 2"
+                   f" && python studies/selection_rule.py {runs} {seeds[0]}-{seeds[-1]} 2 --drive"
+                   f" && python studies/selection_rule.py {runs} --export {results} {wall_s:.0f}",
                    configs={a: resolve_config(a, "teaching", TRAIN).to_dict() for a in agents}, wall_s=wall_s,
                    threads=1, extra={"seeds": seeds, "rules": sorted(set(table["rule"])), "workers": 2})
 

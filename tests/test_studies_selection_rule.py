@@ -1,4 +1,4 @@
-"""tools/selection_rule.py (book chapter 7b, "Which snapshot?"): each rule keeps the snapshot it says,
+"""studies/selection_rule.py (book chapter 7b, "Which snapshot?"): each rule keeps the snapshot it says,
 and keeping every validated snapshot leaves the training run unchanged, bit for bit."""
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def test_pick_follows_each_rule_and_its_ties():
 
 
 def test_snapshot_oracle_gates_every_snapshot_of_a_plain_run(tmp_path):
-    """tools/snapshot_oracle.py: one row per validated snapshot, the kept one is best.pt's, the run is a
+    """studies/snapshot_oracle.py: one row per validated snapshot, the kept one is best.pt's, the run is a
     plain run (checked as its own reference), and the summary's best is the highest test score."""
     from trustnav_core.agents import training
     from trustnav_core.agents.checkpoint import load_checkpoint

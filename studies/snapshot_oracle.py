@@ -14,8 +14,8 @@ each retrained run against that study's run: metrics and validation rows equal b
 the study's platform and code), and the kept snapshot's test equal to the study's row. The tool
 records both checks.
 
-    python tools/snapshot_oracle.py runs/oracle det-nav:0 det-nav:12 det-nav:19 --workers 2 --reference results/competence-amd
-    python tools/snapshot_oracle.py runs/oracle --export results/snapshot-oracle --reference results/competence-amd
+    python studies/snapshot_oracle.py runs/oracle det-nav:0 det-nav:12 det-nav:19 --workers 2 --reference results/competence-amd
+    python studies/snapshot_oracle.py runs/oracle --export results/snapshot-oracle --reference results/competence-amd
 
 Resumable: runs already in OUT/oracle.csv are skipped; an interrupted training resumes.
 """
@@ -31,7 +31,7 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # trustnav_core from this checkout
-sys.path.insert(0, str(ROOT / "tools"))  # selection_rule
+sys.path.insert(0, str(ROOT / "studies"))  # selection_rule
 from selection_rule import NO_TIEBREAK as TRAIN  # noqa: E402  (competence-teaching's failing runs, as they ran)
 
 
@@ -79,9 +79,9 @@ def export(out: pathlib.Path, results: pathlib.Path, reference: str | None, wall
     runs.to_csv(results / "runs.csv", index=False)
     pairs = " ".join(f"{a}:{s}" for a, s in zip(runs.agent, runs.seed))
     write_manifest(results / "manifest.json",
-                   command=f"python tools/snapshot_oracle.py {out} {pairs} --workers {workers}"
+                   command=f"python studies/snapshot_oracle.py {out} {pairs} --workers {workers}"
                            + (f" --reference {reference}" if reference else "")
-                           + f" && python tools/snapshot_oracle.py {out} --export {results}"
+                           + f" && python studies/snapshot_oracle.py {out} --export {results}"
                            + (f" --reference {reference}" if reference else ""),
                    configs={a: resolve_config(a, "teaching", TRAIN).to_dict() for a in sorted(set(runs.agent))},
                    wall_s=wall_s, threads=1, extra={"runs": pairs.split(), "reference": reference, "workers": workers})

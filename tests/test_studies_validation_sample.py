@@ -1,4 +1,4 @@
-"""tools/validation_sample.py (book chapter 7b, "A larger validation sample"): every rule keeps the
+"""studies/validation_sample.py (book chapter 7b, "A larger validation sample"): every rule keeps the
 snapshot it says, the pruning skips only snapshots that cannot win, and the run is a plain run."""
 
 from __future__ import annotations

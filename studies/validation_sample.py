@@ -23,8 +23,8 @@ snapshot is then gated by the competence criterion (the 20 ``"test"`` episodes o
 snapshot two rules share is gated once. The validation episodes of the kept snapshot are re-run and
 must reproduce its stored mean reward bit for bit.
 
-    python tools/validation_sample.py runs/valsample 60-79 --workers 2
-    python tools/validation_sample.py runs/valsample --export results/validation-sample --wall 6000
+    python studies/validation_sample.py runs/valsample 60-79 --workers 2
+    python studies/validation_sample.py runs/valsample --export results/validation-sample --wall 6000
 
 Resumable: (agent, seed) pairs in OUT/rules.csv are skipped, an interrupted training resumes. Seeds are
 queued seed by seed, Trust-Nav then Det-Nav, so a stopped study has (nearly) as many seeds of each.
@@ -42,7 +42,7 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # trustnav_core from this checkout
-sys.path.insert(0, str(ROOT / "tools"))  # selection_rule
+sys.path.insert(0, str(ROOT / "studies"))  # selection_rule
 
 EXTRA = 10  # validation episodes added to the run's own (episodes 6-15 of stream "validation")
 RULES = ("kept", "tie16", "drive16")
@@ -189,8 +189,8 @@ def export(out: pathlib.Path, results: pathlib.Path, wall_s: float, workers: int
     summarise(rules).to_csv(results / "summary.csv", index=False)
     seeds = sorted(set(int(s) for s in rules.seed))
     write_manifest(results / "manifest.json",
-                   command=f"python tools/validation_sample.py {out} {seeds[0]}-{seeds[-1]} --workers {workers}"
-                           f" && python tools/validation_sample.py {out} --export {results} --wall {wall_s:.0f}",
+                   command=f"python studies/validation_sample.py {out} {seeds[0]}-{seeds[-1]} --workers {workers}"
+                           f" && python studies/validation_sample.py {out} --export {results} --wall {wall_s:.0f}",
                    configs={a: resolve_config(a, "teaching", TRAIN).to_dict() for a in sorted(set(rules.agent))},
                    wall_s=wall_s, threads=1, extra={"seeds": seeds, "rules": list(RULES), "extra_episodes": EXTRA,
                                                      "workers": workers})
