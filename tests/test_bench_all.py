@@ -87,3 +87,29 @@ def test_interleaved_rounds_time_every_contender_in_every_round_both_ways():
             assert timed[:4] == ["a", "slow", "slow", "a"]
         else:  # every cheap call of a round, then the slow one's
             assert timed[:2] == ["a", "a"] and timed.count("slow") >= 3
+
+
+def test_the_stored_monte_carlo_references_are_the_ones_this_code_looks_up(tmp_path):
+    """Chapter 10 reads results/mc-references by key: each of its three references must be stored
+    under the key today's policy, states and seeds give (else the chapter silently samples it, a
+    minute each), and a store is only ever read for its own key."""
+    import json
+    import pathlib
+
+    import torch
+
+    from trustnav_core.bench.references import CHAPTER_SAMPLES, chapter_references, policy_reference, reference_key
+
+    store = pathlib.Path(__file__).resolve().parents[1] / "results" / "mc-references"
+    listed = json.loads((store / "manifest.json").read_text())["configs"]["references"]
+    keys = [reference_key(net, x, pose, CHAPTER_SAMPLES, 1) for _, _, net, x, pose in chapter_references()]
+    assert sorted(f"{k}.pt" for k in keys) == sorted(listed) == sorted(p.name for p in store.glob("*.pt"))
+    for key in keys:
+        cov = torch.load(store / f"{key}.pt", weights_only=True)
+        assert cov.shape == (2, 3, 3) and cov.dtype == torch.float64
+        assert torch.equal(cov, cov.transpose(-1, -2)) and bool((torch.linalg.eigvalsh(cov) > -1e-12).all())
+    # a file under another key is never read: a fake store of zeros is used only under its own key
+    _, _, net, x, pose = chapter_references()[0]
+    torch.save(torch.zeros(2, 3, 3, dtype=torch.float64), tmp_path / f"{reference_key(net, x, pose, 1000, 1)}.pt")
+    assert not policy_reference(net, x, pose, 1000, 1, tmp_path).any()
+    assert policy_reference(net, x, pose, 1000, 2, tmp_path).abs().sum() > 0

@@ -126,29 +126,27 @@ POLICY_CONTENDERS = tuple([("diag", r) for r in ("taylor", "unscented", "exact-r
 
 
 def policy_table(var_scales=(1.0, 10.0), ref_samples: int = 20_000, threads: int = 1, rounds: int = 3,
-                 states: int = 2, seed: int = 0, contenders=POLICY_CONTENDERS, ref_threads: int | None = None) -> list[dict]:
+                 states: int = 2, seed: int = 0, contenders=POLICY_CONTENDERS, ref_threads: int | None = None,
+                 reference_store=None) -> list[dict]:
     """The 360-beam ReLU policy (float32): forward time × Taylor and action-covariance error vs MC,
     per ``(trunk, rule)`` in ``contenders`` (each trunk needs its ``"taylor"`` entry). The reference
-    runs with ``ref_threads`` threads (default: the current setting), the timings with ``threads``."""
+    runs with ``ref_threads`` threads (default: the current setting), the timings with ``threads``;
+    ``reference_store``: a folder of stored references (:func:`~trustnav_core.bench.references.policy_reference`)."""
     import torch
 
     from trustnav_core.bench.moments import _cov_error, interleaved_medians, synthetic_scans
-    from trustnav_core.moments import build_policy, streaming_moments
+    from trustnav_core.bench.references import policy_reference, scaled_policy
+    from trustnav_core.moments import build_policy
     from trustnav_core.moments.architectures import N_BEAMS
 
     f32 = torch.float32
     x, pose = (t.to(f32) for t in synthetic_scans(states, N_BEAMS, seed))
     rows = []
     for vs in var_scales:
-        torch.manual_seed(seed)
-        base = build_policy(activation="relu", dtype=f32)
-        with torch.no_grad():
-            for layer in base.variational_layers():
-                layer.weight_rho.copy_(torch.log(torch.expm1(layer.weight_var * vs)))
+        base = scaled_policy("relu", vs, seed)
         if ref_threads:
             torch.set_num_threads(ref_threads)
-        ref = streaming_moments(base, x, ref_samples, extra=pose, generator=torch.Generator().manual_seed(seed + 1),
-                                chunk_size=500).cov
+        ref = policy_reference(base, x, pose, ref_samples, seed + 1, reference_store)
         torch.set_num_threads(threads)
         nets = {}
         for trunk, rule in contenders:

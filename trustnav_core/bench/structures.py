@@ -62,24 +62,25 @@ def size_table(channels=(8, 16, 32), lengths=(32, 64, 128), ranks=(8,), rounds: 
 
 
 def policy_table(trunks=("diag", "channel", "lowrank:32", "lowrank", "lowrank:128"), ref_samples: int = 20_000, threads: int = 1,
-                 rounds: int = 3, states: int = 2, seed: int = 0, ref_threads: int | None = None) -> list[dict]:
+                 rounds: int = 3, states: int = 2, seed: int = 0, ref_threads: int | None = None,
+                 reference_store=None) -> list[dict]:
     """The 360-beam policy (ELU, float32) per trunk: time [ms], × the first trunk, peak memory of the
-    trunk's moments, action-covariance error vs MC (``ref_threads`` threads; default: current)."""
+    trunk's moments, action-covariance error vs MC (``ref_threads`` threads; default: current;
+    ``reference_store``: a folder of stored references, :func:`~trustnav_core.bench.references.policy_reference`)."""
     import torch
 
     from trustnav_core.bench.moments import _cov_error, interleaved_medians, synthetic_scans
+    from trustnav_core.bench.references import policy_reference, scaled_policy
     from trustnav_core.checks.beyond import moment_bytes
-    from trustnav_core.moments import as_moments, build_policy, streaming_moments
+    from trustnav_core.moments import as_moments, build_policy
     from trustnav_core.moments.architectures import N_BEAMS
 
     f32 = torch.float32
     x, pose = (t.to(f32) for t in synthetic_scans(states, N_BEAMS, seed))
-    torch.manual_seed(seed)
-    base = build_policy(dtype=f32)
+    base = scaled_policy("elu", None, seed)
     if ref_threads:
         torch.set_num_threads(ref_threads)
-    ref = streaming_moments(base, x, ref_samples, extra=pose, generator=torch.Generator().manual_seed(seed + 1),
-                            chunk_size=500).cov
+    ref = policy_reference(base, x, pose, ref_samples, seed + 1, reference_store)
     torch.set_num_threads(threads)
     nets = {}
     for t in trunks:
