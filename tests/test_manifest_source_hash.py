@@ -50,3 +50,16 @@ def test_a_change_to_what_runs_moves_the_hash(tmp_path):
         assert fingerprint(tmp_path, changed) != base, changed
     (tmp_path / "trustnav_core" / "other.py").write_text("X = 1\n")  # a new file
     assert source_hash(tmp_path) != base
+
+
+def test_a_manifest_records_paths_inside_the_checkout_relative_to_it(tmp_path):
+    """Manifests read the same on every machine: a command naming the checkout's own folders by
+    absolute path is written relative to the repository root; paths elsewhere are left as given."""
+    from trustnav_core.experiments.manifest import ROOT, repository_relative, write_manifest
+
+    cmd = f"python -m trustnav_core.experiments.competence --out {ROOT}/runs/x --results {ROOT}/results/x --cwd {ROOT}"
+    assert repository_relative(cmd) == "python -m trustnav_core.experiments.competence --out runs/x --results results/x --cwd ."
+    assert repository_relative("trustnav train --out /elsewhere/runs") == "trustnav train --out /elsewhere/runs"
+    import json
+    write_manifest(tmp_path / "manifest.json", command=f"trustnav train --out {ROOT}/runs/y", configs={}, wall_s=1.0)
+    assert json.loads((tmp_path / "manifest.json").read_text())["command"] == "trustnav train --out runs/y"

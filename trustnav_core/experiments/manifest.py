@@ -23,7 +23,7 @@ import sys
 
 from trustnav_core import reproducible
 
-__all__ = ["platform_fingerprint", "git_commit", "source_hash", "config_hash", "write_manifest", "read_manifest",
+__all__ = ["platform_fingerprint", "git_commit", "source_hash", "repository_relative", "config_hash", "write_manifest", "read_manifest",
            "same_platform", "in_mode"]
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -96,6 +96,14 @@ def _code_only(source: str) -> str:
     return ast.dump(tree)
 
 
+def repository_relative(command: str, root: pathlib.Path = ROOT) -> str:
+    """``command`` with every path inside the checkout written relative to its root (and the
+    current directory's ``./`` prefix kept out), so a manifest reads the same on every machine."""
+    for base in {str(root.resolve()), str(root)}:
+        command = command.replace(base + "/", "").replace(base, ".")
+    return command
+
+
 def config_hash(config: dict) -> str:
     """SHA-256 (first 16 hex digits) of a config dict in canonical JSON."""
     return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -106,7 +114,7 @@ def write_manifest(path, *, command: str, configs: dict, wall_s: float, extra: d
     """Write ``path`` (JSON): commit, configs with hashes, command, wall time, platform, date.
     ``threads``: the torch threads the computation ran with, when that is not this process's."""
     manifest = {"created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                **git_commit(), "source_sha256": source_hash(), "command": command, "wall_s": round(float(wall_s), 1),
+                **git_commit(), "source_sha256": source_hash(), "command": repository_relative(command), "wall_s": round(float(wall_s), 1),
                 "configs": configs, "config_hashes": {k: config_hash(v) for k, v in configs.items()},
                 "platform": {**platform_fingerprint(), **({"torch_threads": threads} if threads else {})},
                 "reproducible": reproducible.status(), **(extra or {})}
