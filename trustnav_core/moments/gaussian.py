@@ -118,9 +118,12 @@ def _sqrt_psd(cov: torch.Tensor) -> torch.Tensor:
 
 
 class _MomentsBase:
-    """Shared helpers; not public."""
+    """Shared helpers; not public. ``_FIELDS`` names the constructor's arguments in order, and
+    ``event_ndim`` the trailing dims of ``mean`` that are one event (the rest are batch dims)."""
 
     mean: torch.Tensor
+    _FIELDS: tuple[str, ...]
+    event_ndim = 1
 
     @property
     def dtype(self) -> torch.dtype:
@@ -130,8 +133,44 @@ class _MomentsBase:
     def device(self) -> torch.device:
         return self.mean.device
 
+    @property
+    def shape(self) -> torch.Size:
+        return self.mean.shape
 
-class Gaussian(_MomentsBase):
+    @property
+    def batch_shape(self) -> torch.Size:
+        return self.mean.shape[: self.mean.ndim - self.event_ndim]
+
+    def _rebuilt(self, fn) -> "_MomentsBase":
+        """The same type, built (and checked) anew from ``fn`` of each of its tensors."""
+        return type(self)(*(fn(v) if isinstance(v, torch.Tensor) else v
+                            for v in (getattr(self, name) for name in self._FIELDS)))
+
+    def to(self, dtype: torch.dtype):
+        return self._rebuilt(lambda t: t.to(dtype))
+
+    def detach(self):
+        return self._rebuilt(torch.Tensor.detach)
+
+
+class _CovBase(_MomentsBase):
+    """``Gaussian`` and ``BlockGaussian``: a ``cov`` over the last dim of ``mean``."""
+
+    cov: torch.Tensor
+
+    @property
+    def var(self) -> torch.Tensor:
+        """Marginal variances, shape of ``mean`` (the diagonal of ``cov``)."""
+        return torch.diagonal(self.cov, dim1=-2, dim2=-1)
+
+    def sample(self, n_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Draw ``[n_samples, *mean.shape]`` samples (works for singular covariances)."""
+        a = _sqrt_psd(self.cov)
+        eps = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
+        return self.mean + torch.einsum("...ij,s...j->s...i", a, eps)
+
+
+class Gaussian(_CovBase):
     """A Gaussian with full covariance: ``mean [..., n]``, ``cov [..., n, n]``.
 
     Parameters
@@ -144,6 +183,7 @@ class Gaussian(_MomentsBase):
     """
 
     __slots__ = ("mean", "cov")
+    _FIELDS = ("mean", "cov")
 
     def __init__(self, mean: torch.Tensor, cov: torch.Tensor, validate: bool = True):
         _check_tensor("mean", mean)
@@ -187,15 +227,6 @@ class Gaussian(_MomentsBase):
     def n(self) -> int:
         return self.mean.shape[-1]
 
-    @property
-    def batch_shape(self) -> torch.Size:
-        return self.mean.shape[:-1]
-
-    @property
-    def var(self) -> torch.Tensor:
-        """Marginal variances ``[..., n]`` (the diagonal of ``cov``)."""
-        return torch.diagonal(self.cov, dim1=-2, dim2=-1)
-
     def to_full(self) -> "Gaussian":
         return self
 
@@ -226,18 +257,6 @@ class Gaussian(_MomentsBase):
         blocks = torch.diagonal(c5, dim1=-4, dim2=-2).movedim(-1, -3)  # [..., C, L, L]
         return BlockGaussian(mean, blocks)
 
-    def sample(self, n_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Draw ``[n_samples, ..., n]`` samples (works for singular covariances)."""
-        a = _sqrt_psd(self.cov)
-        eps = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
-        return self.mean + torch.einsum("...ij,s...j->s...i", a, eps)
-
-    def to(self, dtype: torch.dtype) -> "Gaussian":
-        return Gaussian(self.mean.to(dtype), self.cov.to(dtype))
-
-    def detach(self) -> "Gaussian":
-        return Gaussian(self.mean.detach(), self.cov.detach())
-
     def _scale(self, new_mean: torch.Tensor, d: torch.Tensor) -> "Gaussian":
         """Elementwise first-order map: mean → new_mean, cov → diag(d) cov diag(d)."""
         return Gaussian._trusted(new_mean, self.cov * (d.unsqueeze(-1) * d.unsqueeze(-2)))
@@ -255,6 +274,7 @@ class DiagGaussian(_MomentsBase):
     """
 
     __slots__ = ("mean", "var", "is_point")
+    _FIELDS = ("mean", "var")
 
     def __init__(self, mean: torch.Tensor, var: torch.Tensor, validate: bool = True):
         """``mean`` and ``var`` broadcast to one shape ``[..., n]`` (or a map ``[..., C, L]``);
@@ -290,16 +310,8 @@ class DiagGaussian(_MomentsBase):
         return g
 
     @property
-    def shape(self) -> torch.Size:
-        return self.mean.shape
-
-    @property
     def n(self) -> int:
         return self.mean.shape[-1]
-
-    @property
-    def batch_shape(self) -> torch.Size:
-        return self.mean.shape[:-1]
 
     def to_full(self) -> "Gaussian":
         """Full Gaussian over the last dimension (``[..., n, n]`` diagonal covariance)."""
@@ -327,17 +339,11 @@ class DiagGaussian(_MomentsBase):
         eps = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
         return self.mean + portable_sqrt(self.var.clamp_min(0.0)) * eps
 
-    def to(self, dtype: torch.dtype) -> "DiagGaussian":
-        return DiagGaussian(self.mean.to(dtype), self.var.to(dtype))
-
-    def detach(self) -> "DiagGaussian":
-        return DiagGaussian(self.mean.detach(), self.var.detach())
-
     def __repr__(self) -> str:
         return f"DiagGaussian(shape={tuple(self.shape)}, dtype={self.dtype})"
 
 
-class BlockGaussian(_MomentsBase):
+class BlockGaussian(_CovBase):
     """A 1D feature map with per-channel spatial covariance blocks.
 
     ``mean [..., C, L]``, ``cov [..., C, L, L]``: positions within a channel are correlated,
@@ -345,6 +351,8 @@ class BlockGaussian(_MomentsBase):
     """
 
     __slots__ = ("mean", "cov")
+    _FIELDS = ("mean", "cov")
+    event_ndim = 2
 
     def __init__(self, mean: torch.Tensor, cov: torch.Tensor):
         _check_tensor("mean", mean)
@@ -367,18 +375,6 @@ class BlockGaussian(_MomentsBase):
     def deterministic(cls, x: torch.Tensor) -> "BlockGaussian":
         _check_tensor("x", x)
         return cls(x, x.new_zeros(*x.shape, x.shape[-1]))
-
-    @property
-    def shape(self) -> torch.Size:
-        return self.mean.shape
-
-    @property
-    def batch_shape(self) -> torch.Size:
-        return self.mean.shape[:-2]
-
-    @property
-    def var(self) -> torch.Tensor:
-        return torch.diagonal(self.cov, dim1=-2, dim2=-1)
 
     def to_full(self) -> "Gaussian":
         """Flatten channel-major to ``[..., C L]`` with a block-diagonal ``[..., C L, C L]`` cov."""
@@ -405,17 +401,6 @@ class BlockGaussian(_MomentsBase):
             return full
         return LowRankGaussian.from_cov(self.mean, full.cov, self.mean.shape[-2] if rank is None else rank)
 
-    def sample(self, n_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        a = _sqrt_psd(self.cov)
-        eps = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
-        return self.mean + torch.einsum("...ij,s...j->s...i", a, eps)
-
-    def to(self, dtype: torch.dtype) -> "BlockGaussian":
-        return BlockGaussian(self.mean.to(dtype), self.cov.to(dtype))
-
-    def detach(self) -> "BlockGaussian":
-        return BlockGaussian(self.mean.detach(), self.cov.detach())
-
     def _scale(self, new_mean: torch.Tensor, d: torch.Tensor) -> "BlockGaussian":
         return BlockGaussian(new_mean, self.cov * d.unsqueeze(-1) * d.unsqueeze(-2))
 
@@ -436,6 +421,7 @@ class LowRankGaussian(_MomentsBase):
     """
 
     __slots__ = ("mean", "factor", "diag", "event_ndim")
+    _FIELDS = __slots__
 
     def __init__(self, mean: torch.Tensor, factor: torch.Tensor, diag: torch.Tensor, event_ndim: int = 2):
         for name, t in (("mean", mean), ("factor", factor), ("diag", diag)):
@@ -508,14 +494,6 @@ class LowRankGaussian(_MomentsBase):
         return self.mean.shape[self.mean.ndim - self.event_ndim:]
 
     @property
-    def shape(self) -> torch.Size:
-        return self.mean.shape
-
-    @property
-    def batch_shape(self) -> torch.Size:
-        return self.mean.shape[: self.mean.ndim - self.event_ndim]
-
-    @property
     def n(self) -> int:
         return int(torch.Size(self.event_shape).numel())
 
@@ -565,12 +543,6 @@ class LowRankGaussian(_MomentsBase):
         e_d = torch.randn(n_samples, *self.mean.shape, dtype=self.dtype, device=self.device, generator=generator)
         low = torch.einsum("s...r,...ri->s...i", e_r, self._flat_factor()).reshape(n_samples, *self.mean.shape)
         return self.mean + low + portable_sqrt(self.diag.clamp_min(0.0)) * e_d
-
-    def to(self, dtype: torch.dtype) -> "LowRankGaussian":
-        return LowRankGaussian(self.mean.to(dtype), self.factor.to(dtype), self.diag.to(dtype), self.event_ndim)
-
-    def detach(self) -> "LowRankGaussian":
-        return LowRankGaussian(self.mean.detach(), self.factor.detach(), self.diag.detach(), self.event_ndim)
 
     def _scale(self, new_mean: torch.Tensor, d: torch.Tensor) -> "LowRankGaussian":
         """Elementwise first-order map: ``u_m → d ⊙ u_m``, ``diag → d² diag`` (exact for this map)."""
