@@ -93,6 +93,10 @@ class VariationalLayer(nn.Module):
         rho0 = inverse_softplus(torch.tensor(float(init_var), dtype=torch.float64)).item()
         self.weight_rho = nn.Parameter(torch.full((out_features,), rho0, **factory))
 
+    def _check_dtype(self, dtype: torch.dtype) -> None:
+        if dtype != self.weight_mean.dtype:
+            raise TypeError(f"input dtype {dtype} differs from the layer's {self.weight_mean.dtype}")
+
     @property
     def has_bias(self) -> bool:
         return self.bias_mean is not None

@@ -140,8 +140,7 @@ class VariationalConv1d(VariationalLayer):
         return F.conv1d(x, weight, bias, stride=self.stride, padding=self.padding)
 
     def _check_map(self, mean: torch.Tensor):
-        if mean.dtype != self.weight_mean.dtype:
-            raise TypeError(f"input dtype {mean.dtype} differs from the layer's {self.weight_mean.dtype}")
+        self._check_dtype(mean.dtype)
         if mean.ndim < 2 or mean.shape[-2] != self.in_channels:
             raise ValueError(f"VariationalConv1d expects a map [..., {self.in_channels}, L], got {tuple(mean.shape)}")
         self.output_length(mean.shape[-1])
@@ -166,8 +165,7 @@ class VariationalConv1d(VariationalLayer):
             return y.reshape(*batch, *y.shape[-2:])
         if not is_moments(x):
             raise TypeError(f"VariationalConv1d expects a Tensor or a Gaussian moment type, got {type(x).__name__}")
-        if x.dtype != self.weight_mean.dtype:
-            raise TypeError(f"input dtype {x.dtype} differs from the layer's {self.weight_mean.dtype}")
+        self._check_dtype(x.dtype)
         x = x.convert(self.cov, channels=self.in_channels, rank=self.rank)  # what this mode keeps of the input
         if self.cov == "diag":
             return self._forward_diag(x)

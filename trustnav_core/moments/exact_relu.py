@@ -44,6 +44,7 @@ vector maps (the softmax head) the rule hands over to ``fallback`` (default ``"t
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import torch
 
@@ -172,9 +173,5 @@ class ExactReLURule(MomentRule):
         return f"ExactReLURule(cross={self.cross!r}, fallback={self.fallback!r})"
 
 
-def _exact_relu_linear() -> ExactReLURule:
-    return ExactReLURule(cross="linear")
-
-
 register_rule("exact-relu", ExactReLURule)
-register_rule("exact-relu-linear", _exact_relu_linear)
+register_rule("exact-relu-linear", partial(ExactReLURule, cross="linear"))

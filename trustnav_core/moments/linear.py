@@ -89,10 +89,6 @@ class VariationalLinear(VariationalLayer):
             return self._forward_lowrank(x)
         raise TypeError(f"VariationalLinear expects a Tensor or a Gaussian moment type, got {type(x).__name__}")
 
-    def _check_dtype(self, dtype):
-        if dtype != self.weight_mean.dtype:
-            raise TypeError(f"input dtype {dtype} differs from the layer's {self.weight_mean.dtype}")
-
     def _check_features(self, d):
         if d != self.in_features:
             raise ValueError(f"VariationalLinear expects {self.in_features} input features in the last dim, got {d}")

@@ -83,18 +83,14 @@ class ConcatExtra(nn.Module):
             return torch.cat([x, e.to(x.dtype)], dim=-1)
         if isinstance(x, BlockGaussian) or (isinstance(x, LowRankGaussian) and x.event_ndim != 1):
             raise TypeError("ConcatExtra needs flat features: put a Flatten before it")
-        if isinstance(x, LowRankGaussian):
+        if isinstance(x, (LowRankGaussian, DiagGaussian)):
             e = self._check_extra(extra, x.batch_shape)
             if isinstance(extra, Gaussian):
-                x = x.to_full()  # a full extra covariance does not fit the low-rank form
-            else:
+                x = x.to_full()  # a full extra covariance fits neither the low-rank nor the diagonal form
+            elif isinstance(x, LowRankGaussian):
                 ev = extra.var.expand_as(e) if isinstance(extra, DiagGaussian) else torch.zeros_like(e)
                 return LowRankGaussian(torch.cat([x.mean, e], -1), F.pad(x.factor, (0, self.extra_features)),
                                        torch.cat([x.diag, ev], -1), event_ndim=1)
-        if isinstance(x, DiagGaussian):
-            e = self._check_extra(extra, x.batch_shape)
-            if isinstance(extra, Gaussian):
-                x = x.to_full()
             else:
                 mean = torch.cat([x.mean, e.to(x.dtype)], -1)
                 if isinstance(extra, DiagGaussian):

@@ -42,6 +42,7 @@ eigenvalues repeat (a point input); use it for analysis. ``"unscented"`` is safe
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import torch
 
@@ -156,9 +157,5 @@ class UnscentedRule(MomentRule):
         return f"UnscentedRule(cross={self.cross!r}, alpha={self.alpha:g}, beta={self.beta:g}, kappa={k})"
 
 
-def _unscented_joint() -> UnscentedRule:
-    return UnscentedRule(cross="joint")
-
-
 register_rule("unscented", UnscentedRule)
-register_rule("unscented-joint", _unscented_joint)
+register_rule("unscented-joint", partial(UnscentedRule, cross="joint"))
