@@ -59,14 +59,6 @@ class Scene:
         self._cr = pol[:, 2].copy()
         self._C = len(pol)
 
-    @property
-    def n_segments(self) -> int:
-        return self._S
-
-    @property
-    def n_poles(self) -> int:
-        return self._C
-
     def cast(self, origin: np.ndarray, directions: np.ndarray, max_range: float = np.inf) -> np.ndarray:
         """First-hit distance along each ray.
 
@@ -126,17 +118,6 @@ class Scene:
         # The square root stays Python's ``** 0.5`` (C's pow), as the segment distance always took
         # it: a compiled one may become sqrt, which need not round the same. No walls: inf ** 0.5 = inf.
         return min(seg2**0.5, pole)
-
-    def line_of_sight(self, origin: np.ndarray, targets: np.ndarray, slack: np.ndarray | float = 0.01) -> tuple[np.ndarray, np.ndarray]:
-        """Which ``targets`` ``[L, 2]`` are visible from ``origin``: nothing is hit more than ``slack``
-        [m] (scalar or ``[L]``) before the target. A target on a wall corner or a pole's centre passes
-        with slack ≈ 1 cm or ≈ the pole radius + 1 cm. Returns ``bool [L]`` and distances ``[L]``."""
-        p = np.asarray(origin, dtype=np.float64)
-        delta = np.asarray(targets, dtype=np.float64) - p
-        dist = np.sqrt(np.sum(delta**2, axis=1))
-        dirs = delta / np.maximum(dist, 1e-12)[:, None]
-        hit = self.cast(p, dirs)
-        return hit >= dist - slack, dist
 
 
 def cast_pymunk(space, origin: np.ndarray, directions: np.ndarray, max_range: float, shape_filter) -> np.ndarray:

@@ -17,6 +17,7 @@ Landmark ids are row indices of ``Map.landmarks``; the SLAM's data association u
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,48 +124,37 @@ _MAZE_ASCII = """\
 +---+---+---+---+"""
 
 
+def _runs(walls: np.ndarray):
+    """``(line, first, end)`` of every run of consecutive walls ``walls[line, first:end]`` (bool ``[lines, cells]``)."""
+    for line, cells in enumerate(walls.tolist()):
+        start = 0
+        for wall, run in itertools.groupby(cells):
+            end = start + len(list(run))
+            if wall:
+                yield line, start, end
+            start = end
+
+
 def _parse_ascii_maze(text: str, cell: float) -> tuple[np.ndarray, np.ndarray]:
     """ASCII maze -> merged wall segments ``[S, 2, 2]`` and the posts that touch a wall ``[P, 2]``."""
     rows = text.splitlines()
     n_rows = (len(rows) - 1) // 2  # cells vertically
     n_cols = (len(rows[0]) - 1) // 4  # cells horizontally
-    horiz = np.zeros((n_rows + 1, n_cols), dtype=bool)  # wall above cell row r (row index from the top)
-    vert = np.zeros((n_rows, n_cols + 1), dtype=bool)
-    for r in range(n_rows + 1):
-        line = rows[2 * r]
-        for c in range(n_cols):
-            horiz[r, c] = line[4 * c + 1 : 4 * c + 4] == "---"
-    for r in range(n_rows):
-        line = rows[2 * r + 1].ljust(4 * n_cols + 1)
-        for c in range(n_cols + 1):
-            vert[r, c] = line[4 * c] == "|"
+    # horiz[r, c]: a wall above cell (r, c) (rows from the top); vert[r, c]: a wall left of it
+    horiz = np.array([[rows[2 * r][4 * c + 1 : 4 * c + 4] == "---" for c in range(n_cols)] for r in range(n_rows + 1)])
+    vert = np.array([[rows[2 * r + 1].ljust(4 * n_cols + 1)[4 * c] == "|" for c in range(n_cols + 1)]
+                     for r in range(n_rows)])
 
     def post(r: int, c: int) -> tuple[float, float]:  # post at grid row r (from top), column c
         return (c * cell, (n_rows - r) * cell)
 
     segments, touched = [], set()
-    for r in range(n_rows + 1):  # merge runs of horizontal walls
-        c = 0
-        while c < n_cols:
-            if horiz[r, c]:
-                c0 = c
-                while c < n_cols and horiz[r, c]:
-                    c += 1
-                segments.append([post(r, c0), post(r, c)])
-                touched.update({(r, c0), (r, c)})
-            else:
-                c += 1
-    for c in range(n_cols + 1):  # merge runs of vertical walls
-        r = 0
-        while r < n_rows:
-            if vert[r, c]:
-                r0 = r
-                while r < n_rows and vert[r, c]:
-                    r += 1
-                segments.append([post(r0, c), post(r, c)])
-                touched.update({(r0, c), (r, c)})
-            else:
-                r += 1
+    for r, c0, c1 in _runs(horiz):  # merged runs of horizontal walls, row by row
+        segments.append([post(r, c0), post(r, c1)])
+        touched.update({(r, c0), (r, c1)})
+    for c, r0, r1 in _runs(vert.T):  # merged runs of vertical walls, column by column
+        segments.append([post(r0, c), post(r1, c)])
+        touched.update({(r0, c), (r1, c)})
     # Landmarks: ends of merged walls and posts where walls meet at an angle or a T.
     for r in range(n_rows + 1):
         for c in range(n_cols + 1):
@@ -219,40 +209,39 @@ def room(
         return all(np.linalg.norm(centre - c) > radius + r + gap for c, r in placed)
 
     attempts = 2000  # per obstacle; far more than a 6 m room with the defaults ever needs
-    boxes = []
-    for _ in range(n_boxes):
+
+    def place(propose):  # rejection sampling: the first proposal (centre, radius, ...) with room around it
         for _attempt in range(attempts):
-            w, h = rng.uniform(0.3, 0.9, size=2)
-            centre = rng.uniform(0.0, size, size=2)
-            radius = 0.5 * float(np.hypot(w, h))
+            centre, radius, *shape = propose()
             if free(centre, radius):
-                angle = rng.uniform(0.0, np.pi)
-                c, s = np.cos(angle), np.sin(angle)
-                rot = np.array([[c, -s], [s, c]])
-                local = np.array([[-w, -h], [w, -h], [w, h], [-w, h]]) / 2
-                pts = centre + local @ rot.T
-                boxes.append(pts)
                 placed.append((centre, radius))
-                break
-        else:
-            raise ValueError(f"could not place {n_boxes} boxes and {n_poles} poles in a {size} m room")
-    for pts in boxes:
+                return centre, radius, *shape
+        raise ValueError(f"could not place {n_boxes} boxes and {n_poles} poles in a {size} m room")
+
+    def box():  # a w × h box (its rotation is drawn once it is placed)
+        w, h = rng.uniform(0.3, 0.9, size=2)
+        return rng.uniform(0.0, size, size=2), 0.5 * float(np.hypot(w, h)), w, h
+
+    def pole():
+        radius = rng.uniform(0.04, 0.1)
+        return rng.uniform(0.0, size, size=2), radius
+
+    for _ in range(n_boxes):
+        centre, _, w, h = place(box)
+        angle = rng.uniform(0.0, np.pi)
+        c, s = np.cos(angle), np.sin(angle)
+        rot = np.array([[c, -s], [s, c]])
+        local = np.array([[-w, -h], [w, -h], [w, h], [-w, h]]) / 2
+        pts = centre + local @ rot.T
         segments.extend(_polyline_segments(pts))
         landmarks.extend(pts)
         slack.extend([0.01] * 4)
     poles = []
     for _ in range(n_poles):
-        for _attempt in range(attempts):
-            radius = rng.uniform(0.04, 0.1)
-            centre = rng.uniform(0.0, size, size=2)
-            if free(centre, radius):
-                poles.append([centre[0], centre[1], radius])
-                placed.append((centre, radius))
-                landmarks.append(centre)
-                slack.append(radius + 0.01)
-                break
-        else:
-            raise ValueError(f"could not place {n_boxes} boxes and {n_poles} poles in a {size} m room")
+        centre, radius = place(pole)
+        poles.append([centre[0], centre[1], radius])
+        landmarks.append(centre)
+        slack.append(radius + 0.01)
     segments = np.array(segments, dtype=np.float64)
     poles_arr = np.array(poles, dtype=np.float64).reshape(-1, 3)
     # Start candidates: a grid of points at least START_CLEARANCE from everything.
@@ -272,10 +261,9 @@ def room(
     )
 
 
-def _bounds(segments: np.ndarray, margin: float = 0.0) -> tuple[float, float, float, float]:
+def _bounds(segments: np.ndarray) -> tuple[float, float, float, float]:
     pts = segments.reshape(-1, 2)
-    lo = pts.min(axis=0) - margin
-    hi = pts.max(axis=0) + margin
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
     return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
 

@@ -104,10 +104,6 @@ class LandmarkDetector:
             z += self.sigma * rng.standard_normal((len(ids), 2))
         return ids, z
 
-    def visible(self, scene: Scene, pose: np.ndarray) -> np.ndarray:
-        """Ids ``[k]`` of the landmarks within ``[range_min, range_max]`` and in line of sight from ``pose``."""
-        return self.read(scene, pose, None)[0]
-
     def read(self, scene: Scene, pose: np.ndarray, rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray]:
         """``(ids [k], z [k, 2])``: visible landmarks and their noisy (range [m], bearing [rad]);
         noise-free when ``rng`` is None. Bearings are wrapped to [−π, π) before the noise is added.
