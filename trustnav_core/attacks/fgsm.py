@@ -126,11 +126,10 @@ def objective_gradient(agent, obs: np.ndarray, action: np.ndarray | None = None)
 def _check_eps(eps, batch: int) -> np.ndarray:
     if isinstance(eps, (str, bytes, bool)):
         raise TypeError(f"eps must be a number or an array of numbers, got {type(eps).__name__}")
-    e = np.asarray(eps, dtype=np.float64) if not isinstance(eps, (int, float, np.integer, np.floating)) else None
-    if e is None:
-        v = check_level(eps, "eps")
-        e = np.full(batch, v)
+    if isinstance(eps, (int, float, np.integer, np.floating)):
+        e = np.full(batch, check_level(eps, "eps"))
     else:
+        e = np.asarray(eps, dtype=np.float64)
         if e.shape not in ((), (batch,)):
             raise ValueError(f"eps must be a number or an array [{batch}], got shape {e.shape}")
         e = np.broadcast_to(e, (batch,)).copy()
@@ -139,6 +138,21 @@ def _check_eps(eps, batch: int) -> np.ndarray:
     if (e > 1).any():
         raise ValueError(f"eps must lie in [0, 1] (the observation box is [0, 1]), got {e.max()}")
     return e
+
+
+def _check_action(action, batch: int) -> np.ndarray | None:
+    """``action`` (None: the clean greedy action) as integers ``[batch]``, else ValueError."""
+    if action is None:
+        return None
+    action = np.atleast_1d(np.asarray(action))
+    if not np.issubdtype(action.dtype, np.integer) or action.shape != (batch,):
+        raise ValueError(f"action must be integers of shape [{batch}], got {action.dtype} {action.shape}")
+    return action
+
+
+def _like_obs(obs, adversarial: np.ndarray) -> np.ndarray:
+    """The batch-first ``adversarial [B, n]`` in the shape of ``obs`` (``[n]`` for a single frame)."""
+    return adversarial[0] if np.ndim(obs) == 1 else adversarial
 
 
 def fgsm_details(agent, obs, eps, *, action=None, part: str = "all", clip: bool = True,
@@ -153,10 +167,7 @@ def fgsm_details(agent, obs, eps, *, action=None, part: str = "all", clip: bool 
     """
     x, _ = _as_batch(obs)
     e = _check_eps(eps, x.shape[0])
-    if action is not None:
-        action = np.atleast_1d(np.asarray(action))
-        if not np.issubdtype(action.dtype, np.integer) or action.shape != (x.shape[0],):
-            raise ValueError(f"action must be integers of shape [{x.shape[0]}], got {action.dtype} {action.shape}")
+    action = _check_action(action, x.shape[0])
     ell, grad, action = objective_gradient(agent, x, action)
     direction = 1.0 if printed_sign else -1.0
     step = direction * e[:, None] * np.sign(grad)
@@ -182,6 +193,5 @@ def fgsm(agent, obs, eps: float, *, action=None, part: str = "all", clip: bool =
     Returns the adversarial state with the shape and dtype of ``obs`` (numpy). See
     :func:`fgsm_details` for the other options and for the intermediate quantities.
     """
-    single = np.ndim(obs.detach().cpu().numpy() if isinstance(obs, torch.Tensor) else obs) == 1
     res = fgsm_details(agent, obs, eps, action=action, part=part, clip=clip, printed_sign=printed_sign)
-    return res.adversarial[0] if single else res.adversarial
+    return _like_obs(obs, res.adversarial)

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-__all__ = ["PARTS", "N_RANGES", "part_mask", "gaussian_noise", "check_level"]
+__all__ = ["PARTS", "N_RANGES", "part_mask", "gaussian_noise", "check_level", "check_count"]
 
 N_RANGES = 360  # LiDAR ranges at the front of the agents' observation (then 3 pose entries)
 PARTS = ("all", "ranges")  # which entries of the state a perturbation touches
@@ -36,6 +36,13 @@ def check_level(level, name: str = "level") -> float:
     if not math.isfinite(level) or level < 0:
         raise ValueError(f"{name} must be a finite number >= 0, got {level}")
     return level
+
+
+def check_count(v, name: str) -> int:
+    """A positive int (PGD steps, EOT samples), else ValueError."""
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+        raise ValueError(f"{name} must be a positive int, got {v!r}")
+    return int(v)
 
 
 def gaussian_noise(obs, std: float, rng: np.random.Generator, *, part: str = "all", clip: bool = True,

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trustnav_core.attacks.fgsm import _as_batch, _check_eps, objective_gradient
-from trustnav_core.attacks.noise import part_mask
+from trustnav_core.attacks.fgsm import _as_batch, _check_action, _check_eps, _like_obs, objective_gradient
+from trustnav_core.attacks.noise import check_count, part_mask
 
 __all__ = ["PGDResult", "pgd", "pgd_details", "eot_fgsm", "eot_pgd", "attack_objective_values", "expected_gradient"]
 
@@ -60,17 +60,11 @@ class PGDResult:
     random_start: bool
 
 
-def _check_int(v, name: str) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-        raise ValueError(f"{name} must be a positive int, got {v!r}")
-    return int(v)
-
-
 def expected_gradient(agent, obs: np.ndarray, action: np.ndarray | None, samples: int = 1):
     """``(ℓ̄ [B], ∇̄ [B, n], action [B])``: objective and state gradient averaged over ``samples``
     forwards of ``agent.attack_objective`` (EOT). ``action=None``: the clean greedy action, taken
     from the first forward and then held fixed. ``samples=1`` is :func:`objective_gradient`."""
-    samples = _check_int(samples, "samples")
+    samples = check_count(samples, "samples")
     ell, grad, action = objective_gradient(agent, obs, action)
     for _ in range(samples - 1):
         e, g, _ = objective_gradient(agent, obs, action)
@@ -83,7 +77,7 @@ def attack_objective_values(agent, obs, action, samples: int = 1) -> np.ndarray:
     deterministic agent). ``obs [B, n]``, ``action [B]`` integers. No gradients."""
     import torch
 
-    samples = _check_int(samples, "samples")
+    samples = check_count(samples, "samples")
     x, _ = _as_batch(obs)
     a = torch.as_tensor(np.asarray(action, dtype=np.int64))
     with torch.no_grad():
@@ -118,8 +112,8 @@ def pgd_details(agent, obs, eps, *, steps: int = 10, step_size=None, rng: np.ran
     x, _ = _as_batch(obs)
     b = x.shape[0]
     e = _check_eps(eps, b)
-    steps = _check_int(steps, "steps")
-    samples = _check_int(samples, "samples")
+    steps = check_count(steps, "steps")
+    samples = check_count(samples, "samples")
     if random_start is None:
         random_start = rng is not None
     if random_start and not isinstance(rng, np.random.Generator):
@@ -130,10 +124,7 @@ def pgd_details(agent, obs, eps, *, steps: int = 10, step_size=None, rng: np.ran
         alpha = np.broadcast_to(np.asarray(step_size, dtype=np.float64), (b,)).copy()
         if not np.all(np.isfinite(alpha)) or (alpha <= 0).any():
             raise ValueError(f"step_size must be positive and finite, got {step_size!r}")
-    if action is not None:
-        action = np.atleast_1d(np.asarray(action))
-        if not np.issubdtype(action.dtype, np.integer) or action.shape != (b,):
-            raise ValueError(f"action must be integers of shape [{b}], got {action.dtype} {action.shape}")
+    action = _check_action(action, b)
     mask = part_mask(x.shape[-1], part).astype(np.float64)
     clean = x.astype(np.float64)
     lo, hi = np.clip(clean - e[:, None], 0.0, 1.0), np.clip(clean + e[:, None], 0.0, 1.0)
@@ -172,24 +163,21 @@ def pgd(agent, obs, eps, steps: int = 10, step_size=None, rng: np.random.Generat
     without random start *is* FGSM. Returns the adversarial state with ``obs``'s shape and dtype.
     See :func:`pgd_details` for the parameters and the per-iterate objective.
     """
-    single = np.ndim(obs) == 1
     res = pgd_details(agent, obs, eps, steps=steps, step_size=step_size, rng=rng, random_start=random_start,
                       action=action, part=part)
-    return res.adversarial[0] if single else res.adversarial
+    return _like_obs(obs, res.adversarial)
 
 
 def eot_fgsm(agent, obs, eps, samples: int = 10, *, action=None, part: str = "all") -> np.ndarray:
     """FGSM (corrected sign) with the gradient averaged over ``samples`` random forwards (EOT):
     ``clip(s − ε sign(mean_i ∇_s ℓ_t^{(i)}), 0, 1)``, for sampled (stochastic) policies."""
-    single = np.ndim(obs) == 1
     res = pgd_details(agent, obs, eps, steps=1, samples=samples, action=action, part=part)
-    return res.adversarial[0] if single else res.adversarial
+    return _like_obs(obs, res.adversarial)
 
 
 def eot_pgd(agent, obs, eps, samples: int = 10, steps: int = 10, step_size=None,
             rng: np.random.Generator | None = None, *, action=None, part: str = "all") -> np.ndarray:
     """PGD whose every gradient is the average over ``samples`` random forwards (EOT)."""
-    single = np.ndim(obs) == 1
     res = pgd_details(agent, obs, eps, steps=steps, step_size=step_size, rng=rng, samples=samples,
                       action=action, part=part)
-    return res.adversarial[0] if single else res.adversarial
+    return _like_obs(obs, res.adversarial)

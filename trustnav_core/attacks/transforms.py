@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from trustnav_core.attacks.fgsm import CommonObjective, fgsm_details
-from trustnav_core.attacks.noise import PARTS, check_level, gaussian_noise
+from trustnav_core.attacks.noise import PARTS, check_count, check_level, gaussian_noise
 from trustnav_core.attacks.pgd import pgd_details
 from trustnav_core.attacks.snr import snr_db, snr_db_from_noise
 
@@ -69,15 +69,13 @@ class Perturbation:
             raise ValueError(f"perturbation 'none' takes level 0, got {level}")
         if kind in ATTACKS and level > 1.0:
             raise ValueError(f"an {kind.upper()} eps must lie in [0, 1] (the observation box), got {level}")
-        for name, v in (("steps", steps), ("samples", samples)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"{name} must be a positive int, got {v!r}")
+        steps, samples = check_count(steps, "steps"), check_count(samples, "samples")
         if not isinstance(clip, (bool, np.bool_)):
             raise TypeError(f"clip must be True or False, got {clip!r}")
         if not clip and kind in ATTACKS:
             raise ValueError(f"clip=False is for Gaussian noise; {kind.upper()} always clips to the observation box [0, 1]")
         self.kind, self.level, self.part = kind, level, part
-        self.steps, self.samples = int(steps), int(samples)
+        self.steps, self.samples = steps, samples
         self.clip = bool(clip)
 
     def __repr__(self) -> str:
@@ -118,19 +116,18 @@ def apply_perturbations(agent, obs: np.ndarray, rngs, perturbations) -> Perturbe
                 # unclipped, the applied perturbation is the nominal one (up to the float32 rounding
                 # of what the agent sees), so both SNR columns agree
                 nominal[i] = snr_db_from_noise(obs[i], noise)
-        elif kind.startswith("fgsm"):
-            target = CommonObjective(agent) if kind == "fgsm-common" else agent
-            res = fgsm_details(target, obs[idx], np.array([perturbations[i].level for i in idx]), part=part)
+        else:  # a gradient attack, all its frames in one batch (per-frame ε)
+            target = CommonObjective(agent) if kind.endswith("-common") else agent
+            eps = np.array([perturbations[i].level for i in idx])
+            if kind.startswith("fgsm"):
+                res = fgsm_details(target, obs[idx], eps, part=part)
+                step = res.step
+            else:
+                steps, samples = args
+                res = pgd_details(target, obs[idx], eps, steps=steps, samples=samples, part=part)
+                step = res.adversarial.astype(np.float64) - obs[idx]
             seen[idx] = res.adversarial
-            nominal[idx] = snr_db_from_noise(obs[idx], res.step)
-            clean_action[idx] = res.action
-        else:
-            steps, samples = args
-            target = CommonObjective(agent) if kind == "pgd-common" else agent
-            res = pgd_details(target, obs[idx], np.array([perturbations[i].level for i in idx]), steps=steps,
-                              samples=samples, part=part)
-            seen[idx] = res.adversarial
-            nominal[idx] = snr_db_from_noise(obs[idx], res.adversarial.astype(np.float64) - obs[idx])
+            nominal[idx] = snr_db_from_noise(obs[idx], step)
             clean_action[idx] = res.action
         snr[idx] = snr_db(obs[idx], seen[idx])
     has_attack = any(key[0] in ATTACKS for key in groups)
