@@ -126,7 +126,6 @@ class EKFSLAM:
         self.P = pose_cov.copy()
         self.R = obs_cov.copy()
         self.landmark_ids: list[int] = []
-        self._stacked_R: dict[int, np.ndarray] = {}  # k -> block-diagonal R [2k, 2k] (filterpy's update)
         self._slot_of = np.full(0, -1, dtype=np.intp)  # landmark id -> state index of its x coordinate, or -1
         self.nis = 0.0
         self.nis_dof = 0
@@ -141,11 +140,6 @@ class EKFSLAM:
     def pose(self) -> np.ndarray:
         """Pose estimate ``[3]``; θ is continuous (wrap it for display)."""
         return self.x[:3, 0].copy()
-
-    @property
-    def pose_cov(self) -> np.ndarray:
-        """Pose covariance ``[3, 3]``."""
-        return self.P[:3, :3].copy()
 
     @property
     def n_landmarks(self) -> int:
@@ -236,14 +230,12 @@ class EKFSLAM:
                 raise np.linalg.LinAlgError("innovation covariance is not positive definite")
             self.nis = nis
         else:
-            R = self._stacked_R.get(k)
-            if R is None:
-                R = self._stacked_R[k] = np.kron(np.eye(k), self.R)
-            self._filterpy_update(slots, z, R)
+            self._filterpy_update(slots, z)
         self.nis_dof = 2 * k
 
-    def _filterpy_update(self, slots: np.ndarray, z: np.ndarray, R: np.ndarray) -> None:
-        """filterpy's ``ExtendedKalmanFilter.update`` with the stacked model as its callables."""
+    def _filterpy_update(self, slots: np.ndarray, z: np.ndarray) -> None:
+        """filterpy's ``ExtendedKalmanFilter.update`` with the stacked model as its callables and the
+        block-diagonal ``R`` of the k readings ``[2k, 2k]``."""
         from filterpy.kalman import ExtendedKalmanFilter
 
         d, k = self.dim_x, len(slots)
@@ -253,7 +245,7 @@ class EKFSLAM:
             z.reshape(2 * k, 1),
             HJacobian=lambda s: observe_stacked(s[:, 0], slots)[1],
             Hx=lambda s: observe_stacked(s[:, 0], slots)[0][:, None],
-            R=R,
+            R=np.kron(np.eye(k), self.R),
             residual=_residual,
         )
         self.x, self.P = kf.x, kf.P

@@ -204,10 +204,8 @@ class TurtleBotEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         rng = self.np_random
-        if self.map_name == "room":
-            self.map = make_map("room", rng) if self.room_obstacles == (4, 5) else MAPS["room"](
-                rng, n_boxes=self.room_obstacles[0], n_poles=self.room_obstacles[1]
-            )
+        if self.map_name == "room":  # a new room from the episode's seed
+            self.map = MAPS["room"](rng, *self.room_obstacles)
         else:
             if self._static_map is None:
                 self._static_map = make_map(self.map_name, rng)
