@@ -64,11 +64,8 @@ class CommonObjective:
     def __init__(self, agent):
         self.agent = agent
 
-    def __getattr__(self, name):  # action_distribution, greedy_actions, sampled_policy, ...
+    def __getattr__(self, name):  # policy, action_distribution, greedy_actions, sampled_policy, ...
         return getattr(self.agent, name)
-
-    def policy(self, obs: torch.Tensor):
-        return self.agent.policy(obs)
 
     def loglik_from(self, g, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """``log μ_a[action]`` ``[B]`` from the action moments ``g`` (``target`` unused)."""

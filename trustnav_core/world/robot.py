@@ -67,13 +67,9 @@ class Physics:
         space.collision_slop = COLLISION_SLOP
         wall_filter = pymunk.ShapeFilter(categories=WALL_CATEGORY)
         static = space.static_body
-        for a, b in segments:
-            shape = pymunk.Segment(static, (float(a[0]), float(a[1])), (float(b[0]), float(b[1])), 0.0)
-            shape.friction = 0.0
-            shape.filter = wall_filter
-            space.add(shape)
-        for x, y, r in poles:
-            shape = pymunk.Circle(static, float(r), (float(x), float(y)))
+        walls = [pymunk.Segment(static, (float(a[0]), float(a[1])), (float(b[0]), float(b[1])), 0.0) for a, b in segments]
+        walls += [pymunk.Circle(static, float(r), (float(x), float(y))) for x, y, r in poles]
+        for shape in walls:
             shape.friction = 0.0
             shape.filter = wall_filter
             space.add(shape)
