@@ -62,8 +62,8 @@ def motion_jacobians(pose: np.ndarray, delta: np.ndarray, out: tuple[np.ndarray,
     """``F = ∂f/∂x`` ``[3, 3]`` and ``G = ∂f/∂δ`` ``[3, 3]`` at (pose, delta).
 
     ``out``: two ``[3, 3]`` arrays that already hold the constant entries (identity outside the
-    pose-dependent ones, e.g. from an earlier call); only the six that change are written, which
-    the filter does every step instead of building two arrays."""
+    pose-dependent ones, e.g. from an earlier call); only the six that change are written. (The
+    filter's own predict step computes these entries inside its compiled kernel.)"""
     th = float(pose[2])
     dx, dy = float(delta[0]), float(delta[1])
     c, s = math.cos(th), math.sin(th)
