@@ -76,14 +76,21 @@ def policy_reference(net, x, pose, n_samples: int, sample_seed: int, store=None)
 def chapter_references(seed: int = 0):
     """``[(activation, var_scale, net, x, pose)]``: the inputs of the chapter's three references, with
     the states and seeds that :func:`trustnav_core.bench.rules.policy_table` and
-    :func:`trustnav_core.bench.structures.policy_table` use."""
+    :func:`trustnav_core.bench.structures.policy_table` use *as chapter 10 calls them*: the chapter
+    runs with float64 as torch's default dtype, so its scans are drawn in float64 (then cast to
+    float32) — other draws than under the float32 default, hence other keys."""
     import torch
 
     from trustnav_core.bench.moments import synthetic_scans
     from trustnav_core.moments.architectures import N_BEAMS
 
-    x, pose = (t.to(torch.float32) for t in synthetic_scans(CHAPTER_STATES, N_BEAMS, seed))
-    return [(act, vs, scaled_policy(act, vs, seed), x, pose) for act, vs in CHAPTER_REFERENCES]
+    default = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    try:
+        x, pose = (t.to(torch.float32) for t in synthetic_scans(CHAPTER_STATES, N_BEAMS, seed))
+        return [(act, vs, scaled_policy(act, vs, seed), x, pose) for act, vs in CHAPTER_REFERENCES]
+    finally:
+        torch.set_default_dtype(default)
 
 
 def main(argv: list[str] | None = None) -> int:
