@@ -130,8 +130,8 @@ def policy_table(var_scales=(1.0, 10.0), ref_samples: int = 20_000, threads: int
                  reference_store=None) -> list[dict]:
     """The 360-beam ReLU policy (float32): forward time × Taylor and action-covariance error vs MC,
     per ``(trunk, rule)`` in ``contenders`` (each trunk needs its ``"taylor"`` entry). The reference
-    runs with ``ref_threads`` threads (default: the current setting), the timings with ``threads``;
-    ``reference_store``: a folder of stored references (:func:`~trustnav_core.bench.references.policy_reference`)."""
+    runs with ``ref_threads`` threads (default: the current setting), the timings with ``threads``
+    (``rounds=0``: no timings, NaN); ``reference_store``: a folder of stored references (:func:`~trustnav_core.bench.references.policy_reference`)."""
     import torch
 
     from trustnav_core.bench.moments import _cov_error, interleaved_medians, synthetic_scans
@@ -153,8 +153,9 @@ def policy_table(var_scales=(1.0, 10.0), ref_samples: int = 20_000, threads: int
             nets[(trunk, rule)] = build_policy(activation="relu", trunk_cov=trunk, rule=rule, dtype=f32)
             nets[(trunk, rule)].load_state_dict(base.state_dict())
         with torch.no_grad():
+            # rounds=0: errors only (a channel-trunk forward takes seconds, so timing it is not free)
             times = interleaved_medians({k: (lambda n: lambda: n(x, extra=pose))(n) for k, n in nets.items()}, rounds,
-                                       min_batch_s=0.01)
+                                       min_batch_s=0.01) if rounds else dict.fromkeys(nets, float("nan"))
             for (trunk, rule), net in nets.items():
                 rows.append({"weight var": f"×{vs:g}", "trunk": trunk, "rule": rule,
                              "time [ms]": 1e3 * times[(trunk, rule)],
