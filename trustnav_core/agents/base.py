@@ -169,12 +169,6 @@ class Agent:
         """``tr Σ_a`` at one observation [probability²] (0 for Det-Nav)."""
         return float(torch.diagonal(self.policy(self.one_obs_tensor(obs, "action_variance")).cov[0]).sum())
 
-    @torch.no_grad()
-    def act_and_variance(self, obs) -> tuple[int, float]:
-        """``(act(obs), action_variance(obs))`` from one forward pass."""
-        g = self.policy(self.obs_tensor(obs))
-        return int(g.mean[0].argmax()), float(torch.diagonal(g.cov[0]).sum())
-
     def inputs(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``obs [B, 363]`` → the networks' inputs ``(ranges [B, 1, 360], pose [B, 3])`` with this
         agent's scan shift and transform (:func:`~trustnav_core.agents.networks.split_obs`)."""

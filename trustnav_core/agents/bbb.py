@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import torch
 
-
 from trustnav_core.agents.sampling import SampledPolicyMixin, sample_moments_torch
 from trustnav_core.agents.trust_nav import TrustNavAgent
 from trustnav_core.moments import Gaussian
@@ -27,7 +26,6 @@ class BBBAgent(SampledPolicyMixin, TrustNavAgent):
     """Bayes-by-backprop policy (k weight draws per action) + deterministic critic. ``BBBAgent(config)``."""
 
     name = "bbb"
-    variational = True
 
     def policy(self, obs: torch.Tensor) -> Gaussian:
         """k-sample estimate of the action moments, ``Gaussian([B, 3], [B, 3, 3])``, differentiable

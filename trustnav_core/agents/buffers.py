@@ -108,13 +108,9 @@ class ReplayMemory:
         self.capacity = capacity
         self.obs_dim = obs_dim
         self.n_actions = n_actions
-        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.action = np.zeros(capacity, dtype=np.int64)
-        self.target = np.zeros((capacity, n_actions), dtype=np.float32)
-        self.reward = np.zeros(capacity, dtype=np.float32)
-        self.terminated = np.zeros(capacity, dtype=np.float32)
-        self.from_policy = np.zeros(capacity, dtype=np.float32)
+        width = {"obs": (obs_dim,), "next_obs": (obs_dim,), "target": (n_actions,)}
+        for name in _FIELDS:  # one array per field: self.obs [capacity, obs_dim], self.action [capacity], …
+            setattr(self, name, np.zeros((capacity, *width.get(name, ())), dtype=_DTYPES[name]))
         self.size = 0  # transitions stored (≤ capacity)
         self.pos = 0  # next slot to write
         self.added = 0  # transitions ever added
@@ -124,13 +120,8 @@ class ReplayMemory:
 
     def add(self, obs, action: int, target, reward: float, next_obs, terminated: bool, from_policy: bool) -> None:
         i = self.pos
-        self.obs[i] = obs
-        self.action[i] = action
-        self.target[i] = target
-        self.reward[i] = reward
-        self.next_obs[i] = next_obs
-        self.terminated[i] = float(terminated)
-        self.from_policy[i] = float(from_policy)
+        for name, value in zip(_FIELDS, (obs, action, target, reward, next_obs, float(terminated), float(from_policy))):
+            getattr(self, name)[i] = value
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         self.added += 1

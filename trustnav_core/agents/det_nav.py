@@ -12,10 +12,11 @@ import numpy as np
 import torch
 
 from trustnav_core.agents.base import Agent, ExploreStep
-from trustnav_core.agents.exploration import epsilon_greedy, gaussian_policy_step, sample_categorical
-from trustnav_core.agents.losses import det_log_likelihood, trust_log_likelihood
+from trustnav_core.agents.exploration import epsilon_greedy, sample_categorical
+from trustnav_core.agents.losses import det_log_likelihood
 from trustnav_core.agents.networks import N_ACTIONS, build_actor
 from trustnav_core.agents.presets import TrainConfig
+from trustnav_core.agents.trust_nav import TrustNavAgent
 from trustnav_core.moments import Gaussian
 
 __all__ = ["DetNavAgent", "GaussianLikelihoodDetNav"]
@@ -47,12 +48,12 @@ class DetNavAgent(Agent):
         return det_log_likelihood(g.mean, action)
 
     def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
-        """``k ~ π(·|s)`` (``mean`` is π), then ε-greedy; target = the executed one-hot action."""
+        """``k ~ π(·|s)`` (``mean`` is π), then ε-greedy; target = the executed one-hot action; variance
+        tr Σ_a (0 for point weights, the k-mask estimate for MC dropout)."""
         action, from_policy = epsilon_greedy(sample_categorical(mean, rng), epsilon, N_ACTIONS, rng)
         target = np.zeros(N_ACTIONS, dtype=np.float32)
         target[action] = 1.0
-        return ExploreStep(action, target, 0.0, from_policy)
-
+        return ExploreStep(action, target, float(np.trace(cov)), from_policy)
 
 
 class GaussianLikelihoodDetNav(DetNavAgent):
@@ -69,14 +70,9 @@ class GaussianLikelihoodDetNav(DetNavAgent):
 
     name = "det-nav-gauss"
 
+    # Trust-Nav's ℓ_t = log N(target; π, r² I) (Eq. 16, here with Σ_a = 0) and its step 7
+    loglik_from, select = TrustNavAgent.loglik_from, TrustNavAgent.select
+
     def __init__(self, config: TrainConfig, actor=None, critic=None):
         super().__init__(config, actor, critic)
         self.noise_std = float(config.likelihood_noise)  # r [probability units], as Trust-Nav's
-
-    def loglik_from(self, g: Gaussian, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """ℓ_t = log N(target; π, r² I) ``[B]`` (Eq. 16 with Σ_a = 0); ``action`` unused."""
-        return trust_log_likelihood(g, target, self.noise_std)
-
-    def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
-        return gaussian_policy_step(self.config, mean, cov, epsilon, rng)
-

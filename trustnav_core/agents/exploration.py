@@ -33,9 +33,7 @@ import numpy as np
 
 from trustnav_core.agents.base import ExploreStep
 
-ACTION_RULES = ("argmax", "categorical")  # how step 7's Gaussian sample becomes a discrete action
-
-__all__ = ["EpsilonSchedule", "ACTION_RULES", "sample_gaussian_argmax", "sample_gaussian_categorical", "sample_categorical", "epsilon_greedy",
+__all__ = ["EpsilonSchedule", "sample_gaussian_argmax", "sample_gaussian_categorical", "sample_categorical", "epsilon_greedy",
            "gaussian_policy_step"]
 
 

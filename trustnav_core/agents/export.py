@@ -77,18 +77,12 @@ def _sampled(agent) -> bool:
     return bool(getattr(agent, "sampled_policy", False))
 
 
-def _reference(agent, obs: torch.Tensor, seed: int):
-    if _sampled(agent):
-        torch.manual_seed(seed)
-    g = agent.action_distribution(obs)
-    return g.mean, g.cov
-
-
-def _run(module, obs: torch.Tensor, agent, seed: int):
+def _seeded(forward, obs: torch.Tensor, agent, seed: int):
+    """``forward(obs)`` without gradients, torch's generator seeded with ``seed`` first for a sampled policy."""
     if _sampled(agent):
         torch.manual_seed(seed)
     with torch.no_grad():
-        return module(obs)
+        return forward(obs)
 
 
 def export_torchscript(agent, path, *, verify: bool = True) -> pathlib.Path:
@@ -129,8 +123,9 @@ def export_torchscript(agent, path, *, verify: bool = True) -> pathlib.Path:
         loaded = load_exported(path)
         for batch in (1, 5):
             obs = _probe(batch)
-            mean, cov = _run(loaded, obs, agent, PROBE_SEED + batch)
-            ref_mean, ref_cov = _reference(agent, obs, PROBE_SEED + batch)
+            mean, cov = _seeded(loaded, obs, agent, PROBE_SEED + batch)
+            ref = _seeded(agent.action_distribution, obs, agent, PROBE_SEED + batch)
+            ref_mean, ref_cov = ref.mean, ref.cov
             if mean.shape != (batch, N_ACTIONS) or cov.shape != (batch, N_ACTIONS, N_ACTIONS):
                 raise ExportError(f"exported module returned shapes {tuple(mean.shape)}, {tuple(cov.shape)}")
             if not (torch.allclose(mean, ref_mean, rtol=RTOL, atol=ATOL) and torch.allclose(cov, ref_cov, rtol=RTOL, atol=ATOL)):
@@ -144,17 +139,19 @@ def load_exported(path) -> torch.jit.ScriptModule:
     path = pathlib.Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no exported policy at {path}")
+    return _jit_load(path)
+
+
+def _jit_load(path, **kwargs):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # TorchScript is deprecated in Python, not in C++
-        return torch.jit.load(str(path), map_location="cpu")
+        return torch.jit.load(str(path), map_location="cpu", **kwargs)
 
 
 def exported_metadata(path) -> dict:
     """The ``trustnav.json`` metadata of an exported policy (agent, config, output description)."""
     files = {EXTRA_FILE: ""}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        torch.jit.load(str(path), map_location="cpu", _extra_files=files)
+    _jit_load(path, _extra_files=files)
     if not files[EXTRA_FILE]:
         raise ValueError(f"{path} has no {EXTRA_FILE}: not exported by trustnav")
     return json.loads(files[EXTRA_FILE])

@@ -17,12 +17,9 @@ Exploration: a ~ π̄ then ε-greedy, as Det-Nav.
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
-from trustnav_core.agents.base import ExploreStep
 from trustnav_core.agents.det_nav import DetNavAgent
-
 from trustnav_core.agents.sampling import SampledPolicyMixin, sample_moments_torch
 from trustnav_core.moments import Gaussian
 from trustnav_core.moments.activations import MomentActivation
@@ -69,8 +66,3 @@ class MCDropoutAgent(SampledPolicyMixin, DetNavAgent):
         """k-mask estimate of the action moments, ``Gaussian([B, 3], [B, 3, 3])`` (differentiable)."""
         ranges, pose = self.inputs(obs)
         return sample_moments_torch(dropout_forward(self.actor, ranges, pose, self.k, self.config.dropout, self.generator))
-
-    def select(self, mean: np.ndarray, cov: np.ndarray, epsilon: float, rng: np.random.Generator) -> ExploreStep:
-        """``a ~ π̄(·|s)`` (``mean``), then ε-greedy; reports tr Σ̂_a."""
-        step = super().select(mean, cov, epsilon, rng)
-        return ExploreStep(step.action, step.target, float(np.trace(cov)), step.from_policy)

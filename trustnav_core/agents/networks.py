@@ -105,18 +105,18 @@ def build_actor(agent: str, *, init: str = "orthogonal", head_gain: float = 0.01
     if agent not in ("trust-nav", "det-nav"):
         raise ValueError(f"agent must be 'trust-nav' or 'det-nav', got {agent!r}")
     mode = "moments" if agent == "trust-nav" else "mean"
-    net = build_policy(trunk_cov=trunk_cov, head_cov="full", output="softmax", prior_var=prior_var,
-                       init_var=init_var or None, mode=mode, rule=rule, activation=activation)
-    if init == "orthogonal":
-        orthogonal_init(net, head_gain)
-    elif init != "default":
-        raise ValueError(f"init must be 'orthogonal' or 'default', got {init!r}")
-    return net
+    return _initialised(build_policy(trunk_cov=trunk_cov, head_cov="full", output="softmax", prior_var=prior_var,
+                                     init_var=init_var or None, mode=mode, rule=rule, activation=activation),
+                        init, head_gain)
 
 
 def build_critic(*, init: str = "orthogonal", head_gain: float = 1.0) -> MomentSequential:
     """The value network V(s; U) of both agents: deterministic, ``[B, 1]`` out (§3.3)."""
-    net = build_policy(n_outputs=1, output="linear", mode="mean")
+    return _initialised(build_policy(n_outputs=1, output="linear", mode="mean"), init, head_gain)
+
+
+def _initialised(net: MomentSequential, init: str, head_gain: float) -> MomentSequential:
+    """``net`` with ``init="orthogonal"`` (:func:`orthogonal_init`) or as built (``"default"``)."""
     if init == "orthogonal":
         orthogonal_init(net, head_gain)
     elif init != "default":

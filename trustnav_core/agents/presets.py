@@ -22,11 +22,10 @@ Per-agent values (learning rates) are resolved by :func:`get_preset`; a config i
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass, field, fields
 
-__all__ = ["TrainConfig", "PRESETS", "AGENTS", "BASELINE_OF", "MOMENT_RULES", "get_preset", "parse_overrides"]
+__all__ = ["TrainConfig", "PRESETS", "AGENTS", "BASELINE_OF", "MOMENT_RULES", "get_preset", "parse_overrides", "require_int"]
 
 from trustnav_core.registry import AGENT_NAMES as AGENTS, BASELINE_OF, RECIPE_OF  # noqa: E402  (the one list of agents)
 from trustnav_core.runtime.episodes import MIN_DISTANCE_M  # noqa: E402  (what a driving episode covers)
@@ -37,12 +36,15 @@ from trustnav_core.runtime.episodes import MIN_DISTANCE_M  # noqa: E402  (what a
 MOMENT_RULES = ("taylor", "unscented", "exact-relu")  # Trust-Nav's activation moment rule (chapter 10)
 ACTIVATIONS = ("elu", "relu")  # the agents' hidden activations, names in moments.activations.ACTIVATIONS (not imported: it needs torch)
 PRESET_NAMES = ("smoke", "teaching", "paper")
-SELECT_ON = ("reward", "driving")  # the validation score that keeps best.pt
-EPSILON_SCHEDULES = ("step", "episode")
-LIKELIHOOD_TARGETS = ("executed", "sampled")
-CRITIC_GRADIENTS = ("semi", "residual")
-INITS = ("orthogonal", "default")
-ADVANTAGE_NORMS = ("none", "batch", "running")
+# the values each string field may take (TrainConfig's documentation says what they mean)
+CHOICES = {
+    "agent": AGENTS, "fd_cov": ("pose", "full"), "bonus": ("d_opt", "info_gain"),
+    "epsilon_schedule": ("step", "episode"), "likelihood_target": ("executed", "sampled"),
+    "action_rule": ("argmax", "categorical"), "critic_gradient": ("semi", "residual"), "trunk_cov": ("diag", "channel"),
+    "init": ("orthogonal", "default"), "advantage_norm": ("none", "batch", "running"),
+    "scan_transform": ("linear", "inverse"), "moment_rule": MOMENT_RULES, "activation": ACTIVATIONS,
+    "select_on": ("reward", "driving"),  # the validation score that keeps best.pt
+}
 
 
 @dataclass(frozen=True)
@@ -128,17 +130,16 @@ class TrainConfig:
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
-        _check(self.agent in AGENTS, f"agent must be one of {AGENTS}, got {self.agent!r}")
-        _check(self.fd_cov in ("pose", "full"), f"fd_cov must be 'pose' or 'full', got {self.fd_cov!r}")
-        _check(self.bonus in ("d_opt", "info_gain"), f"bonus must be 'd_opt' or 'info_gain', got {self.bonus!r}")
+        for name, choices in CHOICES.items():
+            v = getattr(self, name)
+            allowed = " or ".join(map(repr, choices)) if len(choices) == 2 else f"one of {choices}"
+            _check(v in choices, f"{name} must be {allowed}, got {v!r}")
         for name in ("episodes", "max_steps", "batch_size", "rollout_steps", "checkpoint_every", "num_envs",
                      "eval_episodes", "eval_max_steps"):
-            v = getattr(self, name)
-            _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, f"{name} must be a positive int, got {v!r}")
+            require_int(getattr(self, name), name, low=1)
         for name in ("total_steps", "replay_capacity", "learning_starts", "actor_starts", "minibatch_size", "eval_every",
                      "tiebreak_episodes"):
-            v = getattr(self, name)
-            _check(isinstance(v, int) and not isinstance(v, bool) and v >= 0, f"{name} must be a non-negative int, got {v!r}")
+            require_int(getattr(self, name), name)
         _check(0.0 <= self.gamma < 1.0, f"gamma must lie in [0, 1), got {self.gamma!r}")
         _check(0.0 <= self.gae_lambda <= 1.0, f"gae_lambda must lie in [0, 1], got {self.gae_lambda!r}")
         for name in ("lr_actor", "lr_critic", "adam_eps", "reward_scale", "prior_var", "epsilon_decay"):
@@ -149,16 +150,8 @@ class TrainConfig:
             _check(_finite(v) and v >= 0, f"{name} must be a non-negative number, got {v!r}")
         _check(0.0 <= self.epsilon_start <= 1.0 and self.epsilon_min <= 1.0 and self.epsilon_decay <= 1.0,
                "epsilon_start and epsilon_min must lie in [0, 1] and epsilon_decay in (0, 1]")
-        _check(self.epsilon_schedule in EPSILON_SCHEDULES, f"epsilon_schedule must be one of {EPSILON_SCHEDULES}")
-        _check(self.likelihood_target in LIKELIHOOD_TARGETS, f"likelihood_target must be one of {LIKELIHOOD_TARGETS}")
-        _check(self.action_rule in ("argmax", "categorical"), f"action_rule must be 'argmax' or 'categorical', got {self.action_rule!r}")
-        _check(self.critic_gradient in CRITIC_GRADIENTS, f"critic_gradient must be one of {CRITIC_GRADIENTS}")
-        _check(self.trunk_cov in ("diag", "channel"), f"trunk_cov must be 'diag' or 'channel', got {self.trunk_cov!r}")
-        _check(self.init in INITS, f"init must be one of {INITS}, got {self.init!r}")
-        _check(self.advantage_norm in ADVANTAGE_NORMS, f"advantage_norm must be one of {ADVANTAGE_NORMS}, got {self.advantage_norm!r}")
         _check(0.0 < self.advantage_decay < 1.0, "advantage_decay must lie in (0, 1)")
         _check(isinstance(self.scan_shift, int) and 0 <= self.scan_shift < 360, "scan_shift must be an int in [0, 360)")
-        _check(self.scan_transform in ("linear", "inverse"), f"scan_transform must be 'linear' or 'inverse', got {self.scan_transform!r}")
         if self.replay_capacity:
             _check(self.replay_capacity >= self.batch_size, "replay_capacity must be >= batch_size")
             _check(self.gae_lambda == 0.0, "gae_lambda > 0 needs on-policy rollouts (replay_capacity = 0)")
@@ -170,9 +163,6 @@ class TrainConfig:
         _check(isinstance(self.mc_samples, int) and not isinstance(self.mc_samples, bool) and self.mc_samples >= 2,
                f"mc_samples must be an int >= 2 (a covariance needs two samples), got {self.mc_samples!r}")
         _check(_finite(self.dropout) and 0.0 < self.dropout < 1.0, f"dropout must lie in (0, 1), got {self.dropout!r}")
-        _check(self.moment_rule in MOMENT_RULES, f"moment_rule must be one of {MOMENT_RULES}, got {self.moment_rule!r}")
-        _check(self.activation in ACTIVATIONS, f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
-        _check(self.select_on in SELECT_ON, f"select_on must be one of {SELECT_ON}, got {self.select_on!r}")
         if self.select_on == "driving":  # a validation episode too short to cover MIN_DISTANCE_M cannot drive
             from trustnav_core.world.robot import ACTIONS, DT  # pymunk, imported only for this check
 
@@ -198,21 +188,26 @@ class TrainConfig:
     def from_dict(cls, d: dict) -> "TrainConfig":
         if not isinstance(d, dict):
             raise TypeError(f"a config must be a dict, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown config keys {unknown}; valid keys: {sorted(known)}")
-        return cls(**d)
+        return cls(**_known_keys(d))
 
     def replace(self, **changes) -> "TrainConfig":
-        known = {f.name for f in fields(self)}
-        unknown = sorted(set(changes) - known)
-        if unknown:
-            raise ValueError(f"unknown config keys {unknown}; valid keys: {sorted(known)}")
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(self, **_known_keys(changes))
 
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+def _known_keys(d: dict) -> dict:
+    """``d`` itself, or ``ValueError`` naming its keys that are no :class:`TrainConfig` field."""
+    known = {f.name for f in fields(TrainConfig)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(f"unknown config keys {unknown}; valid keys: {sorted(known)}")
+    return d
+
+
+def require_int(v, name: str, low: int = 0) -> int:
+    """``v`` if it is an int (not a bool) >= ``low`` (0 or 1), else a ``ValueError`` naming ``name``."""
+    if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+        raise ValueError(f"{name} must be a {'positive' if low else 'non-negative'} int, got {v!r}")
+    return v
 
 
 def _finite(v) -> bool:

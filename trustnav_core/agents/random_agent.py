@@ -33,9 +33,6 @@ class RandomAgent:
     def action_variance(self, obs) -> float:
         return 0.0
 
-    def act_and_variance(self, obs) -> tuple[int, float]:
-        return self.act(obs), 0.0
-
     def action_distribution(self, obs) -> Gaussian:
         import torch
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import pathlib
 import shutil
 import warnings
@@ -28,7 +27,8 @@ import numpy as np
 
 from trustnav_core import reproducible
 from trustnav_core.agents.buffers import ReplayMemory
-from trustnav_core.agents.checkpoint import FORMAT, VERSION, CheckpointError, atomic_save, atomic_savez, load_checkpoint
+from trustnav_core.agents.checkpoint import (FORMAT, VERSION, CheckpointError, atomic_save, atomic_savez, atomic_write,
+                                             load_checkpoint)
 from trustnav_core.agents.presets import TrainConfig, get_preset
 from trustnav_core.records import (RecordError, append_rows, code_hash, read_record, read_table, remove_temporaries,
                                    write_record)
@@ -68,14 +68,12 @@ VALIDATION_COLUMNS = (
 
 
 def write_csv(path: pathlib.Path, columns, rows: list[dict]) -> None:
-    """``rows`` to ``path`` with a header, atomically (temp file + ``os.replace``)."""
+    """``rows`` to ``path`` with a header, atomically (:func:`~trustnav_core.agents.checkpoint.atomic_write`)."""
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
     writer.writeheader()
     writer.writerows(rows)
-    tmp = path.with_suffix(".csv.tmp")
-    tmp.write_text(buf.getvalue())
-    os.replace(tmp, path)
+    atomic_write(path, lambda f: f.write(buf.getvalue().encode()))
 
 
 def append_csv(path: pathlib.Path, columns, row: dict) -> None:
@@ -287,18 +285,16 @@ def run_differences(run, reference) -> list[str]:
         diffs.append("validation.csv")
     from trustnav_core.agents.checkpoint import POLICY_FILE, checkpoint_file
 
+    def same(x: dict, y: dict, nets) -> bool:  # the networks' tensors, bit for bit
+        return all(x[n].keys() == y[n].keys() and all(torch.equal(x[n][k], y[n][k]) for k in y[n]) for n in nets)
+
     if (reference / POLICY_FILE).is_file():  # a committed study's policy file: the kept snapshot's actor
-        x, y = load_checkpoint(checkpoint_file(run)), load_checkpoint(reference / POLICY_FILE)
-        if not (x["actor"].keys() == y["actor"].keys() and all(torch.equal(x["actor"][k], y["actor"][k]) for k in y["actor"])):
+        if not same(load_checkpoint(checkpoint_file(run)), load_checkpoint(reference / POLICY_FILE), ["actor"]):
             diffs.append(POLICY_FILE)
     for name in ("checkpoint.pt", "best.pt"):
         if not (reference / name).is_file():
             continue
-        if not (run / name).is_file():
-            diffs.append(name)
-            continue
-        x, y = load_checkpoint(run / name), load_checkpoint(reference / name)
-        if not all(x[net].keys() == y[net].keys() and all(torch.equal(x[net][k], y[net][k]) for k in y[net])
-                   for net in ("actor", "critic")):
+        if not (run / name).is_file() or not same(load_checkpoint(run / name), load_checkpoint(reference / name),
+                                                  ["actor", "critic"]):
             diffs.append(name)
     return diffs

@@ -27,6 +27,8 @@ import pathlib
 import numpy as np
 import torch
 
+from trustnav_core.agents.base import Agent
+from trustnav_core.agents.presets import get_preset, require_int
 from trustnav_core.moments import Gaussian
 
 __all__ = ["SB3_ALGOS", "SB3Agent", "train_sb3", "load_sb3"]
@@ -51,7 +53,6 @@ def _env(preset: str, seed: int, max_steps: int | None):
     import gymnasium
 
     import trustnav_core  # noqa: F401
-    from trustnav_core.agents.presets import get_preset
 
     cfg = get_preset(preset, "det-nav")
     env = gymnasium.make(cfg.env_id, zeta=cfg.zeta, fd_cov=cfg.fd_cov, bonus=cfg.bonus, max_episode_steps=max_steps or cfg.max_steps)
@@ -76,11 +77,6 @@ class SB3Agent:
         for p in self.model.policy.parameters():
             p.requires_grad_(False)
 
-    def _obs(self, obs) -> torch.Tensor:
-        from trustnav_core.agents.base import Agent
-
-        return Agent.obs_tensor(obs)  # the one observation check: [363] or [B, 363], float32
-
     def _scores(self, obs: torch.Tensor) -> torch.Tensor:
         """PPO: log π(·|s) ``[B, 3]``; DQN: log softmax Q(s, ·) ``[B, 3]`` (differentiable)."""
         pol = self.model.policy
@@ -92,7 +88,7 @@ class SB3Agent:
     def action_distribution(self, obs) -> Gaussian:
         """π(·|s) (PPO) or the one-hot greedy action (DQN) ``[3]`` / ``[B, 3]``, zero covariance."""
         single = np.ndim(obs) == 1
-        s = self._scores(self._obs(obs))
+        s = self._scores(Agent.obs_tensor(obs))  # the one observation check: [363] or [B, 363], float32
         p = s.exp() if self.name == "ppo" else torch.nn.functional.one_hot(s.argmax(-1), 3).to(s.dtype)
         g = Gaussian(p, p.new_zeros(*p.shape, 3), validate=False)
         return Gaussian(g.mean[0], g.cov[0], validate=False) if single else g
@@ -100,15 +96,10 @@ class SB3Agent:
     @torch.no_grad()
     def act(self, obs) -> int:
         """Greedy action for one observation ``[363]``."""
-        from trustnav_core.agents.base import Agent
-
         return int(self._scores(Agent.one_obs_tensor(obs, "act"))[0].argmax())
 
     def action_variance(self, obs) -> float:
         return 0.0
-
-    def act_and_variance(self, obs) -> tuple[int, float]:
-        return self.act(obs), 0.0
 
     def attack_objective(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """log π(a|s) (PPO) or log softmax Q(s, ·)[a] (DQN) ``[B]``, differentiable w.r.t. ``obs [B, 363]``."""
@@ -128,8 +119,7 @@ def train_sb3(algo: str, total_steps: int, seed: int = 0, out_dir=None, *, prese
     single-threaded (determinism given ``seed``, as our training loop)."""
     if algo not in SB3_ALGOS:
         raise ValueError(f"algo must be one of {SB3_ALGOS}, got {algo!r}")
-    if isinstance(total_steps, bool) or not isinstance(total_steps, int) or total_steps < 1:
-        raise ValueError(f"total_steps must be a positive int, got {total_steps!r}")
+    require_int(total_steps, "total_steps", low=1)
     sb3 = _import_sb3()
     env, cfg = _env(preset, seed, max_steps)
     threads = torch.get_num_threads()
@@ -160,7 +150,5 @@ def load_sb3(path, algo: str | None = None, *, preset: str = "teaching") -> SB3A
     if algo not in SB3_ALGOS:
         raise ValueError(f"cannot tell the algorithm of {path}; pass algo='ppo' or 'dqn'")
     sb3 = _import_sb3()
-    from trustnav_core.agents.presets import get_preset
-
     model = (sb3.PPO if algo == "ppo" else sb3.DQN).load(path, device="cpu")
     return SB3Agent(algo, model, get_preset(preset, "det-nav"))

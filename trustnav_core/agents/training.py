@@ -34,7 +34,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
 import pathlib
 import shutil
 import time
@@ -44,11 +43,12 @@ import torch
 
 from trustnav_core import reproducible
 from trustnav_core.agents.buffers import ReplayMemory, RolloutBuffer
-from trustnav_core.agents.checkpoint import CheckpointError, agent_from_checkpoint, load_agent, load_checkpoint, make_agent
+from trustnav_core.agents.checkpoint import (CheckpointError, agent_from_checkpoint, atomic_write, load_agent, load_checkpoint,
+                                             make_agent)
 from trustnav_core.agents.exploration import EpsilonSchedule
 from trustnav_core.agents.learner import Batch, Learner
 from trustnav_core.agents.networks import OBS_DIM
-from trustnav_core.agents.presets import TrainConfig
+from trustnav_core.agents.presets import TrainConfig, require_int
 from trustnav_core.agents.runfiles import (METRIC_COLUMNS, VALIDATION_COLUMNS, append_csv, config_diff, is_extension,
                                            load_replay, open_run_folder, record_run, require_tensorboard, resolve_config,
                                            save_best, save_checkpoint, tensorboard_writer, write_csv)
@@ -62,6 +62,9 @@ from trustnav_core.runtime.vector import make_env
 __all__ = ["TrainResult", "train", "validate", "training_env"]
 
 TIED = "tied"  # the run's folder of snapshots tied at the top of select_on="driving" (tiebreak_episodes > 0)
+# the columns of metrics.csv that are the runtime's episode statistics, as it reports them
+EPISODE_METRICS = ("steps", "reward", "max_step_reward", "collisions", "truncated", "forward_fraction",
+                   "mean_action_variance", "mean_f_d")
 TIEBREAK_COLUMNS = ("env_steps", "val_driving", "val_reward", "tiebreak_driving", "tiebreak_reward",
                     "driven", "reward", "kept")
 
@@ -97,10 +100,8 @@ def train(agent: str = "trust-nav", preset: "str | TrainConfig" = "teaching", se
     """
     if agent not in AGENT_NAMES:
         raise ValueError(f"unknown agent {agent!r}; choose one of {AGENT_NAMES}")
-    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-        raise ValueError(f"seed must be a non-negative int, got {seed!r}")
-    if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
-        raise ValueError(f"threads must be a positive int, got {threads!r}")
+    require_int(seed, "seed")
+    require_int(threads, "threads", low=1)
     cfg = resolve_config(agent, preset, overrides)
     reproducible.warn_if_off("this training run")
     if tensorboard:
@@ -257,10 +258,7 @@ class _Run:
     def _on_episode(self, row: dict, spec: EpisodeSpec) -> None:
         acc = self.losses.pop(spec.k, [0.0, 0.0, 0])
         wall = self.wall_before + time.perf_counter() - self.t_start
-        metric = {"episode": spec.k, "env_steps": self.env_steps, "steps": row["steps"],
-                  "reward": row["reward"], "max_step_reward": row["max_step_reward"], "collisions": row["collisions"],
-                  "truncated": row["truncated"], "forward_fraction": row["forward_fraction"],
-                  "mean_action_variance": row["mean_action_variance"], "mean_f_d": row["mean_f_d"],
+        metric = {"episode": spec.k, "env_steps": self.env_steps, **{k: row[k] for k in EPISODE_METRICS},
                   "epsilon": self.epsilon, "updates": self.updates,
                   "actor_loss": acc[0] / acc[2] if acc[2] else float("nan"),
                   "critic_loss": acc[1] / acc[2] if acc[2] else float("nan"),
@@ -334,9 +332,8 @@ class _Run:
             envs.close()
         kept = max(range(len(rows)), key=lambda i: (rows[i]["driven"], rows[i]["reward"], rows[i]["env_steps"]))
         rows[kept]["kept"] = 1
-        source, tmp = self.out / TIED / f"{rows[kept]['env_steps']}.pt", self.out / "best.pt.tmp"
-        shutil.copyfile(source, tmp)
-        os.replace(tmp, self.out / "best.pt")
+        source = self.out / TIED / f"{rows[kept]['env_steps']}.pt"
+        atomic_write(self.out / "best.pt", lambda f: f.write(source.read_bytes()))
         self.best["tiebreak"] = {"env_steps": rows[kept]["env_steps"], "driven": rows[kept]["driven"],
                                  "episodes": n + m, "reward": rows[kept]["reward"]}
         write_csv(self.out / "tiebreak.csv", TIEBREAK_COLUMNS, rows)
