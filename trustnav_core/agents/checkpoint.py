@@ -32,7 +32,7 @@ import torch
 from trustnav_core.agents.presets import AGENTS, TrainConfig
 from trustnav_core.registry import agent_class
 
-__all__ = ["FORMAT", "VERSION", "CheckpointError", "atomic_write", "atomic_save", "atomic_savez", "checkpoint_file", "load_checkpoint",
+__all__ = ["FORMAT", "VERSION", "CheckpointError", "atomic_save", "atomic_savez", "checkpoint_file", "load_checkpoint",
            "make_agent", "kept_validation", "load_agent", "agent_from_checkpoint", "save_policy", "POLICY_FILE"]
 
 FORMAT = "trustnav-checkpoint"
@@ -47,7 +47,7 @@ class CheckpointError(ValueError):
     """A file that is not a readable trustnav checkpoint (corrupt, foreign, or incompatible)."""
 
 
-def atomic_write(path, write) -> None:
+def _atomic_write(path, write) -> None:
     """``write(f)`` into a temp file beside ``path``, fsync, then ``os.replace`` onto ``path``: a
     reader sees the old file or the new one, never a partial one; the temp file never survives."""
     path = pathlib.Path(path)
@@ -75,12 +75,12 @@ def atomic_write(path, write) -> None:
 
 def atomic_save(obj: dict, path) -> None:
     """``torch.save(obj)`` to ``path`` atomically (temp file + fsync + ``os.replace``)."""
-    atomic_write(path, lambda f: torch.save(obj, f))
+    _atomic_write(path, lambda f: torch.save(obj, f))
 
 
 def atomic_savez(arrays: dict[str, np.ndarray], path) -> None:
     """``np.savez`` (uncompressed) to ``path`` atomically."""
-    atomic_write(path, lambda f: np.savez(f, **arrays))
+    _atomic_write(path, lambda f: np.savez(f, **arrays))
 
 
 def load_checkpoint(path) -> dict:

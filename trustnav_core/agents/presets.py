@@ -132,8 +132,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name, choices in CHOICES.items():
             v = getattr(self, name)
-            allowed = " or ".join(map(repr, choices)) if len(choices) == 2 else f"one of {choices}"
-            _check(v in choices, f"{name} must be {allowed}, got {v!r}")
+            _check(v in choices, f"{name} must be one of {choices}, got {v!r}")
         for name in ("episodes", "max_steps", "batch_size", "rollout_steps", "checkpoint_every", "num_envs",
                      "eval_episodes", "eval_max_steps"):
             require_int(getattr(self, name), name, low=1)

@@ -27,7 +27,7 @@ import numpy as np
 
 from trustnav_core import reproducible
 from trustnav_core.agents.buffers import ReplayMemory
-from trustnav_core.agents.checkpoint import (FORMAT, VERSION, CheckpointError, atomic_save, atomic_savez, atomic_write,
+from trustnav_core.agents.checkpoint import (FORMAT, VERSION, CheckpointError, _atomic_write, atomic_save, atomic_savez,
                                              load_checkpoint)
 from trustnav_core.agents.presets import TrainConfig, get_preset
 from trustnav_core.records import (RecordError, append_rows, code_hash, read_record, read_table, remove_temporaries,
@@ -68,12 +68,12 @@ VALIDATION_COLUMNS = (
 
 
 def write_csv(path: pathlib.Path, columns, rows: list[dict]) -> None:
-    """``rows`` to ``path`` with a header, atomically (:func:`~trustnav_core.agents.checkpoint.atomic_write`)."""
+    """``rows`` to ``path`` with a header, atomically (temp file + fsync + ``os.replace``)."""
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
     writer.writeheader()
     writer.writerows(rows)
-    atomic_write(path, lambda f: f.write(buf.getvalue().encode()))
+    _atomic_write(path, lambda f: f.write(buf.getvalue().encode()))
 
 
 def append_csv(path: pathlib.Path, columns, row: dict) -> None:

@@ -43,8 +43,8 @@ import torch
 
 from trustnav_core import reproducible
 from trustnav_core.agents.buffers import ReplayMemory, RolloutBuffer
-from trustnav_core.agents.checkpoint import (CheckpointError, agent_from_checkpoint, atomic_write, load_agent, load_checkpoint,
-                                             make_agent)
+from trustnav_core.agents.checkpoint import (CheckpointError, _atomic_write, agent_from_checkpoint, load_agent,
+                                             load_checkpoint, make_agent)
 from trustnav_core.agents.exploration import EpsilonSchedule
 from trustnav_core.agents.learner import Batch, Learner
 from trustnav_core.agents.networks import OBS_DIM
@@ -333,7 +333,7 @@ class _Run:
         kept = max(range(len(rows)), key=lambda i: (rows[i]["driven"], rows[i]["reward"], rows[i]["env_steps"]))
         rows[kept]["kept"] = 1
         source = self.out / TIED / f"{rows[kept]['env_steps']}.pt"
-        atomic_write(self.out / "best.pt", lambda f: f.write(source.read_bytes()))
+        _atomic_write(self.out / "best.pt", lambda f: f.write(source.read_bytes()))
         self.best["tiebreak"] = {"env_steps": rows[kept]["env_steps"], "driven": rows[kept]["driven"],
                                  "episodes": n + m, "reward": rows[kept]["reward"]}
         write_csv(self.out / "tiebreak.csv", TIEBREAK_COLUMNS, rows)
