@@ -232,7 +232,7 @@ def test_sweep_with_baselines_is_reproducible(tmp_path):
     full = sw.run_sweep(cfg, ck, tmp_path / "a", engine="serial", progress=False)
     a = full.drop(columns="wall_s")
     b = sw.run_sweep(cfg, ck, tmp_path / "b", engine="serial", progress=False).drop(columns="wall_s")
-    from trustnav_core.experiments.tables import agents_table_markdown
+    from trustnav_core.experiments.paper import agents_table_markdown
 
     md = agents_table_markdown(full, "pgd")
     assert "BBB" in md and "MC dropout" in md and "0 (clean)" in md and "0.05" in md

@@ -13,7 +13,7 @@ import pytest
 
 from trustnav_core.attacks import Perturbation, make_transform
 from trustnav_core.experiments import sweep as sw
-from trustnav_core.experiments import tables
+from trustnav_core.experiments import paper as tables
 from trustnav_core.experiments.engine import Engine, SerialEngine
 
 
@@ -233,7 +233,7 @@ def test_condition_summary_and_tables(tmp_path):
 
 
 def test_figures_written(tmp_path):
-    from trustnav_core.experiments.figures import write_figures
+    from trustnav_core.experiments.paper import write_figures
 
     df = _synthetic(1e-4)
     metrics = {("trust-nav", 0): pd.DataFrame({"episode": range(5), "reward": np.arange(5.0)}),

@@ -38,7 +38,7 @@ def audit_panels(audit):
 
 def reward_bars(summary, conditions):
     """Mean episode return ± std over episodes per agent for each ``(perturbation, level)`` of
-    ``conditions``, from :func:`~trustnav_core.experiments.tables.condition_summary` rows."""
+    ``conditions``, from :func:`~trustnav_core.experiments.paper.condition_summary` rows."""
     agents = [a for a in AGENT_NAME if a in set(summary["agent"])]
     fig, ax = plt.subplots(figsize=(11, 3.6))
     width = 0.8 / max(len(agents), 1)

@@ -90,7 +90,7 @@ def reward_panels(df):
 
 def observation_panels(examples: dict):
     """Fig. 5: LiDAR scans (top) and depth-camera views (bottom) at the noise stds of ``examples``
-    (from :func:`trustnav_core.experiments.figures.observation_examples`)."""
+    (from :func:`trustnav_core.experiments.paper.observation_examples`)."""
     stds = examples["stds"]
     fig = plt.figure(figsize=(3.2 * len(stds), 6.2))
     angles = examples["angles"]

@@ -16,7 +16,7 @@ landmarks) with the teaching preset and :data:`TRAIN_OVERRIDES`, and is measured
 (:func:`evaluate_slam`): landmarks mapped, area covered, information gained, pose error and NEES,
 collisions, the arm's own return and the bonus-free motion return that all arms share.
 
-``python -m trustnav_core.experiments.active_slam --seeds 0-9 --runs runs/active-slam --results
+``python studies/active_slam.py --seeds 0-9 --runs runs/active-slam --results
 results/active-slam`` trains (or loads, or resumes) every (arm, seed), appends one row per unit to
 ``seeds.csv`` and its episodes to ``episodes.csv`` as soon as the unit finishes (a re-run skips the
 units already there), keeps the trajectory of episode 0 of :data:`SPOT_SEED` for each arm (the figure
@@ -309,7 +309,7 @@ def export_results(runs_dir, results_dir, config: ActiveSlamConfig, argv, wall_s
     if (res / "manifest.json").is_file():  # a resumed run: add this invocation's wall time to the earlier ones
         previous = json.loads((res / "manifest.json").read_text())
     units_wall = sum(float(r["unit_wall_s"]) for r in rows)
-    return write_manifest(res / "manifest.json", command="python -m trustnav_core.experiments.active_slam " + " ".join(argv),
+    return write_manifest(res / "manifest.json", command="python studies/active_slam.py " + " ".join(argv),
                           configs=configs, wall_s=float(previous.get("wall_s", 0.0)) + wall_s,
                           extra={"experiment": config.to_dict(), "units": len(rows), "workers": workers,
                                  "units_wall_s": round(units_wall, 1),
@@ -451,7 +451,7 @@ def _seeds(text: str) -> list[int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m trustnav_core.experiments.active_slam",
+    parser = argparse.ArgumentParser(prog="python studies/active_slam.py",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="0-9", help="training seeds, e.g. 0-9 or 0,3,5")
     parser.add_argument("--arms", nargs="+", default=list(ARMS), choices=list(ARMS))

@@ -1,4 +1,4 @@
-"""The active-SLAM experiment (book chapter 7c) end to end at smoke size, and its measures."""
+"""The active-SLAM experiment (studies/active_slam.py, book chapter 7c) end to end at smoke size, and its measures."""
 
 import json
 import math
@@ -7,7 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from trustnav_core.experiments import active_slam as asl
+from book_fixtures import load_tool
+
+asl = load_tool("active_slam")
 
 SMOKE = asl.FULL.replace(preset="smoke", seeds=(0, 1), episodes=2, max_steps=30,
                          train_overrides={"total_steps": 0, "episodes": 2, "max_steps": 30, "eval_every": 0})
@@ -110,7 +112,7 @@ def test_committed_pilot_or_results_are_readable():
     """The artifact chapter 7c reads exists, and a pilot says that it is one."""
     import pathlib
 
-    root = pathlib.Path(asl.__file__).resolve().parents[2] / "results"
+    root = pathlib.Path(asl.__file__).resolve().parents[1] / "results"
     full, pilot = root / "active-slam", root / "active-slam-pilot"
     where = full if (full / "seeds.csv").is_file() else pilot
     data = asl.load_results(where)
