@@ -20,7 +20,7 @@ def trained(tmp_path_factory):
 @pytest.mark.parametrize("algo", ["ppo", "dqn"])
 def test_sb3_agent_api_attacks_and_reload(trained, algo):
     from trustnav_core.attacks import Perturbation, fgsm, pgd
-    from trustnav_core.experiments.rollout import evaluate_lockstep
+    from trustnav_core.experiments.evaluate import evaluate_lockstep
 
     agents, out = trained
     agent = agents[algo]

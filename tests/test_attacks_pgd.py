@@ -123,7 +123,7 @@ def test_pgd_bad_eps(agents, frames):
 
 def test_pgd_perturbation_in_lockstep(agents):
     """``Perturbation("pgd")`` runs in the batched evaluation and records flips and SNR."""
-    from trustnav_core.experiments.rollout import evaluate_lockstep
+    from trustnav_core.experiments.evaluate import evaluate_lockstep
 
     res = evaluate_lockstep(agents["det-nav"], 2, 5, [Perturbation("pgd", 0.05, steps=3), Perturbation("fgsm", 0.05)],
                             max_steps=6)
@@ -143,7 +143,7 @@ def test_sweep_config_pgd_levels():
 
 
 def test_attack_audit_rows(agents, frames):
-    from trustnav_core.experiments.audit import attack_audit
+    from trustnav_core.experiments.evaluate import attack_audit
 
     df = attack_audit(agents["trust-nav"], frames, (0.01, 0.05))
     assert list(df["attack"]) == ["fgsm", "pgd"] * 2 and (df["flip_floor"] == 0).all()
@@ -159,7 +159,7 @@ def test_attack_audit_rows(agents, frames):
     assert list(a["attack"]) == ["fgsm", "pgd", "eot-fgsm", "eot-pgd"] and 0 <= a["flip_floor"].iloc[0] <= 1
     pd_testing = __import__("pandas").testing
     pd_testing.assert_frame_equal(a, b)  # reseeded: reproducible
-    from trustnav_core.experiments.audit import audit_summary
+    from trustnav_core.experiments.evaluate import audit_summary
 
     s = audit_summary(pd_concat([df, a]))
     assert len(s) == 3 and set(s["best_attack"]) <= {"pgd", "eot-fgsm", "eot-pgd"}

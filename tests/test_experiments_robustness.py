@@ -57,7 +57,7 @@ def test_lockstep_equals_sequential_evaluation(runs, kind, level):
     time (one slot) with the matching obs_transform: an episode does not depend on its neighbours."""
     from trustnav_core.agents import load_agent
     from trustnav_core.experiments.evaluate import evaluate_agent
-    from trustnav_core.experiments.rollout import evaluate_lockstep
+    from trustnav_core.experiments.evaluate import evaluate_lockstep
 
     agent = load_agent(runs / "trust-nav-seed0")
     transform = make_transform(kind, level)
@@ -76,7 +76,7 @@ def test_lockstep_equals_sequential_evaluation(runs, kind, level):
 
 def test_lockstep_mixed_conditions_equal_separate_runs(runs):
     from trustnav_core.agents import load_agent
-    from trustnav_core.experiments.rollout import evaluate_lockstep
+    from trustnav_core.experiments.evaluate import evaluate_lockstep
 
     agent = load_agent(runs / "det-nav-seed0")
     perts = [Perturbation("gaussian", 0.3), Perturbation("fgsm", 0.05), Perturbation()]

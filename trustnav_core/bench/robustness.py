@@ -5,7 +5,7 @@
 Contenders, side by side in interleaved rounds (machines here are noisy), for Trust-Nav and
 Det-Nav and three conditions (clean, Gaussian σ = 0.1, FGSM ε = 0.01):
 
-- ``sequential``: :func:`~trustnav_core.experiments.rollout.evaluate_lockstep` with one env slot —
+- ``sequential``: :func:`~trustnav_core.experiments.evaluate.evaluate_lockstep` with one env slot —
   one forward (FGSM: forward, backward, forward) per frame, one episode after the other;
 - ``lockstep B``: the same E episodes on B env slots (B = 8, E): the forwards batched over B episodes;
 - ``env only``: the same episodes driven by a fixed action sequence (the floor: env steps alone).
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from trustnav_core.attacks import Perturbation
     from trustnav_core.bench import report
-    from trustnav_core.experiments.rollout import evaluate_lockstep
+    from trustnav_core.experiments.evaluate import evaluate_lockstep
 
     p = argparse.ArgumentParser(prog="python -m trustnav_core.bench robustness", description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=16, help="episodes per contender")

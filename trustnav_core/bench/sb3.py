@@ -24,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from trustnav_core.agents.sb3 import train_sb3
     from trustnav_core.attacks import Perturbation
-    from trustnav_core.experiments.rollout import evaluate_lockstep
+    from trustnav_core.experiments.evaluate import evaluate_lockstep
     from trustnav_core.experiments.sweep import EVAL_SEED
 
     p = argparse.ArgumentParser(prog="python -m trustnav_core.bench sb3", description=__doc__.splitlines()[0])

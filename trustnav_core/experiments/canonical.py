@@ -261,7 +261,7 @@ def run_decomposition(results_dir, seeds=None) -> pathlib.Path:
 
     from trustnav_core.agents.checkpoint import load_agent
     from trustnav_core.experiments.evaluate import default_env_kwargs
-    from trustnav_core.experiments.rollout import collect_states
+    from trustnav_core.experiments.evaluate import collect_states
     from trustnav_core.experiments.sweep import EVAL_SEED
     from trustnav_core.experiments.uncertainty import (DECOMPOSITION_COLUMNS, DECOMPOSITION_EVERY,
                                                        DECOMPOSITION_STATES, variance_decomposition)

@@ -8,7 +8,7 @@
 
   writes one row per episode to FILE (CSV; JSON lines if FILE ends in ``.jsonl``/``.json``): the
   perturbation, the level, the episode and its reset seed, reward, peak return, collisions, mean
-  action variance, mean SNR (Eq. 20) … (:data:`~trustnav_core.experiments.rollout.LOCKSTEP_KEYS`),
+  action variance, mean SNR (Eq. 20) … (:data:`~trustnav_core.experiments.evaluate.LOCKSTEP_KEYS`),
   and prints the mean ± std. ``--batch`` episodes run in lockstep (batched forwards).
 
 ``trustnav robustness`` — the sweep of chapter 9, both agents × every Table 2 level × N episodes::
@@ -66,7 +66,7 @@ def evaluate(args: argparse.Namespace) -> int:
 
     from trustnav_core.agents import CheckpointError, load_agent
     from trustnav_core.attacks import Perturbation
-    from trustnav_core.experiments.rollout import LOCKSTEP_KEYS, evaluate_lockstep
+    from trustnav_core.experiments.evaluate import LOCKSTEP_KEYS, evaluate_lockstep
 
     try:
         pert = Perturbation(args.perturbation, args.level, args.part)

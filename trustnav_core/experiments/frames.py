@@ -15,7 +15,7 @@ with E episodes and N = Σ steps frames:
 - ``with_row [E]`` bool — False for an episode re-run for its frames only (its row was already in
   ``results.csv``; a sampled policy then drew other samples, so the row and the frames may be two
   trajectories);
-- one float32 ``[N]`` array per name of :data:`~trustnav_core.experiments.rollout.TRACE_SCORES`,
+- one float32 ``[N]`` array per name of :data:`~trustnav_core.experiments.evaluate.TRACE_SCORES`,
   episodes in the order above, frame t of an episode at ``offset[e] + t`` (``offsets``).
 
 Resumable like the journals: a work unit writes each traced episode as it ends, atomically, to

@@ -54,7 +54,7 @@ def spot_check(study, agent: str, seed: int, perturbation: str = "none", level: 
     from trustnav_core.agents.checkpoint import checkpoint_file
     from trustnav_core.attacks import Perturbation
     from trustnav_core.experiments.manifest import same_platform
-    from trustnav_core.experiments.rollout import evaluate_lockstep
+    from trustnav_core.experiments.evaluate import evaluate_lockstep
     from trustnav_core.experiments.sweep import run_unit
 
     res = study.results

@@ -6,7 +6,7 @@ every condition (seed :data:`EVAL_SEED`), so conditions can be compared pair-wis
 test of Fig. 6) — and writes **one tidy file**, ``results.csv``, one row per episode
 (:data:`RESULT_COLUMNS`). Work units — up to ``chunk`` (perturbation, level, episode) runs of one
 agent and training seed, run in one lockstep by
-:func:`~trustnav_core.experiments.rollout.evaluate_lockstep` so that the network forwards stay
+:func:`~trustnav_core.experiments.evaluate.evaluate_lockstep` so that the network forwards stay
 batched while episodes end — run on an :mod:`~trustnav_core.experiments.engine` (local processes
 by default) with a tqdm progress bar.
 
@@ -384,7 +384,7 @@ def run_unit(task: dict) -> list[dict]:
     re-planned differently (a resumed sweep with other missing rows) draws other samples.
     """
     from trustnav_core.attacks import Perturbation
-    from trustnav_core.experiments.rollout import evaluate_lockstep
+    from trustnav_core.experiments.evaluate import evaluate_lockstep
 
     agent = _load(task["checkpoint"])
     runs = task["runs"]

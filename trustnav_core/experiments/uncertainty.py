@@ -105,7 +105,7 @@ def warning_table(sweep_dir, rows=None, *, ks=WARNING_KS, scores=WARNING_SCORES,
     Per (agent, training seed) every traced frame of the chosen ``conditions`` (``[(perturbation,
     level), ...]``; default all traced) is pooled over conditions and episodes; for each k of ``ks``
     the label is :func:`collision_labels` and for each score of ``scores`` (names of
-    :data:`~trustnav_core.experiments.rollout.TRACE_SCORES`) the row holds its :func:`auroc`,
+    :data:`~trustnav_core.experiments.evaluate.TRACE_SCORES`) the row holds its :func:`auroc`,
     ``positives`` (frames with y = 1) and ``frames`` (frames with a finite score). A score that is
     NaN on every frame (tr Σ_z of a point-weight or sampled policy) has no row. ``rows``: the
     sweep's episode rows (default ``results.csv``), against which each episode's outcome is checked
@@ -180,7 +180,7 @@ def _readings(agent, seen: np.ndarray) -> dict:
     """Per-state tr Σ_a, tr Σ_z, ‖J‖²_F and the top-two gap ``[B]`` (float64) at ``seen [B, n]``."""
     import torch
 
-    from trustnav_core.experiments.rollout import policy_moments
+    from trustnav_core.experiments.evaluate import policy_moments
 
     g, z = policy_moments(agent, seen)
     mean = g.mean.double().cpu().numpy()
@@ -200,7 +200,7 @@ def variance_decomposition(agent, states, levels, draws: int = 8, rng=0, *, trai
     ----------
     agent : an agent with ``action_and_logit_moments`` (Trust-Nav: every quantity; others: tr Σ_z NaN).
     states : clean observations ``[S, 363]`` (C4: :data:`DECOMPOSITION_STATES` states, every
-        :data:`DECOMPOSITION_EVERY`-th frame, :func:`~trustnav_core.experiments.rollout.collect_states`).
+        :data:`DECOMPOSITION_EVERY`-th frame, :func:`~trustnav_core.experiments.evaluate.collect_states`).
     levels : Gaussian σ [normalised range], each > 0 (Table 2's and the band's).
     draws : noise draws per state and level. rng : a seed or ``numpy.random.Generator``.
     train_seed : the ``train_seed`` column (an agent does not know its seed; None leaves it empty).

@@ -14,7 +14,7 @@ ATTACK_STYLE = {"fgsm": dict(ls="-", marker="o"), "pgd": dict(ls="--", marker="s
 
 
 def audit_panels(audit):
-    """Two panels from :func:`~trustnav_core.experiments.audit.attack_audit` rows of several agents:
+    """Two panels from :func:`~trustnav_core.experiments.evaluate.attack_audit` rows of several agents:
     the drop of the clean action's ℓ_t and the action-flip rate against ε, one colour per agent,
     one line style per attack (dotted grey: a sampled policy's clean-vs-clean flip floor)."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
