@@ -38,7 +38,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from trustnav_core.experiments.engine import read_rows as _read  # a results CSV, or [] before the first row
+from trustnav_core.experiments.sweep import read_rows as _read  # a results CSV, or [] before the first row
 from trustnav_core.registry import PAPER_AGENTS
 from trustnav_core.world.reward import motion_reward
 
@@ -229,7 +229,7 @@ def _unit(task: tuple) -> dict:
     config = ActiveSlamConfig(**{k: (tuple(v) if k in ("seeds", "arms") else v) for k, v in cfg_dict.items()
                                  if k in ActiveSlamConfig.__dataclass_fields__})
     from trustnav_core.agents.checkpoint import kept_validation, load_checkpoint
-    from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.experiments.sweep import ensure_trained
 
     t0, c0 = time.perf_counter(), time.process_time()
     run = pathlib.Path(runs) / f"{arm}-seed{seed}"
@@ -255,7 +255,7 @@ def run_active_slam(runs_dir, results_dir, config: ActiveSlamConfig = FULL, *, w
                     engine: str = "local", progress: bool = True) -> list[dict]:
     """Every (arm, seed) of ``config`` trained in ``runs_dir`` and measured into ``results_dir``
     (``seeds.csv``, ``episodes.csv``, ``trajectories/``); units already in ``seeds.csv`` are skipped."""
-    from trustnav_core.experiments.engine import resume_rows, run_units
+    from trustnav_core.experiments.sweep import resume_rows, run_units
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
     res.mkdir(parents=True, exist_ok=True)

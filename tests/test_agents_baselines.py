@@ -221,7 +221,7 @@ def test_attacks_run_on_baselines(name):
 
 
 def test_sweep_with_baselines_is_reproducible(tmp_path):
-    from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.experiments.sweep import ensure_trained
     from trustnav_core.experiments import sweep as sw
 
     for a in BASELINES:
@@ -280,7 +280,7 @@ def test_bench_baselines_runs(capsys):
 def test_saved_run_predating_new_config_fields_still_matches(tmp_path):
     """A checkpoint whose config lacks fields added later (here mc_samples …) is the same run:
     ensure_trained loads it instead of retraining."""
-    from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.experiments.sweep import ensure_trained
     from trustnav_core.agents.checkpoint import atomic_save, load_checkpoint
 
     out = tmp_path / "old"
@@ -300,7 +300,7 @@ def test_cli_robustness_agents_pgd_and_evaluate_pgd(tmp_path, capsys):
     import csv
 
     from trustnav_core import cli
-    from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.experiments.sweep import ensure_trained
 
     runs = tmp_path / "runs"
     for a in ("det-nav", "mc-dropout"):

@@ -196,7 +196,7 @@ def test_missing_replay_memory_is_a_clear_error(tmp_path):
 
 
 def test_ensure_trained_trains_once_then_loads(tmp_path, monkeypatch):
-    from trustnav_core.experiments import runs
+    from trustnav_core.experiments import sweep as runs
 
     a = runs.ensure_trained("det-nav", "smoke", 1, tmp_path / "r")
     calls = []
@@ -216,7 +216,7 @@ def test_ensure_trained_waits_for_a_run_another_caller_is_training(tmp_path, mon
     import threading
 
     from trustnav_core.agents.runfiles import resolve_config
-    from trustnav_core.experiments import runs
+    from trustnav_core.experiments import sweep as runs
 
     trained = []
     real_train = runs.train
@@ -276,7 +276,7 @@ def test_a_finished_run_extended_to_a_larger_budget_equals_the_longer_run(tmp_pa
     ends (metrics, validations, networks); ensure_trained continues it instead of retraining."""
     from trustnav_core.agents import get_preset, read_validation
     from trustnav_core.agents.runfiles import is_extension
-    from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.experiments.sweep import ensure_trained
 
     ov = {**VECTOR, "episodes": 1000, "max_steps": 10, "eval_every": 24, "eval_episodes": 2, "eval_max_steps": 20}
     short, long = {**ov, "total_steps": 48}, {**ov, "total_steps": 96}
@@ -302,7 +302,7 @@ def _committed_study(tmp_path, code: str):
     """A one-run "study" in tmp_path/results/study: a finished smoke run and a manifest naming ``code``."""
     import json
 
-    from trustnav_core.experiments import runs
+    from trustnav_core.experiments import sweep as runs
 
     run = tmp_path / "results" / "study" / "runs" / "det-nav-seed0"
     runs.ensure_trained("det-nav", "smoke", 0, run, overrides={"episodes": 1, "max_steps": 5})
@@ -311,7 +311,7 @@ def _committed_study(tmp_path, code: str):
 
 
 def test_ensure_trained_reuses_a_committed_run_of_this_code_and_config(tmp_path, monkeypatch):
-    from trustnav_core.experiments import runs
+    from trustnav_core.experiments import sweep as runs
     from trustnav_core.experiments.manifest import source_hash
 
     committed = _committed_study(tmp_path, source_hash())
@@ -328,7 +328,7 @@ def test_ensure_trained_reuses_a_committed_run_of_this_code_and_config(tmp_path,
 def test_ensure_trained_replaces_a_local_run_of_an_older_config_by_the_committed_run(tmp_path, monkeypatch):
     """The book's cache after a preset change: the local run is of the old config, the committed
     study of the new one. The committed run replaces the stale one instead of a retrain."""
-    from trustnav_core.experiments import runs
+    from trustnav_core.experiments import sweep as runs
     from trustnav_core.experiments.manifest import source_hash
 
     committed = _committed_study(tmp_path, source_hash())
@@ -347,7 +347,7 @@ def test_ensure_trained_replaces_a_local_run_of_an_older_config_by_the_committed
 
 @pytest.mark.parametrize("why", ["other code", "other config", "other seed", "live", "code changed since"])
 def test_ensure_trained_trains_when_the_committed_run_is_not_what_it_would_train(tmp_path, monkeypatch, why):
-    from trustnav_core.experiments import runs
+    from trustnav_core.experiments import sweep as runs
     from trustnav_core.experiments.manifest import source_hash
 
     committed = _committed_study(tmp_path, "0123456789abcdef" if why == "other code" else source_hash())
@@ -535,7 +535,7 @@ def test_select_on_is_checked():
 def test_a_competence_export_is_a_committed_study_the_book_can_reuse(tmp_path, monkeypatch):
     """experiments.competence.export_results keeps, for the kept seeds, the final checkpoint.pt next
     to best.pt, and a manifest of this code: ensure_trained(..., committed=...) then reuses the run."""
-    from trustnav_core.experiments import competence, runs
+    from trustnav_core.experiments import competence, sweep as runs
 
     overrides = {"episodes": 2, "max_steps": 5, "eval_every": 5, "eval_episodes": 1, "eval_max_steps": 5}  # validated: best.pt
     out = tmp_path / "work"

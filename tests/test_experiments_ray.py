@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from trustnav_core.experiments import sweep as sw
-from trustnav_core.experiments.engine import ENGINES, RayEngine, get_engine
+from trustnav_core.experiments.sweep import ENGINES, RayEngine, get_engine
 
 ray = pytest.importorskip("ray")  # in requirements.txt; skipped only where someone installed without it
 
@@ -20,7 +20,7 @@ def _rows(df):
 
 @pytest.mark.slow
 def test_ray_engine_gives_the_local_engines_rows(tmp_path, monkeypatch):
-    from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.experiments.sweep import ensure_trained
 
     monkeypatch.chdir(tmp_path)  # relative paths, as a user would type them: Ray workers must resolve them too
     for agent in sw.AGENTS:

@@ -14,13 +14,13 @@ import pytest
 from trustnav_core.attacks import Perturbation, make_transform
 from trustnav_core.experiments import sweep as sw
 from trustnav_core.experiments import paper as tables
-from trustnav_core.experiments.engine import Engine, SerialEngine
+from trustnav_core.experiments.sweep import Engine, SerialEngine
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """Both agents trained at the smoke preset (seconds), seed 0, in the layout ensure_trained uses."""
-    from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.experiments.sweep import ensure_trained
 
     d = tmp_path_factory.mktemp("runs")
     for agent in sw.AGENTS:
@@ -151,7 +151,7 @@ def test_sweep_config_validation(tmp_path):
 
 
 def test_local_engine_runs_tasks_in_processes():
-    from trustnav_core.experiments.engine import LocalEngine, get_engine
+    from trustnav_core.experiments.sweep import LocalEngine, get_engine
 
     out = dict(LocalEngine(2).map(abs, [-1, -2, -3]))
     assert out == {-1: 1, -2: 2, -3: 3}
@@ -365,7 +365,7 @@ def test_sweep_zero_mean_noise_is_recorded_and_a_clipped_folder_refused(runs, tm
 
 
 def test_sweep_traces_frames_and_their_resume(runs, tmp_path):
-    from trustnav_core.experiments import frames as fr
+    from trustnav_core.experiments import sweep as fr
 
     cfg = _tiny(trace_conditions=(("none", 0.0), ("gaussian", 1e-3)))
     cps = sw.checkpoint_paths(runs, cfg.agents, cfg.seeds)

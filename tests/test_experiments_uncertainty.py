@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from trustnav_core.experiments import frames as fr
+from trustnav_core.experiments import sweep as fr
 from trustnav_core.experiments import uncertainty as un
 
 from attack_fixtures import frames  # noqa: F401,E402 (pytest fixture: real observations)

@@ -116,7 +116,7 @@ def test_a_truncated_replay_memory_is_a_clear_error(tmp_path):
 
 
 def test_an_unreadable_committed_manifest_is_named(tmp_path):
-    from trustnav_core.experiments import runs
+    from trustnav_core.experiments import sweep as runs
     from trustnav_core.records import RecordError
 
     committed = tmp_path / "study" / "runs" / "det-nav-seed0"

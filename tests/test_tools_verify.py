@@ -28,7 +28,7 @@ def _code_copy(dest: pathlib.Path, reward_factor: str | None = None) -> pathlib.
 
 
 def test_retrain_and_differential_check(tmp_path):
-    from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.experiments.sweep import ensure_trained
 
     tool = load_tool("verify_committed_runs")
     run = tmp_path / "results" / "study" / "runs" / "det-nav-seed0"
@@ -52,7 +52,7 @@ def test_committed_sweep_written_verified_and_a_changed_row_caught(tmp_path):
     import json
 
     from trustnav_core.experiments.manifest import source_hash
-    from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.experiments.sweep import ensure_trained
     from trustnav_core.experiments.sweep import get_sweep_preset
 
     tool = load_tool("verify_committed_runs")

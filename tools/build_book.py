@@ -19,7 +19,7 @@ the ``notebook_downloads`` extension (``_ext/``) converts the chapter's source w
 both at the top of the page.
 
 Chapters that share trained agents (7b, 8, 9) may run at the same time:
-:func:`trustnav_core.experiments.runs.ensure_trained` locks a run directory while it trains, so the
+:func:`trustnav_core.experiments.sweep.ensure_trained` locks a run directory while it trains, so the
 second chapter waits for the agent and then loads it instead of training it twice.
 
 Usage::

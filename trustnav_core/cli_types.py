@@ -34,6 +34,6 @@ def level(text: str) -> float:
 
 
 def engine_names() -> list[str]:
-    from trustnav_core.experiments.engine import ENGINES  # cheap: no torch at module top
+    from trustnav_core.experiments.sweep import ENGINES
 
     return sorted(ENGINES)

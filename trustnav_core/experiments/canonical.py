@@ -341,7 +341,7 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
     """Run the named phases in order (see the module docstring); each skips what is done. The
     evaluations run into ``runs_dir/evaluation/<folder>`` and ``export`` copies their finished runs."""
     from trustnav_core.experiments.competence import run_competence
-    from trustnav_core.experiments.engine import get_engine
+    from trustnav_core.experiments.sweep import get_engine
     from trustnav_core.experiments.study import random_anchor
     from trustnav_core.experiments.sweep import checkpoint_paths, run_sweep
 

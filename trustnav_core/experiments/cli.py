@@ -129,7 +129,7 @@ def robustness_arguments(parser: argparse.ArgumentParser) -> None:
 def robustness(args: argparse.Namespace) -> int:
     import pathlib
 
-    from trustnav_core.experiments.engine import get_engine
+    from trustnav_core.experiments.sweep import get_engine
     from trustnav_core.experiments.sweep import (SweepMismatchError, checkpoint_paths, get_sweep_preset,
                                                  run_sweep)
     from trustnav_core.experiments.tables import reward_table, reward_table_markdown
@@ -184,7 +184,7 @@ def reproduce_arguments(parser: argparse.ArgumentParser) -> None:
 
 def reproduce(args: argparse.Namespace) -> int:
     from trustnav_core.agents import CheckpointError
-    from trustnav_core.experiments.engine import get_engine
+    from trustnav_core.experiments.sweep import get_engine
     from trustnav_core.experiments.reproduce import reproduce as run_reproduce
     from trustnav_core.experiments.sweep import SweepMismatchError
 

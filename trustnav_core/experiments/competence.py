@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from trustnav_core.experiments.engine import read_rows as _read  # a results CSV, or [] before the first row
+from trustnav_core.experiments.sweep import read_rows as _read  # a results CSV, or [] before the first row
 from trustnav_core.registry import AGENT_NAMES, PAPER_AGENTS
 from trustnav_core.runtime.episodes import MIN_DISTANCE_M, drives  # the "drives" clause, shared with validation
 
@@ -88,7 +88,7 @@ def _unit(task: tuple) -> dict:
     agent_name, seed, preset, out, overrides, *gate = task  # gate: (episodes, max_steps) when not the criterion's
     episodes_n, max_steps = gate if gate else (EPISODES, MAX_STEPS)
     from trustnav_core.agents.checkpoint import kept_validation, load_agent, load_checkpoint
-    from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.experiments.sweep import ensure_trained
     from trustnav_core.records import code_hash
 
     run = pathlib.Path(out) / f"{agent_name}-seed{seed}"
@@ -146,7 +146,7 @@ def run_competence(agents=PAPER_AGENTS, seeds=range(20), out_dir="runs/competenc
     config and this code (:func:`check_rows`), and a run folder ``DIR/<agent>-seed<k>`` still to be
     measured must not record another config: otherwise nothing is run and a
     :class:`~trustnav_core.records.RecordError` says what differs."""
-    from trustnav_core.experiments.engine import resume_rows, run_units
+    from trustnav_core.experiments.sweep import resume_rows, run_units
     from trustnav_core.records import RecordError, code_hash, folder_lock, read_record
 
     out = pathlib.Path(out_dir)

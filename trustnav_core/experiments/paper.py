@@ -523,7 +523,7 @@ def write_figures(df, out_dir, metrics: dict | None = None, dpi: int = 120) -> d
 # ----------------------------------------------- train, sweep, tabulate, plot: one call
 def train_task(task: dict) -> str:
     """Engine task: ``ensure_trained(agent, preset, seed, out_dir)``; returns the checkpoint path."""
-    from trustnav_core.experiments.runs import ensure_trained
+    from trustnav_core.experiments.sweep import ensure_trained
 
     ensure_trained(task["agent"], task["preset"], task["seed"], task["out_dir"], progress=False,
                    on_mismatch=task.get("on_mismatch", "error"))
@@ -547,7 +547,7 @@ def reproduce(preset: str = "teaching", out_dir="reproduce", *, seeds=None, epis
     from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
 
     from trustnav_core.agents import read_metrics
-    from trustnav_core.experiments.engine import get_engine
+    from trustnav_core.experiments.sweep import get_engine
     from trustnav_core.experiments.sweep import checkpoint_paths, get_sweep_preset, run_sweep
 
     changes = {k: v for k, v in (("seeds", tuple(seeds) if seeds is not None else None), ("episodes", episodes),

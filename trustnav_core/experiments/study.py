@@ -93,7 +93,7 @@ def run_study(runs_dir, results_dir, *, seeds=None, arms=ARMS, workers: int = 2,
     ``train_overrides`` on top); ``gate``: ``(episodes, max_steps)`` of the competence test instead of
     the criterion's (tests)."""
     from trustnav_core.experiments.competence import run_competence
-    from trustnav_core.experiments.engine import get_engine
+    from trustnav_core.experiments.sweep import get_engine
     from trustnav_core.experiments.sweep import checkpoint_paths, run_sweep
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)

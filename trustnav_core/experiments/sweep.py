@@ -1,51 +1,512 @@
-"""The robustness sweep (§4.2, §4.3): both agents × every Table 2 level × N episodes, resumable.
+"""Running conditions over checkpoints: trained agents, where work units run, the robustness sweep
+(§4.2, §4.3) and its per-frame traces (book chapters 7–10b).
 
-Book chapter 9. :func:`run_sweep` evaluates every (agent, training seed, perturbation, level) of a
-:class:`SweepConfig` on the same evaluation episodes — episode k starts from the same pose under
-every condition (seed :data:`EVAL_SEED`), so conditions can be compared pair-wise (the Wilcoxon
-test of Fig. 6) — and writes **one tidy file**, ``results.csv``, one row per episode
+**Trained agents** (:func:`ensure_trained`): loads a finished run, resumes an interrupted one (or
+continues a finished one under a larger step budget), or trains it — so a chapter that needs the
+teaching agents trains them once per checkout and reads them afterwards. Given a committed run of
+a study (``results/<study>/runs/<agent>-seed<k>``), it reuses that run instead of training when
+the study's manifest says the code running now trained it with the same config and seed — the
+same key as a cache — and ``TRUSTNAV_LIVE=1`` trains anyway.
+
+**Engines** (:data:`ENGINES`): an engine maps a picklable module-level function over a list of
+picklable tasks and yields ``(task, result)`` pairs as they finish (in any order). The sweep, the
+competence gate and ``reproduce`` only talk to this interface, so another backend is one class.
+
+- ``"local"`` (default): a ``ProcessPoolExecutor`` of ``workers`` processes started with *spawn*
+  (fork after torch has started threads can deadlock), each running torch single-threaded.
+- ``"serial"``: in this process, one task after another (tests, ``workers=1``, debugging).
+- ``"ray"``: one Ray task per work unit (``num_cpus=1`` each), on the cluster at ``address``
+  (``trustnav robustness --engine ray --address HOST:PORT``; the package must be importable on
+  every node — ``pip install -r requirements.txt`` there) or, without an address, on a local Ray
+  instance started for the sweep with ``workers`` CPUs (default: one per core) and shut down after
+  it. Ray is imported only when that engine runs (book chapter 10b, "Paper scale on Ray").
+
+:func:`run_units` maps a unit over its tasks and appends each result's rows as it finishes (the
+competence gate's and other resumable experiments' writer); :func:`resume_rows` is its resume.
+
+**The sweep** (:func:`run_sweep`, chapter 9) evaluates every (agent, training seed, perturbation,
+level) of a :class:`SweepConfig` on the same evaluation episodes — episode k starts from the same
+pose under every condition (seed :data:`EVAL_SEED`), so conditions can be compared pair-wise (the
+Wilcoxon test of Fig. 6) — and writes **one tidy file**, ``results.csv``, one row per episode
 (:data:`RESULT_COLUMNS`). Work units — up to ``chunk`` (perturbation, level, episode) runs of one
 agent and training seed, run in one lockstep by
 :func:`~trustnav_core.experiments.evaluate.evaluate_lockstep` so that the network forwards stay
-batched while episodes end — run on an :mod:`~trustnav_core.experiments.engine` (local processes
-by default) with a tqdm progress bar.
+batched while episodes end — run on an engine (local processes by default) with a tqdm progress
+bar.
 
-**Resumable.** Each finished episode's row goes at once to its unit's journal (``journal/``), and
-a finished unit's rows are appended to ``results.csv`` in one write and flushed to disk; a
-restarted sweep folds the journals in, keeps every complete row, drops a torn last line, and runs
-only the (agent, training seed, perturbation, level, episode) rows that are missing. Raising ``episodes``
+*Resumable.* Each finished episode's row goes at once to its unit's journal (``journal/``), and a
+finished unit's rows are appended to ``results.csv`` in one write and flushed to disk; a restarted
+sweep folds the journals in, keeps every complete row, drops a torn last line, and runs only the
+(agent, training seed, perturbation, level, episode) rows that are missing. Raising ``episodes``
 or adding levels or seeds later only adds rows. ``sweep.json`` records what the rows depend on
 (evaluation seed, episode length, perturbed part, Gaussian clipping, env, and the SHA-256 of every
-checkpoint): a sweep over a retrained agent or with other settings is refused (``on_mismatch="error"``)
-or its stale rows are discarded (``"restart"``).
+checkpoint): a sweep over a retrained agent or with other settings is refused
+(``on_mismatch="error"``) or its stale rows are discarded (``"restart"``).
 
-**Traces.** For the conditions of ``trace_conditions`` (none by default) the sweep also keeps every
-frame's readings (tr Σ_a, tr Σ_z, H(μ_a), the top-two gap) in ``frames/`` (:mod:`.frames`; not for
-git), resumable like the journals. An episode whose row exists but whose frames do not (traces
-asked for later, or a fresh checkout of a committed ``results.csv``) is re-run for its frames only;
-its row is left as it is.
+*Traces.* For the conditions of ``trace_conditions`` (none by default) the sweep also keeps every
+frame's readings (tr Σ_a, tr Σ_z, H(μ_a), the top-two gap) in ``frames/`` (not for git),
+resumable like the journals. An episode whose row exists but whose frames do not (traces asked for
+later, or a fresh checkout of a committed ``results.csv``) is re-run for its frames only; its row
+is left as it is. The warning analysis (:mod:`~trustnav_core.experiments.uncertainty`; the claims
+study's C5, ``results/canonical/PROTOCOL.md``) needs every frame's score and where the episode
+ended; per (agent, training seed) the sweep keeps one file
+
+    ``frames/<agent>-seed<seed>.npz``   (``np.savez_compressed``, no pickles)
+
+with E episodes and N = Σ steps frames:
+
+- ``perturbation [E]`` str, ``level [E]`` float64, ``episode [E]`` int64 — the row's key;
+- ``steps [E]`` int64, ``collisions [E]`` int64 (1: the last step ended in a collision),
+  ``reward [E]`` float64 — the episode's own outcome, from the run that made the frames;
+- ``with_row [E]`` bool — False for an episode re-run for its frames only (its row was already in
+  ``results.csv``; a sampled policy then drew other samples, so the row and the frames may be two
+  trajectories);
+- one float32 ``[N]`` array per name of :data:`~trustnav_core.experiments.evaluate.TRACE_SCORES`,
+  episodes in the order above, frame t of an episode at ``offset[e] + t`` (:func:`offsets`).
+
+A work unit writes each traced episode as it ends, atomically, to
+``frames/partial/<agent>-seed<seed>/``; the sweep folds those into the run's file after the unit
+and, for a killed unit, when it restarts (:func:`fold`). Size: 4 float32 a frame, 16 B raw;
+measured on the book's seed-1 agents (1,500-step episodes, clean and σ = 0.1), 14.4 B a frame
+compressed for Trust-Nav and 5.8 B for Det-Nav (its tr Σ_a ≡ 0 and tr Σ_z NaN compress away): C5's
+8 conditions × 20 episodes × 1,500 steps = 240k frames are ≈ 3.4 MB and 1.4 MB per (arm, seed).
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import io
 import json
 import math
 import os
 import pathlib
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
+from typing import Callable, Iterable, Iterator
 
-__all__ = ["GAUSSIAN_LEVELS", "FGSM_LEVELS", "EVAL_SEED", "AGENTS", "BASELINES", "KNOWN_AGENTS", "RESULT_COLUMNS", "KEY_COLUMNS", "SweepConfig",
-           "SWEEP_PRESETS", "get_sweep_preset", "SweepMismatchError", "run_sweep", "run_unit", "read_results",
-           "checkpoint_paths", "plan_units", "file_sha256"]
+import numpy as np
 
+from trustnav_core.agents.checkpoint import CheckpointError, load_agent, load_checkpoint
+from trustnav_core.agents.runfiles import config_diff, is_extension, resolve_config
+from trustnav_core.agents.training import train
+from trustnav_core.records import RECORD, RecordError, folder_lock, read_record
+from trustnav_core.registry import AGENT_NAMES as KNOWN_AGENTS, PAPER_AGENTS as AGENTS, REGISTRY
+
+__all__ = ["ENGINES", "Engine", "SerialEngine", "LocalEngine", "RayEngine", "get_engine", "default_workers",
+           "read_rows", "resume_rows", "run_units", "default_runs_dir", "run_dir", "committed_run",
+           "ensure_trained", "reused_from", "LIVE_ENV", "GAUSSIAN_LEVELS", "FGSM_LEVELS", "EVAL_SEED", "AGENTS",
+           "BASELINES", "KNOWN_AGENTS", "RESULT_COLUMNS", "KEY_COLUMNS", "SweepConfig", "SWEEP_PRESETS",
+           "get_sweep_preset", "SweepMismatchError", "run_sweep", "run_unit", "read_results", "checkpoint_paths",
+           "plan_units", "file_sha256", "FRAMES", "PARTIAL", "INDEX", "run_name", "write_episode", "fold",
+           "fold_all", "read_frames", "frame_keys", "offsets", "drop_runs"]
+
+
+# ----------------------------------------------------------- engines: where work units run
+def default_workers() -> int:
+    """One worker per core this process may use (at least 1)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _init_worker() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)  # one process per core: no oversubscription
+
+
+class Engine:
+    """Interface: ``map(fn, tasks) -> iterator of (task, fn(task))`` in completion order."""
+
+    name = "engine"
+    workers = 1
+
+    def map(self, fn: Callable, tasks: Iterable) -> Iterator:
+        raise NotImplementedError
+
+
+class SerialEngine(Engine):
+    """Runs every task in this process, in order."""
+
+    name = "serial"
+
+    def __init__(self, workers: int | None = None):
+        self.workers = 1
+
+    def map(self, fn, tasks):
+        import torch
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            for task in tasks:
+                yield task, fn(task)
+        finally:
+            torch.set_num_threads(threads)
+
+
+class LocalEngine(Engine):
+    """``workers`` local processes (spawned); results are yielded as the tasks finish. An exception
+    in a task is re-raised here after the pool has been shut down (pending tasks are cancelled)."""
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None):
+        workers = default_workers() if workers is None else workers
+        if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+            raise ValueError(f"workers must be a positive int, got {workers!r}")
+        self.workers = workers
+
+    def map(self, fn, tasks):
+        tasks = list(tasks)
+        if self.workers == 1 or len(tasks) <= 1:
+            yield from SerialEngine().map(fn, tasks)
+            return
+        import multiprocessing
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(self.workers, len(tasks)), mp_context=ctx,
+                                 initializer=_init_worker) as pool:
+            futures = {pool.submit(fn, t): t for t in tasks}
+            try:
+                pending = set(futures)
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        yield futures[fut], fut.result()
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+
+
+def _ray_task(fn, task):
+    """What a Ray worker runs: torch single-threaded (one task per CPU), then ``fn(task)``."""
+    _init_worker()
+    return fn(task)
+
+
+class RayEngine(Engine):
+    """Work units as Ray tasks (one CPU each); results are yielded as they finish (``ray.wait``).
+
+    ``address``: a running cluster (``"HOST:PORT"``, ``"auto"``, ``"ray://HOST:10001"``); ``None``
+    starts a local instance with ``workers`` CPUs (default one per core), without dashboard, whose
+    workers find this checkout through ``PYTHONPATH``; it is shut down when the map ends. An
+    exception in a task is re-raised here after the pending tasks are cancelled.
+    """
+
+    name = "ray"
+
+    def __init__(self, workers: int | None = None, address: str | None = None):
+        workers = default_workers() if workers is None else workers
+        if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+            raise ValueError(f"workers must be a positive int, got {workers!r}")
+        if address is not None and (not isinstance(address, str) or not address.strip()):
+            raise ValueError(f"address must be a Ray address such as 'HOST:6379' or 'auto', got {address!r}")
+        self.workers, self.address = workers, address
+
+    @staticmethod
+    def _import_ray():
+        try:
+            import ray
+        except ImportError:  # pragma: no cover - ray is in requirements.txt
+            raise ImportError("the ray engine needs Ray: pip install 'ray>=2.9' (pinned in requirements.txt)") from None
+        return ray
+
+    def _start(self, ray) -> bool:
+        """Connect or start; True if this engine started (and so must stop) the instance."""
+        if ray.is_initialized():
+            return False
+        quiet = dict(include_dashboard=False, log_to_driver=False, configure_logging=True, logging_level="ERROR")
+        if self.address is not None:
+            ray.init(address=self.address, **({} if self.address.startswith("ray://") else quiet))
+            return True
+        import pathlib
+
+        root = str(pathlib.Path(__file__).resolve().parents[2])  # the checkout holding trustnav_core
+        paths = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+        if root not in paths:
+            os.environ["PYTHONPATH"] = os.pathsep.join([root, *paths])  # local workers inherit it
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+        ray.init(num_cpus=self.workers, object_store_memory=200 * 1024 * 1024, **quiet)
+        return True
+
+    def map(self, fn, tasks):
+        tasks = list(tasks)
+        if not tasks:
+            return
+        ray = self._import_ray()
+        started = self._start(ray)
+        try:
+            remote = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
+            refs = {remote.remote(fn, t): t for t in tasks}
+            pending = list(refs)
+            try:
+                while pending:
+                    done, pending = ray.wait(pending, num_returns=1)
+                    for ref in done:
+                        yield refs[ref], ray.get(ref)
+            except BaseException:
+                for ref in pending:
+                    ray.cancel(ref, force=True)
+                raise
+        finally:
+            if started:
+                ray.shutdown()
+
+
+ENGINES: dict[str, type[Engine]] = {"local": LocalEngine, "serial": SerialEngine, "ray": RayEngine}
+
+
+def get_engine(engine: str | Engine = "local", workers: int | None = None, address: str | None = None) -> Engine:
+    """An engine instance from its name in :data:`ENGINES` (or an instance, returned as is).
+    ``address`` is the Ray cluster of the ``"ray"`` engine (other engines refuse one)."""
+    if isinstance(engine, Engine):
+        return engine
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; choose one of {sorted(ENGINES)}")
+    if engine == "ray":
+        return RayEngine(workers, address)
+    if address is not None:
+        raise ValueError(f"--address is for the ray engine, not {engine!r}")
+    return ENGINES[engine](workers)
+
+
+def read_rows(path, torn_tail: str = "error") -> list[dict]:
+    """The rows of a results CSV (typed: int, float or str per column), or ``[]`` when it does not
+    exist yet; read strictly (:func:`trustnav_core.records.read_table`: a torn or malformed row is
+    a :class:`~trustnav_core.records.RecordError` naming the file and the line)."""
+    from trustnav_core.records import read_table
+
+    return read_table(path, missing_ok=True, torn_tail=torn_tail)[1]
+
+
+def resume_rows(rows_path, episodes_path, key: tuple[str, ...]) -> list[dict]:
+    """The rows already in ``rows_path``, for a writer resuming it (it holds the folder's lock): a
+    torn last line of either file (a kill during an append) is cut off, and the episode rows of a
+    unit killed between its two appends — their ``key`` columns match no row — are dropped, so that
+    its re-run does not write them twice."""
+    import pathlib
+
+    from trustnav_core.records import append_rows, read_table, repair_tail
+
+    rows_path, episodes_path = pathlib.Path(rows_path), pathlib.Path(episodes_path)
+    for path in (rows_path, episodes_path):
+        repair_tail(path)
+    rows = read_rows(rows_path)
+    header, episodes = read_table(episodes_path, missing_ok=True)
+    have = {tuple(r[k] for k in key) for r in rows}
+    kept = [e for e in episodes if tuple(e[k] for k in key) in have]
+    if len(kept) < len(episodes):
+        tmp = episodes_path.with_name(episodes_path.name + ".tmp")
+        tmp.unlink(missing_ok=True)
+        append_rows(tmp, header, kept)
+        os.replace(tmp, episodes_path)
+    return rows
+
+
+def run_units(unit: Callable, tasks: list, engine: str | Engine, workers: int | None, *, rows: tuple, episodes: tuple,
+              desc: str, postfix: Callable[[dict], str], progress: bool = True,
+              on_row: Callable[[dict], None] | None = None) -> Iterator[dict]:
+    """Map ``unit`` over ``tasks`` on an engine and append each result as it finishes: its
+    ``"_episodes"`` rows to ``episodes = (path, columns)`` first, then the row to ``rows = (path,
+    columns)`` — so a row on disk always has its episodes, and a re-run that skips the rows already
+    there (a resumable experiment) never duplicates episodes, once the caller has dropped the episodes
+    of a unit killed between its two appends (``competence.run_competence`` does). Each append is
+    atomic (:func:`trustnav_core.records.append_rows`). Headers are written when a file is new;
+    ``on_row(row)`` sees each row before it is written (e.g. to move a large field elsewhere); a tqdm
+    bar ``desc`` shows ``postfix(row)``. Yields the rows in finishing order."""
+    from trustnav_core.records import append_rows
+
+    for path, cols in (rows, episodes):
+        append_rows(path, cols, [])  # the header of a new file
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), desc=desc, dynamic_ncols=True)
+    try:
+        for _, row in get_engine(engine, workers).map(unit, tasks):
+            if on_row is not None:
+                on_row(row)
+            append_rows(episodes[0], episodes[1], row.pop("_episodes"))
+            append_rows(rows[0], rows[1], [row])
+            if bar is not None:
+                bar.update()
+                bar.set_postfix(last=postfix(row))
+            yield row
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+# --------------------------------- trained agents: train if missing, reuse a committed run
+REUSED = "reused.json"  # written into a run directory filled from a committed run: where from, which code
+RUN_FILES = ("checkpoint.pt", "metrics.csv", "validation.csv", "config.json", "replay.npz", "best.pt", "tiebreak.csv",
+             RECORD, REUSED)
+LIVE_ENV = "TRUSTNAV_LIVE"  # "1": train even where a committed run could be reused (and retrain a reused one)
+
+
+def default_runs_dir(preset: str) -> pathlib.Path:
+    """Where the book keeps its trained agents: ``<checkout>/_build/trustnav_runs/<preset>``
+    (``$TRUSTNAV_RUNS/<preset>`` if that variable is set)."""
+    root = os.environ.get("TRUSTNAV_RUNS")
+    base = pathlib.Path(root) if root else pathlib.Path(__file__).resolve().parents[2] / "_build" / "trustnav_runs"
+    return base / preset
+
+
+def run_dir(agent: str, preset: str, seed: int) -> pathlib.Path:
+    """``default_runs_dir(preset) / f"{agent}-seed{seed}"`` — the run directory of one trained agent."""
+    return default_runs_dir(preset) / f"{agent}-seed{seed}"
+
+
+def committed_run(study: str, agent: str, seed: int) -> pathlib.Path:
+    """``<checkout>/results/<study>/runs/<agent>-seed<seed>``: a run a committed study kept, for
+    ``ensure_trained(..., committed=...)`` (it may not exist: then nothing is reused)."""
+    return pathlib.Path(__file__).resolve().parents[2] / "results" / study / "runs" / f"{agent}-seed{seed}"
+
+
+def ensure_trained(agent: str, preset, seed: int, out_dir, *, overrides: dict | None = None,
+                   progress: bool = False, on_mismatch: str = "error", committed=None):
+    """The agent trained with (agent, preset, seed) in ``out_dir``: loaded if finished, resumed if
+    interrupted, trained otherwise. Never downloads anything.
+
+    ``on_mismatch``: what to do when ``out_dir`` holds a run with another config (or one an older
+    training loop wrote) — ``"error"`` (default) or ``"retrain"`` (delete that run's files and train
+    afresh; the book's build cache). ``committed``: a committed run directory
+    (``results/<study>/runs/<agent>-seed<k>``, its study's ``manifest.json`` two levels up) to copy
+    into an empty ``out_dir`` instead of training, if it is a finished run of this agent, seed and
+    config and the manifest's ``source_sha256`` is the code running now (:func:`reused_from` then
+    says so); otherwise, or with ``TRUSTNAV_LIVE=1``, it trains. Returns the frozen agent (its best
+    validated snapshot).
+    """
+    if on_mismatch not in ("error", "retrain"):
+        raise ValueError(f"on_mismatch must be 'error' or 'retrain', got {on_mismatch!r}")
+    out = pathlib.Path(out_dir)
+    cfg = resolve_config(agent, preset, overrides)
+    with folder_lock(out, wait=True):  # two chapters executed side by side may ask for the same agent: one waits
+        live = os.environ.get(LIVE_ENV) == "1"
+        reused = reused_from(out)
+        if reused is not None and (live or reused["source_sha256"] != _code()):  # a live run is asked for, or the code changed
+            for name in RUN_FILES:
+                (out / name).unlink(missing_ok=True)
+        if committed is not None and not live and (not (out / "checkpoint.pt").exists()
+                                                   or (on_mismatch == "retrain" and not _finished_run_of(out, agent, cfg, seed))):
+            # nothing here, or (the book's cache) a run of an older config or an unfinished one: a
+            # committed run of this config replaces it rather than a retrain
+            _reuse(pathlib.Path(committed), out, agent, cfg, seed)
+        return _load_or_train(agent, cfg, seed, out, progress, on_mismatch)
+
+
+def reused_from(out_dir) -> dict | None:
+    """``{"committed": path, "source_sha256": hash}`` if ``out_dir`` was filled from a committed run
+    by :func:`ensure_trained`, else ``None`` (trained here, or no run)."""
+    path = pathlib.Path(out_dir) / REUSED
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+@functools.lru_cache(maxsize=1)
+def _code() -> str:
+    """This checkout's code hash, once per process (hashing every module's syntax tree takes ≈ 0.4 s)."""
+    from trustnav_core.experiments.manifest import source_hash
+
+    return source_hash()
+
+
+def _reuse(committed: pathlib.Path, out: pathlib.Path, agent: str, cfg, seed: int) -> bool:
+    """Copy ``committed`` into ``out`` if it is what training here would produce (see ensure_trained)."""
+    from trustnav_core.experiments.manifest import read_manifest
+
+    manifest = committed.parent.parent / "manifest.json"
+    if not (committed / "checkpoint.pt").is_file() or not manifest.is_file():
+        return False
+    try:
+        code = read_manifest(manifest).get("source_sha256")
+    except (ValueError, AttributeError) as err:  # not JSON, or not an object
+        raise RecordError(f"{manifest} is not a readable manifest ({type(err).__name__}: {err}); "
+                          "restore it from git") from None
+    if code != _code():
+        return False
+    try:
+        ckpt = load_checkpoint(committed / "checkpoint.pt")
+    except CheckpointError:
+        return False
+    if not _is_finished(ckpt, agent, cfg, seed):
+        return False
+    out.mkdir(parents=True, exist_ok=True)
+    for name in RUN_FILES:
+        (out / name).unlink(missing_ok=True)  # what a local run left must not mix with the copy
+        if (committed / name).is_file():
+            shutil.copyfile(committed / name, out / name)
+    (out / REUSED).write_text(json.dumps({"committed": str(committed), "source_sha256": code}) + "\n")
+    return True
+
+
+def _is_finished(ckpt: dict, agent: str, cfg, seed: int) -> bool:
+    """Whether checkpoint ``ckpt`` ends a finished run of ``agent`` with config ``cfg`` and ``seed``."""
+    return (ckpt["agent"] == agent and ckpt.get("seed") == seed and bool(ckpt.get("finished"))
+            and not config_diff(ckpt["config"], cfg.to_dict()))
+
+
+def _finished_run_of(out: pathlib.Path, agent: str, cfg, seed: int) -> bool:
+    try:
+        return _is_finished(load_checkpoint(out / "checkpoint.pt"), agent, cfg, seed)
+    except CheckpointError:
+        return False
+
+
+def _load_or_train(agent, cfg, seed, out, progress, on_mismatch):
+    ckpt_path = out / "checkpoint.pt"
+    if ckpt_path.exists():
+        try:
+            ckpt = load_checkpoint(ckpt_path)
+            record = read_record(out)  # None for a run from before run records (or a committed one)
+            ours = ckpt["agent"] == agent and ckpt.get("seed") == seed and "runner" in ckpt
+            identical = ours and not config_diff(ckpt["config"], cfg.to_dict())
+            # code that may go on with it: a resumed or extended run must not mix two codes' episodes
+            continuable = record is None or record.get("source_sha256") == _code()
+            # the same finished run, or one to go on with: the same config, or a larger step budget
+            same = (identical and bool(ckpt.get("finished"))) or (continuable and (identical or (
+                ours and is_extension(ckpt["config"], cfg, int(ckpt["env_steps"])))))
+        except (CheckpointError, RecordError):
+            if on_mismatch == "error":
+                raise
+            same = identical = False
+        if not same:
+            if on_mismatch == "error":
+                raise CheckpointError(f"{out} holds another run than ({agent}, {cfg.preset}, seed {seed}), or one "
+                                      "started by other code; delete it or pass on_mismatch='retrain'")
+            _clear(out)
+        elif identical and ckpt.get("finished"):
+            return load_agent(out)
+    try:
+        train(agent, cfg, seed, out, resume=True, progress=progress)
+    except RecordError:  # leftovers of another run without a checkpoint (run.json says whose)
+        if on_mismatch == "error":
+            raise
+        _clear(out)
+        train(agent, cfg, seed, out, resume=True, progress=progress)
+    return load_agent(out)
+
+
+def _clear(out: pathlib.Path) -> None:
+    """Delete a run's files from ``out`` (the book's cache retraining another config there)."""
+    for name in RUN_FILES:
+        (out / name).unlink(missing_ok=True)
+    shutil.rmtree(out / "tied", ignore_errors=True)
+
+
+# ----------------------------------------------------------------- the sweep: what it runs
 GAUSSIAN_LEVELS = (1e-4, 1e-3, 0.1, 0.2, 0.3, 0.4, 0.5)  # Table 2: random noise std [normalised units]
 FGSM_LEVELS = (1e-4, 1e-3, 0.01, 0.05, 0.1)  # Table 2: adversarial ε [normalised units]
 EVAL_SEED = 7919  # evaluation seed shared by every condition (episode k: same start everywhere)
-from trustnav_core.registry import AGENT_NAMES as KNOWN_AGENTS, PAPER_AGENTS as AGENTS, REGISTRY  # noqa: E402
 
 BASELINES = tuple(n for n in KNOWN_AGENTS if REGISTRY[n].samples)  # the sampling baselines of chapter 10b
 FORMAT = "trustnav-sweep"
@@ -192,14 +653,11 @@ def get_sweep_preset(name: str, **changes) -> SweepConfig:
     return cfg.replace(**changes) if changes else cfg
 
 
-from trustnav_core.records import RecordError  # noqa: E402  (no torch: cheap)
-
-
 class SweepMismatchError(RecordError):
     """The output directory holds rows that were made with other settings or other checkpoints."""
 
 
-# ---------------------------------------------------------------------------------- files
+# -------------------------------------------------------------------- the sweep: its files
 def file_sha256(path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -300,12 +758,11 @@ def _reconcile(out: pathlib.Path, config: SweepConfig, hashes: dict[str, str], o
     """Rows already in ``out`` (results.csv plus the journals of killed units) that are valid for
     ``config`` and ``hashes``; stale ones are refused or dropped, with their frames. Rewrites
     results.csv cleanly and folds the frames of killed units."""
-    from trustnav_core.experiments import frames
     from trustnav_core.records import remove_temporaries
 
     results, manifest_path = out / "results.csv", out / "sweep.json"
     remove_temporaries(out)  # a kill during an atomic rewrite
-    remove_temporaries(out / frames.FRAMES)
+    remove_temporaries(out / FRAMES)
     rows = read_results(results, torn_tail="drop")  # a kill during an append tears the last line only
     journals = sorted((out / JOURNALS).glob("*.csv")) if (out / JOURNALS).is_dir() else []
     for j in journals:
@@ -331,13 +788,13 @@ def _reconcile(out: pathlib.Path, config: SweepConfig, hashes: dict[str, str], o
                                      "use another output directory or on_mismatch='restart' (--restart-mismatched)")
         if any(not p.startswith("checkpoint") for p in problems):
             rows = []
-            frames.drop_runs(out)
+            drop_runs(out)
         else:
             rows = [r for r in rows if f"{r['agent']}-seed{r['train_seed']}" not in stale_runs]
-            frames.drop_runs(out, stale_runs)
+            drop_runs(out, stale_runs)
     elif not rows and old is None:
-        frames.drop_runs(out)  # frames without the rows and manifest they belong to
-    frames.fold_all(out)
+        drop_runs(out)  # frames without the rows and manifest they belong to
+    fold_all(out)
     unique = {}
     for r in rows:
         unique.setdefault(_key(r), r)
@@ -353,7 +810,7 @@ def _reconcile(out: pathlib.Path, config: SweepConfig, hashes: dict[str, str], o
     return rows
 
 
-# ---------------------------------------------------------------------------------- work units
+# ------------------------------------------------------------------- the sweep: work units
 _AGENT_CACHE: dict[str, object] = {}
 
 
@@ -424,7 +881,6 @@ def run_unit(task: dict) -> list[dict]:
     def finished(r: dict) -> None:
         i = position[(r["perturbation"], float(r["level"]), int(r["episode"]))]
         if i in traced:  # the frames first: a row in the journal always has its frames on disk
-            from trustnav_core.experiments.frames import write_episode
 
             write_episode(task["frames"], r, r["frames"], with_row=i not in frames_only)
         if i not in frames_only:
@@ -448,7 +904,6 @@ def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=No
     ``config.chunk`` runs (one lockstep each); the most expensive units first. With
     ``trace_conditions``, a traced run whose key is not in ``framed`` (the episodes with frames)
     runs too, for its frames only if its row is ``done``; ``frames_dir``: the sweep's frames folder."""
-    from trustnav_core.experiments.frames import PARTIAL, run_name
 
     units = []
     framed = framed or set()
@@ -490,12 +945,11 @@ def run_sweep(config: SweepConfig, checkpoints: dict, out_dir, *, engine="local"
 
     ``checkpoints``: ``{(agent, seed): checkpoint path}`` for every agent and seed of ``config``
     (:func:`checkpoint_paths` builds it from a runs directory). ``engine``: a name in
-    :data:`~trustnav_core.experiments.engine.ENGINES` or an engine; ``workers``: its processes
+    :data:`ENGINES` or an engine; ``workers``: its processes
     (default: one per core). ``on_mismatch``: ``"error"`` or ``"restart"`` (see the module docstring).
     """
     import pandas as pd
 
-    from trustnav_core.experiments.engine import get_engine
     from trustnav_core.records import folder_lock
 
     if not isinstance(config, SweepConfig):
@@ -523,13 +977,11 @@ def _sweep_into(out: pathlib.Path, config: SweepConfig, checkpoints: dict, hashe
     """The missing rows of ``config`` run and appended to ``out/results.csv`` (the caller holds the lock)."""
     from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
 
-    from trustnav_core.experiments import frames
-
     rows = _reconcile(out, config, hashes, on_mismatch)
     done = {_key(r) for r in rows}
-    framed = frames.frame_keys(out) if config.trace_conditions else set()
+    framed = frame_keys(out) if config.trace_conditions else set()
     units = plan_units(config, checkpoints, done, journal_dir=out / JOURNALS, framed=framed,
-                       frames_dir=out / frames.FRAMES)
+                       frames_dir=out / FRAMES)
     todo = sum(len(u["runs"]) - len(u.get("frames_only", ())) for u in units)
     total = config.n_rows()
     bar = tqdm(total=total, initial=total - todo, unit="episode", desc="robustness sweep", disable=not progress,
@@ -537,10 +989,138 @@ def _sweep_into(out: pathlib.Path, config: SweepConfig, checkpoints: dict, hashe
     try:
         for unit, new in eng.map(run_unit, units):
             if unit.get("trace"):  # the frames before the rows, as in the unit
-                frames.fold(out, unit["agent"], unit["train_seed"])
+                fold(out, unit["agent"], unit["train_seed"])
             _append(out / "results.csv", new)
             pathlib.Path(unit["journal"]).unlink(missing_ok=True)
             bar.update(len(new))
             bar.set_postfix_str(f"{unit['agent']} seed {unit['train_seed']}", refresh=False)
     finally:
         bar.close()
+
+
+# -------------------------------------------------------------- per-frame traces (frames/)
+FRAMES = "frames"  # sub-folder of the sweep folder
+PARTIAL = "partial"  # per-episode files of running or killed units, inside FRAMES
+INDEX = ("perturbation", "level", "episode", "steps", "collisions", "reward", "with_row")  # per-episode arrays
+
+
+def run_name(agent: str, seed: int) -> str:
+    return f"{agent}-seed{int(seed)}"
+
+
+def _save(path: pathlib.Path, arrays: dict) -> None:
+    """``np.savez_compressed`` through a temporary file and a rename: a kill leaves the old file or the new."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        np.savez_compressed(f, **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def write_episode(folder, row: dict, frames: dict, with_row: bool = True) -> pathlib.Path:
+    """One traced episode to ``folder`` (a run's partial folder): its key and outcome from ``row``
+    (keys ``perturbation``, ``level``, ``episode``, ``steps``, ``collisions``, ``reward``) and its
+    per-frame ``frames`` ``{name: [steps]}`` (cast to float32)."""
+    steps = int(row["steps"])
+    bad = [n for n, v in frames.items() if np.shape(v) != (steps,)]
+    if bad:
+        raise ValueError(f"frames {bad} do not have the episode's {steps} entries")
+    name = f"{row['perturbation']}-{float(row['level'])!r}-{int(row['episode'])}.npz"
+    path = pathlib.Path(folder) / name
+    _save(path, {"perturbation": np.array([row["perturbation"]]), "level": np.array([float(row["level"])]),
+                 "episode": np.array([int(row["episode"])]), "steps": np.array([steps]),
+                 "collisions": np.array([int(row["collisions"])]), "reward": np.array([float(row["reward"])]),
+                 "with_row": np.array([bool(with_row)]),
+                 **{n: np.asarray(v, dtype=np.float32) for n, v in frames.items()}})
+    return path
+
+
+def _arrays(path) -> dict:
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def offsets(steps) -> np.ndarray:
+    """``[E + 1]`` start of each episode's frames in the concatenated arrays (and the total last)."""
+    return np.concatenate([[0], np.cumsum(np.asarray(steps, dtype=np.int64))])
+
+
+def _episodes(d: dict) -> list[tuple[tuple, dict, dict]]:
+    """Split a file's arrays into ``[(key, index values, {score: [steps]}), ...]``."""
+    scores = [k for k in d if k not in INDEX]
+    off = offsets(d["steps"])
+    out = []
+    for e in range(len(d["steps"])):
+        idx = {k: d[k][e] for k in INDEX}
+        key = (str(idx["perturbation"]), float(idx["level"]), int(idx["episode"]))
+        out.append((key, idx, {s: d[s][off[e]:off[e + 1]] for s in scores}))
+    return out
+
+
+def fold(out_dir, agent: str, seed: int) -> pathlib.Path | None:
+    """Fold the run's partial episode files into ``frames/<run>.npz`` (an episode already there is
+    replaced by its newer partial), then delete them. Returns the run's file (None if it has none)."""
+    frames = pathlib.Path(out_dir) / FRAMES
+    target = frames / f"{run_name(agent, seed)}.npz"
+    part = frames / PARTIAL / run_name(agent, seed)
+    partials = sorted(part.glob("*.npz")) if part.is_dir() else []
+    if not partials:
+        return target if target.is_file() else None
+    merged = {key: (idx, sc) for key, idx, sc in (_episodes(_arrays(target)) if target.is_file() else [])}
+    for p in partials:
+        for key, idx, sc in _episodes(_arrays(p)):
+            merged[key] = (idx, sc)
+    keys = sorted(merged, key=lambda k: (k[0] != "none", k))
+    names = sorted({s for _, sc in merged.values() for s in sc})
+    arrays = {"perturbation": np.array([k[0] for k in keys]), "level": np.array([k[1] for k in keys], dtype=np.float64),
+              "episode": np.array([k[2] for k in keys], dtype=np.int64)}
+    for col, dtype in (("steps", np.int64), ("collisions", np.int64), ("reward", np.float64), ("with_row", bool)):
+        arrays[col] = np.array([merged[k][0][col] for k in keys], dtype=dtype)
+    for s in names:
+        arrays[s] = np.concatenate([merged[k][1][s] for k in keys]).astype(np.float32)
+    _save(target, arrays)
+    shutil.rmtree(part)
+    return target
+
+
+def read_frames(out_dir, agent: str, seed: int) -> dict:
+    """The arrays of ``frames/<run>.npz`` (see the module docstring), ``{}`` if the run has none.
+    Partial files of an unfinished unit are not read: :func:`fold` (the sweep) folds them first."""
+    path = pathlib.Path(out_dir) / FRAMES / f"{run_name(agent, seed)}.npz"
+    return _arrays(path) if path.is_file() else {}
+
+
+def frame_keys(out_dir) -> set[tuple]:
+    """``{(agent, seed, perturbation, level, episode)}`` of every episode with frames in ``out_dir``."""
+    frames = pathlib.Path(out_dir) / FRAMES
+    keys = set()
+    for path in sorted(frames.glob("*-seed*.npz")) if frames.is_dir() else []:
+        agent, seed = path.stem.rsplit("-seed", 1)
+        with np.load(path, allow_pickle=False) as z:
+            for p, lv, k in zip(z["perturbation"], z["level"], z["episode"]):
+                keys.add((agent, int(seed), str(p), float(lv), int(k)))
+    return keys
+
+
+def drop_runs(out_dir, runs=None) -> None:
+    """Delete the frames of ``runs`` (names ``<agent>-seed<seed>``; None: every run): their rows went stale."""
+    frames = pathlib.Path(out_dir) / FRAMES
+    if not frames.is_dir():
+        return
+    if runs is None:
+        shutil.rmtree(frames)
+        return
+    for run in runs:
+        (frames / f"{run}.npz").unlink(missing_ok=True)
+        shutil.rmtree(frames / PARTIAL / run, ignore_errors=True)
+
+
+def fold_all(out_dir) -> None:
+    """:func:`fold` every run that has partial files (a restarted sweep: units killed mid-way)."""
+    part = pathlib.Path(out_dir) / FRAMES / PARTIAL
+    for d in sorted(part.iterdir()) if part.is_dir() else []:
+        if d.is_dir() and "-seed" in d.name:
+            agent, seed = d.name.rsplit("-seed", 1)
+            fold(out_dir, agent, int(seed))

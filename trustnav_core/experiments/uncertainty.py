@@ -113,20 +113,19 @@ def warning_table(sweep_dir, rows=None, *, ks=WARNING_KS, scores=WARNING_SCORES,
     """
     import pandas as pd
 
-    from trustnav_core.experiments import frames as fr
-    from trustnav_core.experiments.sweep import read_results
+    from trustnav_core.experiments.sweep import FRAMES, offsets, read_frames, read_results
 
     sweep_dir = pathlib.Path(sweep_dir)
     if rows is None:
         rows = read_results(sweep_dir / "results.csv")
     wanted = None if conditions is None else {(str(k), float(x)) for k, x in conditions}
     out = []
-    for path in sorted((sweep_dir / fr.FRAMES).glob("*-seed*.npz")):
+    for path in sorted((sweep_dir / FRAMES).glob("*-seed*.npz")):
         agent, seed = path.stem.rsplit("-seed", 1)
         seed = int(seed)
-        f = fr.read_frames(sweep_dir, agent, seed)
+        f = read_frames(sweep_dir, agent, seed)
         _check_against_rows(agent, seed, f, rows)
-        off = fr.offsets(f["steps"])
+        off = offsets(f["steps"])
         keep = np.zeros(off[-1], dtype=bool)
         labels = {k: np.zeros(off[-1], dtype=bool) for k in ks}
         for e in range(len(f["steps"])):
