@@ -445,7 +445,7 @@ def pd_frame(spot: dict) -> "pandas.DataFrame":
 
 
 def _seeds(text: str) -> list[int]:
-    from trustnav_core.experiments.competence import _seeds as parse
+    from trustnav_core.experiments.cli import parse_seeds as parse
 
     return parse(text)
 

@@ -62,7 +62,7 @@ def pick(val, rule: str):
 def _gate(agent_name: str, seed: int, rule: str, agent, steps: int, val_reward, val_cf, same_as_reward: bool,
           train_wall) -> dict:
     """One row of selection.csv: ``agent`` (the snapshot ``rule`` keeps) gated by the criterion."""
-    from trustnav_core.experiments.competence import evaluate_competence, test_episodes
+    from trustnav_core.experiments.study import evaluate_competence, test_episodes
 
     t1 = time.perf_counter()
     c = evaluate_competence(agent, seed, rows=test_episodes(agent, seed))

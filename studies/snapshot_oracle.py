@@ -43,7 +43,7 @@ def unit(task: tuple) -> list[dict]:
     from selection_rule import _snapshot, train_keeping_snapshots
     from trustnav_core.agents.checkpoint import load_checkpoint
     from trustnav_core.agents.runfiles import run_differences
-    from trustnav_core.experiments.competence import evaluate_competence
+    from trustnav_core.experiments.study import evaluate_competence
 
     run = pathlib.Path(out) / f"{agent_name}-seed{seed}"
     wall = train_keeping_snapshots(agent_name, seed, run, preset, overrides)

@@ -98,7 +98,7 @@ def unit(task: tuple) -> list[dict]:
     from selection_rule import _snapshot, train_keeping_snapshots
     from trustnav_core.agents.checkpoint import load_checkpoint
     from trustnav_core.agents.presets import TrainConfig
-    from trustnav_core.experiments.competence import evaluate_competence
+    from trustnav_core.experiments.study import evaluate_competence
     from trustnav_core.runtime.episodes import drives
 
     torch.set_num_threads(1)
@@ -154,7 +154,7 @@ def summarise(rules):
     and how those changed runs went (became competent / stopped being competent)."""
     import pandas as pd
 
-    from trustnav_core.experiments.competence import wilson_interval
+    from trustnav_core.experiments.study import wilson_interval
 
     kept = rules[rules["rule"] == "kept"].set_index(["agent", "seed"])["competent"]
     out = []

@@ -533,9 +533,9 @@ def test_select_on_is_checked():
 
 
 def test_a_competence_export_is_a_committed_study_the_book_can_reuse(tmp_path, monkeypatch):
-    """experiments.competence.export_results keeps, for the kept seeds, the final checkpoint.pt next
+    """experiments.study.export_results keeps, for the kept seeds, the final checkpoint.pt next
     to best.pt, and a manifest of this code: ensure_trained(..., committed=...) then reuses the run."""
-    from trustnav_core.experiments import competence, sweep as runs
+    from trustnav_core.experiments import study as competence, sweep as runs
 
     overrides = {"episodes": 2, "max_steps": 5, "eval_every": 5, "eval_episodes": 1, "eval_max_steps": 5}  # validated: best.pt
     out = tmp_path / "work"

@@ -17,7 +17,7 @@ from scipy import stats as sps
 
 from trustnav_core.experiments import claims as cl
 from trustnav_core.experiments import statistics as st
-from trustnav_core.experiments import study_analysis as sa
+from trustnav_core.experiments import study as sa
 
 LEVELS = {"gaussian": cl.TABLE2["gaussian"], "fgsm": cl.TABLE2["fgsm"]}
 
@@ -33,7 +33,7 @@ def make_study(tmp_path, name, seeds, ret, var=None, levels=LEVELS, episodes=2, 
     level) -> mean return``, plus a draw of SD ``cond_sd`` per (seed, condition), and a seed's episodes
     scatter ±1 around that; ``var(kind, level) -> tr Σ_a`` of Trust-Nav (others 0). The schema,
     manifest and anchors come from write_synthetic_study."""
-    from trustnav_core.experiments.study_synthetic import write_synthetic_study
+    from trustnav_core.experiments.study import write_synthetic_study
     from trustnav_core.experiments.sweep import RESULT_COLUMNS
 
     path = write_synthetic_study(tmp_path / name, seeds=seeds, episodes=episodes, levels=levels,

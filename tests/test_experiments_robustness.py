@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from trustnav_core.attacks import Perturbation, make_transform
-from trustnav_core.experiments import sweep as sw
 from trustnav_core.experiments import paper as tables
+from trustnav_core.experiments import sweep as sw
 from trustnav_core.experiments.sweep import Engine, SerialEngine
 
 
@@ -56,8 +56,7 @@ def test_lockstep_equals_sequential_evaluation(runs, kind, level):
     """The sweep's batched decider on 3 env slots gives the episodes evaluate_agent gives one at a
     time (one slot) with the matching obs_transform: an episode does not depend on its neighbours."""
     from trustnav_core.agents import load_agent
-    from trustnav_core.experiments.evaluate import evaluate_agent
-    from trustnav_core.experiments.evaluate import evaluate_lockstep
+    from trustnav_core.experiments.evaluate import evaluate_agent, evaluate_lockstep
 
     agent = load_agent(runs / "trust-nav-seed0")
     transform = make_transform(kind, level)

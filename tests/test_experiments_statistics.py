@@ -1,4 +1,4 @@
-"""Statistics of the decisive study (trustnav_core.experiments.statistics, .study_analysis, book
+"""Statistics of the decisive study (trustnav_core.experiments.statistics, .study, book
 chapter 9): known values, a coverage simulation, the MDE by hand, and the whole analysis on a
 synthetic study folder written to tmp_path (never the real results)."""
 
@@ -104,7 +104,7 @@ def test_functions_agree_with_rliable():
 # ------------------------------------------------------------------------------- the analysis
 @pytest.fixture
 def synthetic_study(tmp_path):
-    from trustnav_core.experiments.study_synthetic import write_synthetic_study
+    from trustnav_core.experiments.study import write_synthetic_study
 
     def make(**kw):
         return write_synthetic_study(tmp_path / f"study{len(list(tmp_path.iterdir()))}", **kw)
@@ -112,7 +112,7 @@ def synthetic_study(tmp_path):
 
 
 def test_analysis_end_to_end_on_a_synthetic_study(synthetic_study):
-    from trustnav_core.experiments import study_analysis as sa
+    from trustnav_core.experiments import study as sa
 
     levels = {"gaussian": (0.02, 0.2), "fgsm": (0.01, 0.05, 0.1), "fgsm-common": (0.03,), "pgd-common": (0.03,)}
     path = synthetic_study(seeds={"trust-nav": 8, "det-nav": 8, "det-nav-gauss": 5}, levels=levels,
@@ -167,7 +167,7 @@ def test_paper_gap_converts_into_score_points_by_the_clean_reward(synthetic_stud
     """A relative drop d is d · R̄_clean in reward, d · R̄_clean / (R_reference − R_random) in score
     points (results/canonical/PROTOCOL.md, "Degradation curve"); the targets of analyse() once used
     d · s_clean, which leaves out R_random."""
-    from trustnav_core.experiments import study_analysis as sa
+    from trustnav_core.experiments import study as sa
 
     anchors = {"random_return": -100.0, "reference_return": 300.0}
     assert sa.gap_in_score_points(0.1, 200.0, anchors) == pytest.approx(0.05)  # 20 reward over a 400 span
@@ -187,7 +187,7 @@ def test_paper_gap_converts_into_score_points_by_the_clean_reward(synthetic_stud
 
 
 def test_a_null_effect_is_not_resolvable(synthetic_study):
-    from trustnav_core.experiments import study_analysis as sa
+    from trustnav_core.experiments import study as sa
 
     path = synthetic_study(seeds=5, sensitivity={a: 0.3 for a in sa.ARMS}, episodes=2, rng=5)
     cmp_ = sa.analyse(sa.load_study(path), subsets=("all",), reps=300)["all"]["comparisons"]
@@ -195,7 +195,7 @@ def test_a_null_effect_is_not_resolvable(synthetic_study):
 
 
 def test_verdict_rules():
-    from trustnav_core.experiments.study_analysis import verdict
+    from trustnav_core.experiments.study import verdict
 
     base = {"x": "trust-nav", "y": "det-nav", "endpoint": "E1", "n_x": 20, "n_y": 20, "poi": 0.7, "poi_lo": 0.55, "poi_hi": 0.85}
     assert verdict({**base, "diff": 0.1, "diff_lo": 0.05, "diff_hi": 0.15, "p_holm": 0.001}, 0.07)[0] == "reproduced"
@@ -210,7 +210,7 @@ def test_verdict_rules():
 
 
 def test_missing_files_are_named(tmp_path):
-    from trustnav_core.experiments import study_analysis as sa
+    from trustnav_core.experiments import study as sa
 
     with pytest.raises(FileNotFoundError, match="anchors.json"):
         sa.load_study(tmp_path)
@@ -220,7 +220,7 @@ def test_evaluate_competence_runs_the_criterions_own_episodes():
     """Without ``rows`` it gates the test episodes 0 … episodes − 1 of the stream, as run_competence and
     the committed studies do (it once passed max_steps where test_episodes takes first_episode)."""
     from trustnav_core.agents import RandomAgent
-    from trustnav_core.experiments import competence
+    from trustnav_core.experiments import study as competence
 
     own = competence.evaluate_competence(RandomAgent(3), 5, episodes=3, max_steps=40)
     rows = competence.test_episodes(RandomAgent(3), 5, 3, max_steps=40)

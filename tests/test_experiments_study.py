@@ -43,8 +43,8 @@ def test_committed_study_unit_reproduces():
     platform the manifest records, else inside the unit's own spread (chapter 9's spot check)."""
     import pathlib
 
-    from trustnav_core.experiments import study_analysis as sa
-    from trustnav_core.experiments.study_spot import spot_check
+    from trustnav_core.experiments import study as sa
+    from trustnav_core.experiments.study import spot_check
 
     study = sa.load_study(pathlib.Path(__file__).resolve().parents[1] / "results" / "study")
     assert not study.synthetic

@@ -15,7 +15,7 @@ GATE = (1, 10)  # one greedy test episode of 10 steps
 
 
 def competence(out, overrides=SMALL, agents=("det-nav",), preset="smoke"):
-    from trustnav_core.experiments.competence import run_competence
+    from trustnav_core.experiments.study import run_competence
 
     return run_competence(agents, [0], out, preset, overrides, workers=1, engine="serial", progress=False, gate=GATE)
 
@@ -54,7 +54,7 @@ def test_competence_refuses_a_run_folder_of_another_config_before_any_work(tmp_p
 
 def test_competence_manifest_is_built_from_the_rows_present(tmp_path):
     """With --results, the manifest's configs are those the rows' runs trained (not the preset named)."""
-    from trustnav_core.experiments.competence import export_results
+    from trustnav_core.experiments.study import export_results
 
     out, res = tmp_path / "gate", tmp_path / "res"
     rows = competence(out, {**SMALL, "gamma": 0.5})
@@ -65,19 +65,19 @@ def test_competence_manifest_is_built_from_the_rows_present(tmp_path):
 
 
 def test_competence_cli_checks_its_arguments_before_any_file(tmp_path, capsys):
-    from trustnav_core.experiments.competence import main
+    from trustnav_core.cli import main as trustnav
 
     out = tmp_path / "never"
     for argv, message in ((["--seeds", "5-2"], "is empty"), (["--seeds", "a-b"], "is not a seed"),
                           (["--seeds", "1-2-3"], "is not a seed"), (["--seeds", "1,1"], "twice"),
                           (["--workers", "0"], "positive integer")):
         with pytest.raises(SystemExit):
-            main(["--out", str(out), *argv])
+            trustnav(["competence", "--out", str(out), *argv])
         assert message in capsys.readouterr().err
     (tmp_path / "file").write_text("")
-    assert main(["--out", str(tmp_path / "file" / "sub"), "--seeds", "0"]) == 2
+    assert trustnav(["competence", "--out", str(tmp_path / "file" / "sub"), "--seeds", "0"]) == 2
     assert "--out" in capsys.readouterr().err
-    assert main(["--out", str(out), "--seeds", "0", "--preset", "smoke", "--set", "moment_rule=unscented",
+    assert trustnav(["competence", "--out", str(out), "--seeds", "0", "--preset", "smoke", "--set", "moment_rule=unscented",
                  "--agents", "det-nav"]) == 2
     assert "det-nav does not use it (only trust-nav)" in capsys.readouterr().err
     assert not out.exists()
@@ -86,8 +86,8 @@ def test_competence_cli_checks_its_arguments_before_any_file(tmp_path, capsys):
 # ------------------------------------------------------------------------------- loaders
 def test_load_study_refuses_a_cut_or_torn_results_file(tmp_path):
     """Issue 40, reproduction 4: half of sweep/results.csv used to move the endpoints without a word."""
-    from trustnav_core.experiments import study_analysis as sa
-    from trustnav_core.experiments.study_synthetic import write_synthetic_study
+    from trustnav_core.experiments import study as sa
+    from trustnav_core.experiments.study import write_synthetic_study
 
     path = write_synthetic_study(tmp_path / "s", seeds=2, episodes=2)
     sa.load_study(path)  # whole: fine
@@ -112,8 +112,8 @@ def test_load_study_refuses_a_cut_or_torn_results_file(tmp_path):
 
 
 def test_load_study_refuses_malformed_competence_and_anchors(tmp_path):
-    from trustnav_core.experiments import study_analysis as sa
-    from trustnav_core.experiments.study_synthetic import write_synthetic_study
+    from trustnav_core.experiments import study as sa
+    from trustnav_core.experiments.study import write_synthetic_study
 
     path = write_synthetic_study(tmp_path / "s", seeds=2, episodes=2)
     comp = (path / "competence.csv").read_text()

@@ -20,7 +20,7 @@ import pytest
 from results_fixtures import RESULTS, committed_runs
 
 from trustnav_core.agents.runfiles import config_diff, resolve_config
-from trustnav_core.experiments import competence
+from trustnav_core.experiments import study as competence
 
 STUDIES = {"competence-teaching": range(0, 20), "competence-confirm": range(20, 40), "competence-amd": range(0, 20),
            "competence-tiebreak": range(0, 20)}

@@ -13,7 +13,7 @@ from results_fixtures import RESULTS
 
 from trustnav_core.agents.runfiles import config_diff, resolve_config
 from trustnav_core.agents.presets import get_preset
-from trustnav_core.experiments.competence import CRITERION
+from trustnav_core.experiments.study import CRITERION
 
 FOLDER = RESULTS / "snapshot-oracle"
 

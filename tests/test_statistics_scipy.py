@@ -76,7 +76,7 @@ def test_resample_rows_keeps_a_seeds_numbers_together():
 
 # ------------------------------------------------------------------------------- Wilson
 def test_wilson_interval_is_scipys():
-    from trustnav_core.experiments.competence import wilson_interval
+    from trustnav_core.experiments.study import wilson_interval
 
     z = sps.norm.ppf(0.975)
     for n in (1, 2, 7, 20, 103):

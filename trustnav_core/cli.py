@@ -20,7 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("trustnav_core.experiments.cli:evaluate", "Evaluate a checkpoint under Gaussian noise or FGSM (one row per episode)."),
     "robustness": ("trustnav_core.experiments.cli:robustness", "The robustness sweep: both agents x every Table 2 level (resumable, parallel)."),
     "export": ("trustnav_core.agents.cli_export", "Export a checkpoint's policy to TorchScript: obs -> (action mean, covariance)."),
-    "study": ("trustnav_core.experiments.study", "The decisive study: 3 arms x 20 seeds, competence gate, every level, a committed result."),
+    "competence": ("trustnav_core.experiments.cli:competence", "The competence gate: train every (agent, seed), 20 greedy test episodes each, one row per unit (resumable)."),
+    "study": ("trustnav_core.experiments.cli:study", "The decisive study: 3 arms x 20 seeds, competence gate, every level, a committed result."),
     "reproduce": ("trustnav_core.experiments.cli:reproduce", "Train, sweep, and write Tables 3-4 and Figs. 3-6 (end to end, resumable)."),
 }
 

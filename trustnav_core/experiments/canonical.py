@@ -6,7 +6,7 @@ This module is that protocol as data, and the commands that run it. Every phase 
 skips what is done, so the study can be run, and committed, in parts:
 
 1. **train** — every (arm, seed) of :data:`ARM_SEEDS` at the teaching preset (no overrides), then
-   the competence gate (:func:`~trustnav_core.experiments.competence.run_competence`), into a runs
+   the competence gate (:func:`~trustnav_core.experiments.study.run_competence`), into a runs
    folder that is not committed;
 2. **export** — each finished unit's policy file (the kept snapshot without its critic,
    :func:`~trustnav_core.agents.checkpoint.save_policy`), logs and gate rows into the results
@@ -138,12 +138,13 @@ def export_runs(runs_dir, results_dir, command: str, wall_s: float) -> list[str]
     the training part (``manifest-training.json``). Refuses a unit that another code or config
     trained. Returns the units exported."""
     from trustnav_core.agents.checkpoint import save_policy
-    from trustnav_core.experiments.competence import _configs_of_rows, _read
     from trustnav_core.experiments.manifest import write_manifest
+    from trustnav_core.experiments.study import _configs_of_rows
+    from trustnav_core.experiments.sweep import read_rows, write_rows
     from trustnav_core.records import RecordError, read_record
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
-    rows = [r for r in _read(runs / "competence.csv") if int(r["seed"]) in ARM_SEEDS.get(r["agent"], ())]
+    rows = [r for r in read_rows(runs / "competence.csv") if int(r["seed"]) in ARM_SEEDS.get(r["agent"], ())]
     codes = {r["source_sha256"] for r in rows}
     if len(codes) > 1:
         raise RecordError(f"{runs / 'competence.csv'} mixes rows of {len(codes)} codes ({sorted(codes)}): one study, one code")
@@ -161,9 +162,10 @@ def export_runs(runs_dir, results_dir, command: str, wall_s: float) -> list[str]
                 shutil.copy2(runs / name / f, dest / f)
         save_policy(runs / name, dest)
         names.append(name)
-    episodes = [e for e in _read(runs / "episodes.csv") if f"{e['agent']}-seed{e['seed']}" in set(names)]
-    _write_rows(res / "competence.csv", rows)
-    _write_rows(res / "episodes.csv", episodes)
+    episodes = [e for e in read_rows(runs / "episodes.csv") if f"{e['agent']}-seed{e['seed']}" in set(names)]
+    for name, table in (("competence.csv", rows), ("episodes.csv", episodes)):
+        if table:
+            write_rows(res / name, list(table[0]), table)
     write_manifest(res / "manifest-training.json", command=command, configs=configs, wall_s=wall_s, threads=1,
                    extra={"training_commit": TRAINING_COMMIT, "trained_by": sorted(codes), "units": len(names),
                           # one core per unit: training plus the gate, as each unit's row measured it
@@ -171,19 +173,6 @@ def export_runs(runs_dir, results_dir, command: str, wall_s: float) -> list[str]
                           "arms": {a: sorted(int(r["seed"]) for r in rows if r["agent"] == a) for a in configs},
                           "protocol": "PROTOCOL.md"})
     return names
-
-
-def _write_rows(path: pathlib.Path, rows: list[dict]) -> None:
-    import csv
-
-    if not rows:
-        return
-    tmp = path.with_suffix(".tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]), lineterminator="\n")
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(path)
 
 
 SWEEPS = ("pilot", "sweep", "sweep-clip", "sweep-all")  # the evaluation folders, under EVAL_DIR of the runs folder
@@ -207,7 +196,7 @@ def export_sweeps(eval_dir, results_dir, band: dict | None) -> dict[str, list[st
     Returns ``{folder: runs exported}``."""
     import numpy as np
 
-    from trustnav_core.experiments.sweep import _write_all, read_results
+    from trustnav_core.experiments.sweep import _write_all, complete_runs, read_results
     from trustnav_core.experiments.uncertainty import warning_table
 
     src, res = pathlib.Path(eval_dir), pathlib.Path(results_dir)
@@ -219,10 +208,7 @@ def export_sweeps(eval_dir, results_dir, band: dict | None) -> dict[str, list[st
         rows = read_results(src / folder / "results.csv")
         run_of = lambda r: f"{r['agent']}-seed{r['train_seed']}"  # noqa: E731
         wanted = [r for r in rows if (r["perturbation"], float(r["level"])) in want and r["episode"] < EPISODES]
-        cells: dict[str, set] = {}
-        for r in wanted:
-            cells.setdefault(run_of(r), set()).add((r["perturbation"], float(r["level"]), r["episode"]))
-        done = sorted(run for run, c in cells.items() if len(c) == len(want) * EPISODES)
+        done = complete_runs(wanted, want, EPISODES)
         kept = [r for r in wanted if run_of(r) in set(done)]
         meta = json.loads((src / folder / "sweep.json").read_text())
         meta["checkpoints"] = {run: meta["checkpoints"][run] for run in done}
@@ -241,7 +227,7 @@ def export_sweeps(eval_dir, results_dir, band: dict | None) -> dict[str, list[st
 
 
 def _write_study_manifest(res: pathlib.Path, meta: dict, conditions: list, runs: list[str]) -> None:
-    """``manifest.json`` of the study folder as :func:`~trustnav_core.experiments.study_analysis.load_study`
+    """``manifest.json`` of the study folder as :func:`~trustnav_core.experiments.study.load_study`
     reads it: the training manifest's provenance plus the primary sweep's runs, conditions and episodes."""
     training = json.loads((res / "manifest-training.json").read_text())
     manifest = {**training, "sweep": {"checkpoints": {r: meta["checkpoints"][r] for r in runs}, "conditions": [list(c) for c in conditions],
@@ -260,8 +246,7 @@ def run_decomposition(results_dir, seeds=None) -> pathlib.Path:
     import pandas as pd
 
     from trustnav_core.agents.checkpoint import load_agent
-    from trustnav_core.experiments.evaluate import default_env_kwargs
-    from trustnav_core.experiments.evaluate import collect_states
+    from trustnav_core.experiments.evaluate import collect_states, default_env_kwargs
     from trustnav_core.experiments.sweep import EVAL_SEED
     from trustnav_core.experiments.uncertainty import (DECOMPOSITION_COLUMNS, DECOMPOSITION_EVERY,
                                                        DECOMPOSITION_STATES, variance_decomposition)
@@ -292,11 +277,10 @@ def committed_units(results_dir, folder: str = "sweep") -> list[dict]:
     by level, then episode). Rows folded in from a killed unit's journal carry a wall time each and
     are not rebuilt. Each is a :func:`~trustnav_core.experiments.sweep.run_unit` task with
     its rows under ``"rows"`` and its env steps under ``"steps"``, cheapest first."""
-    from trustnav_core.experiments.sweep import read_results
+    from trustnav_core.experiments.sweep import PLAN_ORDER, read_results
 
     res = pathlib.Path(results_dir)
     meta = json.loads((res / folder / "sweep.json").read_text())
-    order = {"fgsm": 0, "gaussian": 1, "none": 2}
     groups: dict[tuple, list[dict]] = {}
     for r in read_results(res / folder / "results.csv"):
         groups.setdefault((r["agent"], r["train_seed"], r["wall_s"]), []).append(r)
@@ -304,7 +288,7 @@ def committed_units(results_dir, folder: str = "sweep") -> list[dict]:
     for (agent, seed, _), rows in groups.items():
         if len(rows) < 2:  # rows folded from a killed unit's journal: each has a wall time of its own
             continue
-        rows.sort(key=lambda r: (order[r["perturbation"]], r["level"], r["episode"]))
+        rows.sort(key=lambda r: (PLAN_ORDER[r["perturbation"]], r["level"], r["episode"]))
         task = {"agent": agent, "train_seed": seed, "checkpoint": str(res / "runs" / f"{agent}-seed{seed}" / "policy.pt"),
                 "part": meta["part"], "clip": meta.get("clip", True), "eval_seed": meta["eval_seed"],
                 "max_steps": meta["max_steps"], "env_id": meta["env_id"], "eot_samples": meta.get("eot_samples", 1),
@@ -340,10 +324,8 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
                argv=(), address: str | None = None) -> None:
     """Run the named phases in order (see the module docstring); each skips what is done. The
     evaluations run into ``runs_dir/evaluation/<folder>`` and ``export`` copies their finished runs."""
-    from trustnav_core.experiments.competence import run_competence
-    from trustnav_core.experiments.sweep import get_engine
-    from trustnav_core.experiments.study import random_anchor
-    from trustnav_core.experiments.sweep import checkpoint_paths, run_sweep
+    from trustnav_core.experiments.study import random_anchor, run_competence
+    from trustnav_core.experiments.sweep import checkpoint_paths, get_engine, run_sweep
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
     ev = runs / EVAL_DIR

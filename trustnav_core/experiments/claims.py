@@ -5,7 +5,7 @@ and turns a study folder into one verdict per claim (:func:`claims_table`, ``cla
 
     python -m trustnav_core.experiments.claims STUDY_DIR [--timing timing.json] [--reps 10000]
 
-**Inputs** (a study folder as :func:`~trustnav_core.experiments.study_analysis.load_study` reads it):
+**Inputs** (a study folder as :func:`~trustnav_core.experiments.study.load_study` reads it):
 
 - ``sweep/results.csv`` — one row per evaluation episode (``sweep.RESULT_COLUMNS``); returns
   [reward units, Eq. 10], ``mean_action_variance`` tr Σ_a [prob²] averaged over the episode's
@@ -25,7 +25,7 @@ and turns a study folder into one verdict per claim (:func:`claims_table`, ``cla
 reason says what is missing; no number is made up for it.
 
 **Conventions.** The replicate is the training seed: episodes are averaged within a seed first
-(:func:`~trustnav_core.experiments.study_analysis.seed_scores`), every seed counts (no competence
+(:func:`~trustnav_core.experiments.study.seed_scores`), every seed counts (no competence
 filter). Intervals are percentile bootstraps over seeds, 10,000 resamples by default, seeds drawn
 within each arm (:func:`~trustnav_core.experiments.statistics.resample_rows`); a seed's numbers at
 two levels are drawn together. Each claim draws from its own random stream, derived from ``rng``
@@ -52,7 +52,7 @@ import pandas as pd
 from scipy import stats as sps
 
 from trustnav_core.experiments import statistics as st
-from trustnav_core.experiments import study_analysis as sa
+from trustnav_core.experiments import study as sa
 from trustnav_core.experiments.paper import PAPER_TABLES
 
 __all__ = ["ARMS", "SAMPLING_ARMS", "PLANNED_SEEDS", "REPRODUCED", "REFUTED", "OPEN", "VERDICTS", "REPS", "TABLE2",
@@ -383,7 +383,7 @@ def _absolute_drop(c: Claim, pairs: np.ndarray, reps: int, rng, n: dict) -> dict
 def _decide_drop_difference(row: dict) -> dict:
     """C1b / C2b after Holm: reproduced if p_Holm < α and the CI is above 0; refuted if the CI's
     upper end is below the paper's smaller gap. Both can hold (an effect significant but smaller than
-    the paper's): the reproduction rule is read first, as chapter 9's ``study_analysis.verdict`` does,
+    the paper's): the reproduction rule is read first, as chapter 9's ``study.verdict`` does,
     and the reason says the paper's size is excluded."""
     c = claim(row["id"])
     nums = (f"{row['_detail']}; difference {row['estimate']:+.2f} points (95 % CI {row['ci_lo']:+.2f} to "
@@ -712,7 +712,7 @@ def c6_rows(scores: pd.DataFrame, warning: pd.DataFrame | None, reps: int = REPS
     arm: the difference oriented so that positive means Trust-Nav is better, a bootstrap CI and a
     two-sided permutation p; Holm and the verdicts follow (:func:`_decide_superiority`). E1/E2 are the
     per-seed means over every level of the kind (Table 2 and band) of s_clean − s_level in normalised
-    score points (:func:`~trustnav_core.experiments.study_analysis.endpoints`)."""
+    score points (:func:`~trustnav_core.experiments.study.endpoints`)."""
     ep = sa.endpoints(scores, "all")
     rows = []
     for endpoint in ("E1", "E2", "clean", "auroc"):
@@ -865,7 +865,7 @@ def claims_table(study, warning: pd.DataFrame | None = None, decomposition: pd.D
     """One row per claim of :data:`CLAIMS` (:data:`COLUMNS`): estimate with its CI, p and Holm p
     (within the claim's family), seeds per arm, verdict, ``seeds_needed`` (80 % power) for an open
     claim and a ``reason`` that quotes the numbers or says what is missing. ``study``: a
-    :class:`~trustnav_core.experiments.study_analysis.Study` (or a folder to load); ``warning`` /
+    :class:`~trustnav_core.experiments.study.Study` (or a folder to load); ``warning`` /
     ``decomposition``: DataFrames, read from the folder when None; ``timing``: :func:`c7_rows`'s dict;
     ``rng``: an int seed (or a Generator, from which one is drawn)."""
     if not isinstance(study, sa.Study):

@@ -29,8 +29,23 @@
                        [--max-steps T] [--runs RUNS] [--engine local|serial|ray] [--address A] [--workers W]
                        [--restart-mismatched] [--quiet]
 
-  end to end and resumable (see :mod:`trustnav_core.experiments.reproduce`): ``DIR/runs/`` (the
+  end to end and resumable (see :mod:`trustnav_core.experiments.paper`): ``DIR/runs/`` (the
   trained agents), ``DIR/sweep/results.csv``, ``DIR/tables/``, ``DIR/figures/``, ``DIR/REPORT.md``.
+
+``trustnav competence`` — the competence gate of chapter 7b (:mod:`~trustnav_core.experiments.study`)::
+
+    trustnav competence --out DIR [--agents A ...] [--seeds 0-19] [--preset P] [--workers W]
+                        [--set KEY=VALUE ...] [--results RESULTS [--keep-checkpoints S ...]]
+
+  trains (or loads, or resumes) every (agent, seed) into ``DIR/<agent>-seed<k>``, measures it and
+  appends its row to ``DIR/competence.csv`` (a re-run skips the rows there); ``--results`` also
+  exports the result to a folder to be committed.
+
+``trustnav study`` — the decisive study of chapter 9 (three arms, the gate, every level; phases
+train, anchor, sweep, export)::
+
+    trustnav study [--runs RUNS] [--results RESULTS] [--seeds 0-19] [--arms A ...] [--phases P ...]
+                   [--engine local|serial|ray] [--workers W] [--quiet]
 """
 
 from __future__ import annotations
@@ -132,7 +147,7 @@ def robustness(args: argparse.Namespace) -> int:
     from trustnav_core.experiments.sweep import get_engine
     from trustnav_core.experiments.sweep import (SweepMismatchError, checkpoint_paths, get_sweep_preset,
                                                  run_sweep)
-    from trustnav_core.experiments.tables import reward_table, reward_table_markdown
+    from trustnav_core.experiments.paper import reward_table, reward_table_markdown
 
     changes = {k: v for k, v in (("seeds", tuple(args.seeds) if args.seeds else None), ("episodes", args.episodes),
                                  ("max_steps", args.max_steps),
@@ -154,7 +169,7 @@ def robustness(args: argparse.Namespace) -> int:
     except (ValueError, SweepMismatchError) as err:
         print(f"trustnav robustness: error: {err}", file=sys.stderr)
         return 2
-    from trustnav_core.experiments.tables import agents_table_markdown
+    from trustnav_core.experiments.paper import agents_table_markdown
 
     for pert in ("gaussian", "fgsm") + (("pgd",) if config.pgd_levels else ()):
         if set(config.agents) <= set(PAPER_AGENTS):
@@ -184,9 +199,8 @@ def reproduce_arguments(parser: argparse.ArgumentParser) -> None:
 
 def reproduce(args: argparse.Namespace) -> int:
     from trustnav_core.agents import CheckpointError
-    from trustnav_core.experiments.sweep import get_engine
-    from trustnav_core.experiments.reproduce import reproduce as run_reproduce
-    from trustnav_core.experiments.sweep import SweepMismatchError
+    from trustnav_core.experiments.paper import reproduce as run_reproduce
+    from trustnav_core.experiments.sweep import SweepMismatchError, get_engine
 
     try:
         run_reproduce(args.preset, args.out, seeds=args.seeds, episodes=args.episodes, max_steps=args.max_steps,
@@ -194,5 +208,106 @@ def reproduce(args: argparse.Namespace) -> int:
                   on_mismatch="restart" if args.restart_mismatched else "error")
     except (ValueError, SweepMismatchError, CheckpointError, FileNotFoundError) as err:
         print(f"trustnav reproduce: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+# ------------------------------------------------------------------------------ seeds
+def parse_seeds(text: str) -> list[int]:
+    """``"0-19"``, ``"0,3,5"`` or ``"0-4,9"`` as a list of distinct non-negative seeds, in order;
+    ``ValueError`` naming the part that is not one."""
+    out: list[int] = []
+    for part in text.split(","):
+        bounds = part.strip().split("-")
+        if not all(b.strip().isdigit() for b in bounds) or len(bounds) > 2:
+            raise ValueError(f"--seeds {text!r}: {part!r} is not a seed (N) or a range (A-B) of non-negative integers")
+        a, b = int(bounds[0]), int(bounds[-1])
+        if b < a:
+            raise ValueError(f"--seeds {text!r}: the range {part!r} is empty (its end is below its start)")
+        out.extend(range(a, b + 1))
+    if len(set(out)) != len(out):
+        raise ValueError(f"--seeds {text!r} names a seed twice")
+    return out
+
+
+def seeds_arg(text: str) -> list[int]:
+    """:func:`parse_seeds` as an argparse type (a usage error, not a traceback)."""
+    try:
+        return parse_seeds(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+# ------------------------------------------------------------------------------ trustnav competence
+def competence_arguments(parser: argparse.ArgumentParser) -> None:
+    from trustnav_core.agents.presets import PRESET_NAMES
+
+    parser.add_argument("--agents", nargs="+", default=list(PAPER_AGENTS), choices=AGENT_NAMES)
+    parser.add_argument("--seeds", default="0-19", type=seeds_arg, help="e.g. 0-19 or 0,3,5")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--preset", default="teaching", choices=PRESET_NAMES)
+    parser.add_argument("--workers", type=positive_int, default=2)
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--results", default=None, help="also export the result (CSV, run logs, manifest) to this "
+                        "folder, to be committed (e.g. results/competence-teaching)")
+    parser.add_argument("--keep-checkpoints", type=int, nargs="*", default=[1],
+                        help="seeds whose best.pt and checkpoint.pt are exported with --results (spot checks re-run them, "
+                        "chapters reuse them)")
+
+
+def competence(args: argparse.Namespace) -> int:
+    import time
+
+    from trustnav_core.agents.presets import parse_overrides
+    from trustnav_core.experiments.study import _config_sha, competence_summary, export_results, run_competence
+    from trustnav_core.records import RecordError, require_writable
+
+    t0 = time.perf_counter()
+    try:  # everything that can be checked is checked before any work or file is made
+        overrides = parse_overrides(args.overrides) or None
+        for agent in args.agents:
+            _config_sha(agent, args.preset, overrides)  # a --set this agent's config refuses
+        for folder, option in ((args.out, "--out"), (args.results, "--results")):
+            if folder:
+                require_writable(folder, option)
+        rows = run_competence(tuple(args.agents), args.seeds, args.out, args.preset, overrides, args.workers)
+        print(competence_summary(rows).to_markdown(floatfmt=".2f"))
+        if args.results:
+            export_results(args.out, args.results, rows, sys.argv[2:], time.perf_counter() - t0,
+                           args.preset, overrides, args.keep_checkpoints, args.workers)
+    except (ValueError, FileNotFoundError, RecordError) as err:
+        print(f"trustnav competence: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+# ------------------------------------------------------------------------------ trustnav study
+def study_arguments(parser: argparse.ArgumentParser) -> None:
+    from trustnav_core.experiments.study import ARMS
+
+    parser.add_argument("--runs", default="runs/study", help="where the trained agents go (not committed)")
+    parser.add_argument("--results", default="results/study", help="the folder to commit")
+    parser.add_argument("--seeds", default="0-19", help="training seeds, e.g. 0-19 or 0,3,5")
+    parser.add_argument("--arms", nargs="+", default=list(ARMS), choices=list(ARMS))
+    parser.add_argument("--phases", nargs="+", default=["train", "anchor", "sweep", "export"],
+                        choices=["train", "anchor", "sweep", "export"])
+    parser.add_argument("--engine", default="local", choices=engine_names())
+    parser.add_argument("--workers", type=positive_int, default=2)
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def study(args: argparse.Namespace) -> int:
+    import time
+
+    from trustnav_core.experiments.study import export_study, run_study
+
+    t0 = time.perf_counter()
+    try:
+        run_study(args.runs, args.results, seeds=parse_seeds(args.seeds), arms=args.arms, workers=args.workers,
+                  engine=args.engine, progress=not args.quiet, phases=args.phases)
+        if "export" in args.phases:
+            export_study(args.runs, args.results, sys.argv[2:], time.perf_counter() - t0, args.workers)
+    except (ValueError, FileNotFoundError) as err:  # RecordError is a ValueError
+        print(f"trustnav study: error: {err}", file=sys.stderr)
         return 2
     return 0

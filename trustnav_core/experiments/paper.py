@@ -547,8 +547,7 @@ def reproduce(preset: str = "teaching", out_dir="reproduce", *, seeds=None, epis
     from tqdm import tqdm  # the text bar: tqdm.auto warns in kernels without ipywidgets
 
     from trustnav_core.agents import read_metrics
-    from trustnav_core.experiments.sweep import get_engine
-    from trustnav_core.experiments.sweep import checkpoint_paths, get_sweep_preset, run_sweep
+    from trustnav_core.experiments.sweep import checkpoint_paths, get_engine, get_sweep_preset, run_sweep
 
     changes = {k: v for k, v in (("seeds", tuple(seeds) if seeds is not None else None), ("episodes", episodes),
                                  ("max_steps", max_steps)) if v is not None}

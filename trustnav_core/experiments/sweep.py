@@ -77,7 +77,6 @@ from __future__ import annotations
 import csv
 import functools
 import hashlib
-import io
 import json
 import math
 import os
@@ -100,8 +99,8 @@ __all__ = ["ENGINES", "Engine", "SerialEngine", "LocalEngine", "RayEngine", "get
            "ensure_trained", "reused_from", "LIVE_ENV", "GAUSSIAN_LEVELS", "FGSM_LEVELS", "EVAL_SEED", "AGENTS",
            "BASELINES", "KNOWN_AGENTS", "RESULT_COLUMNS", "KEY_COLUMNS", "SweepConfig", "SWEEP_PRESETS",
            "get_sweep_preset", "SweepMismatchError", "run_sweep", "run_unit", "read_results", "checkpoint_paths",
-           "plan_units", "file_sha256", "FRAMES", "PARTIAL", "INDEX", "run_name", "write_episode", "fold",
-           "fold_all", "read_frames", "frame_keys", "offsets", "drop_runs"]
+           "plan_units", "file_sha256", "write_rows", "complete_runs", "PLAN_ORDER", "FRAMES", "PARTIAL", "INDEX",
+           "run_name", "write_episode", "fold", "fold_all", "read_frames", "frame_keys", "offsets", "drop_runs"]
 
 
 # ----------------------------------------------------------- engines: where work units run
@@ -288,6 +287,19 @@ def read_rows(path, torn_tail: str = "error") -> list[dict]:
     return read_table(path, missing_ok=True, torn_tail=torn_tail)[1]
 
 
+def write_rows(path, columns, rows) -> None:
+    """Replace the CSV ``path`` by a header of ``columns`` and ``rows`` (dicts) atomically: written to
+    ``<name>.tmp`` by :func:`trustnav_core.records.append_rows` (one write, fsynced, checked), then
+    renamed over ``path`` — a kill leaves the old file or the new one."""
+    from trustnav_core.records import append_rows
+
+    path = pathlib.Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.unlink(missing_ok=True)
+    append_rows(tmp, columns, rows)
+    os.replace(tmp, path)
+
+
 def resume_rows(rows_path, episodes_path, key: tuple[str, ...]) -> list[dict]:
     """The rows already in ``rows_path``, for a writer resuming it (it holds the folder's lock): a
     torn last line of either file (a kill during an append) is cut off, and the episode rows of a
@@ -295,7 +307,7 @@ def resume_rows(rows_path, episodes_path, key: tuple[str, ...]) -> list[dict]:
     its re-run does not write them twice."""
     import pathlib
 
-    from trustnav_core.records import append_rows, read_table, repair_tail
+    from trustnav_core.records import read_table, repair_tail
 
     rows_path, episodes_path = pathlib.Path(rows_path), pathlib.Path(episodes_path)
     for path in (rows_path, episodes_path):
@@ -305,10 +317,7 @@ def resume_rows(rows_path, episodes_path, key: tuple[str, ...]) -> list[dict]:
     have = {tuple(r[k] for k in key) for r in rows}
     kept = [e for e in episodes if tuple(e[k] for k in key) in have]
     if len(kept) < len(episodes):
-        tmp = episodes_path.with_name(episodes_path.name + ".tmp")
-        tmp.unlink(missing_ok=True)
-        append_rows(tmp, header, kept)
-        os.replace(tmp, episodes_path)
+        write_rows(episodes_path, header, kept)
     return rows
 
 
@@ -708,6 +717,19 @@ def read_results(path, torn_tail: str = "error") -> list[dict]:
     return [{c: r[c] for c in RESULT_COLUMNS} for r in rows]
 
 
+def complete_runs(rows, conditions, episodes: int) -> list[str]:
+    """The runs (``<agent>-seed<k>``) among ``rows`` (dicts with the :data:`KEY_COLUMNS`) that hold
+    every one of ``conditions`` (``(perturbation, level)`` pairs) × episodes ``0 … episodes − 1``,
+    sorted: a sweep part is exported, or a study folder read, only with whole runs. Rows of other
+    conditions or later episodes do not count, and a row twice counts once."""
+    want = {(str(k), float(x)) for k, x in conditions}
+    cells: dict[str, set] = {}
+    for r in rows:
+        if (r["perturbation"], float(r["level"])) in want and r["episode"] < episodes:
+            cells.setdefault(f"{r['agent']}-seed{r['train_seed']}", set()).add((r["perturbation"], float(r["level"]), r["episode"]))
+    return sorted(run for run, c in cells.items() if len(c) == len(want) * episodes)
+
+
 def _format(row: dict) -> list[str]:
     out = []
     for c in RESULT_COLUMNS:
@@ -717,17 +739,8 @@ def _format(row: dict) -> list[str]:
 
 
 def _write_all(path: pathlib.Path, rows: list[dict]) -> None:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(RESULT_COLUMNS)
-    for r in rows:
-        w.writerow(_format(r))
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        f.write(buf.getvalue())
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """A results file of ``rows`` (floats as their ``repr``: read back exactly), replaced atomically."""
+    write_rows(path, RESULT_COLUMNS, [dict(zip(RESULT_COLUMNS, _format(r))) for r in rows])
 
 
 def _append(path: pathlib.Path, rows: list[dict], sync: bool = True) -> None:
@@ -892,6 +905,7 @@ def run_unit(task: dict) -> list[dict]:
     return [{**row_of(r), "wall_s": wall} for i, r in enumerate(res) if i not in frames_only]
 
 
+PLAN_ORDER = {"pgd": -1, "pgd-common": -1, "fgsm": 0, "fgsm-common": 0, "gaussian": 1, "none": 2}  # a unit's runs: PGD first, clean last
 COST_OF_CLASS = {"moments": 2.0, "point": 1.0, "sampled": 6.0}  # relative cost per forward (registry cost class; k = 10)
 AGENT_COST = {name: COST_OF_CLASS[spec.cost] for name, spec in REGISTRY.items()}
 COST = {"pgd": 12.0, "pgd-common": 12.0, "fgsm": 2.0, "fgsm-common": 2.0, "gaussian": 1.2, "none": 1.0}  # relative cost per frame (bench robustness; longest units first)
@@ -907,7 +921,6 @@ def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=No
 
     units = []
     framed = framed or set()
-    order = {"pgd": -1, "pgd-common": -1, "fgsm": 0, "fgsm-common": 0, "gaussian": 1, "none": 2}
     for agent in config.agents:
         for seed in config.seeds:
             def needs_frames(kind, level, k):
@@ -915,7 +928,7 @@ def plan_units(config: SweepConfig, checkpoints: dict, done: set, journal_dir=No
 
             runs = [(kind, float(level), k) for kind, level in config.conditions() for k in range(config.episodes)
                     if (agent, seed, kind, float(level), k) not in done or needs_frames(kind, level, k)]
-            runs.sort(key=lambda r: (order[r[0]], r[1], r[2]))
+            runs.sort(key=lambda r: (PLAN_ORDER[r[0]], r[1], r[2]))
             for i in range(0, len(runs), config.chunk):
                 chunk = runs[i:i + config.chunk]
                 unit = {"agent": agent, "train_seed": seed, "checkpoint": str(checkpoints[(agent, seed)]),

@@ -1,7 +1,7 @@
 """Figures of the decisive study (book chapter 9), in the style of Agarwal et al. (NeurIPS 2021):
 IQM curves with CI bands, performance profiles with bootstrap bands, a P(improvement) forest plot.
 
-Inputs are the DataFrames of :mod:`trustnav_core.experiments.study_analysis` (``iqm_curves``,
+Inputs are the DataFrames of :mod:`trustnav_core.experiments.study` (``iqm_curves``,
 ``profiles``, ``compare_arms``). Colours: Trust-Nav blue, Det-Nav red (as chapters 7–9), the
 control arm purple.
 """
