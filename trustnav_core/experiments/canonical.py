@@ -324,7 +324,7 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
                argv=(), address: str | None = None) -> None:
     """Run the named phases in order (see the module docstring); each skips what is done. The
     evaluations run into ``runs_dir/evaluation/<folder>`` and ``export`` copies their finished runs."""
-    from trustnav_core.experiments.study import random_anchor, run_competence
+    from trustnav_core.experiments.study import run_competence, write_anchors
     from trustnav_core.experiments.sweep import checkpoint_paths, get_engine, run_sweep
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
@@ -340,10 +340,8 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
         export_runs(runs, res, command, time.perf_counter() - t0)
     have = exported_units(res)
     anchors_path = res / "anchors.json"
-    if "anchor" in phases and not anchors_path.is_file():
-        tmp = anchors_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(random_anchor(_sweep(agents=(PILOT_ARM,), seeds=(0,))), indent=2) + "\n")
-        tmp.replace(anchors_path)
+    if "anchor" in phases:
+        write_anchors(res, _sweep(agents=(PILOT_ARM,), seeds=(0,)))
     sweep = lambda cfg, folder: run_sweep(cfg, checkpoint_paths(res / "runs", cfg.agents, cfg.seeds), ev / folder,  # noqa: E731
                                           engine=engine, workers=workers, progress=progress)
     if "pilot" in phases:

@@ -93,7 +93,7 @@ from trustnav_core.world.reward import FORWARD_REWARD
 
 __all__ = ["CRITERION", "MIN_DISTANCE_M", "EPISODES", "test_episodes", "MAX_STEPS", "evaluate_competence",
            "run_competence", "wilson_interval", "competence_summary", "ARMS", "STUDY_SWEEP", "SPOT_SEED",
-           "TRAIN_OVERRIDES", "FIRST_RUN_OVERRIDES", "random_anchor", "run_study", "export_study", "ARM_LABEL",
+           "TRAIN_OVERRIDES", "FIRST_RUN_OVERRIDES", "random_anchor", "write_anchors", "run_study", "export_study", "ARM_LABEL",
            "COMPARISONS", "ENDPOINTS", "STUDY_DIR_ENV", "ALPHA", "Study", "default_study_dir", "load_study",
            "seed_scores", "endpoints", "compare_arms", "iqm_curves", "profiles", "profile_levels", "variance_test",
            "competence_counts", "tables_beside_paper", "paper_gap", "gap_in_score_points", "verdict", "headline",
@@ -105,6 +105,8 @@ __all__ = ["CRITERION", "MIN_DISTANCE_M", "EPISODES", "test_episodes", "MAX_STEP
 CRITERION = 0.8  # fraction of driving episodes a competent agent reaches
 EPISODES = 20  # greedy test episodes per trained agent
 MAX_STEPS = 1500  # their length [steps] (the env's limit, §4.1)
+GATE = {"driving_fraction": CRITERION, "min_distance_m": MIN_DISTANCE_M, "episodes": EPISODES, "max_steps": MAX_STEPS,
+        "stream": "test"}  # the criterion as a manifest records it
 # a row is keyed on everything that made it: (agent, seed, config hash, code hash)
 COLUMNS = ("agent", "seed", "preset", "config_sha256", "source_sha256", "competent", "driving", "collision_free", "distance_mean", "reward_mean", "reward_std", "steps_mean",
            "forward_fraction", "train_env_steps", "train_wall_s", "best_val_reward", "best_val_env_steps",
@@ -238,7 +240,7 @@ def run_competence(agents=PAPER_AGENTS, seeds=range(20), out_dir="runs/competenc
     return done
 
 
-def competence_summary(rows) -> "pandas.DataFrame":
+def competence_summary(rows) -> pd.DataFrame:
     """Per agent: competent seeds of all, the rate with its Wilson 95 % interval, the mean
     collision-free fraction of the best snapshot and of the last state."""
     import pandas as pd
@@ -256,11 +258,17 @@ def competence_summary(rows) -> "pandas.DataFrame":
     return pd.DataFrame(out).set_index("agent")
 
 
+def _copy_run_files(src: pathlib.Path, dest: pathlib.Path, files) -> None:
+    """The ``files`` of run folder ``src`` that exist, copied into ``dest`` (made if missing)."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for f in files:
+        if (src / f).is_file():
+            shutil.copy2(src / f, dest / f)
+
+
 def _configs_of_rows(out: pathlib.Path, rows: list[dict]) -> dict:
     """Each agent's config as its rows' runs trained it (their ``config.json``), checked against the
     rows' ``config_sha256``: one config per agent, or a :class:`~trustnav_core.records.RecordError`."""
-    import json
-
     from trustnav_core.agents.presets import TrainConfig
     from trustnav_core.experiments.manifest import config_hash
     from trustnav_core.records import RecordError
@@ -284,8 +292,6 @@ def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str,
     ``metrics.csv``, ``validation.csv``, ``tiebreak.csv`` (where training broke a tie), the snapshots of ``keep_seeds`` (``best.pt``, and ``checkpoint.pt``:
     what ``ensure_trained(..., committed=...)`` reuses and ``tools/verify_committed_runs.py`` retrains
     from), and ``manifest.json``."""
-    import shutil
-
     from trustnav_core.agents.checkpoint import checkpoint_file
     from trustnav_core.experiments.manifest import write_manifest
 
@@ -293,23 +299,16 @@ def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str,
     res.mkdir(parents=True, exist_ok=True)
     shutil.copy2(out / "competence.csv", res / "competence.csv")
     shutil.copy2(out / "episodes.csv", res / "episodes.csv")
-    agents = sorted({r["agent"] for r in rows})
     for r in rows:
         name = f"{r['agent']}-seed{r['seed']}"
-        (res / "runs" / name).mkdir(parents=True, exist_ok=True)
         # the snapshot load_agent reads (best.pt when the run validated) for the spot checks, and the
         # final checkpoint a chapter reuses the run from
         keep = sorted({checkpoint_file(out / name).name, "checkpoint.pt"}) if int(r["seed"]) in keep_seeds else []
-        files = ["config.json", "metrics.csv", "validation.csv", "tiebreak.csv"] + keep
-        for f in files:
-            if (out / name / f).is_file():
-                shutil.copy2(out / name / f, res / "runs" / name / f)
+        _copy_run_files(out / name, res / "runs" / name, ["config.json", "metrics.csv", "validation.csv", "tiebreak.csv"] + keep)
     configs = _configs_of_rows(out, rows)
     write_manifest(res / "manifest.json", command="trustnav competence " + " ".join(argv),
                    configs=configs, wall_s=wall_s,
-                   extra={"criterion": {"driving_fraction": CRITERION, "min_distance_m": MIN_DISTANCE_M,
-                                        "episodes": EPISODES, "max_steps": MAX_STEPS, "stream": "test"},
-                          "workers": workers, "units": len(rows)},
+                   extra={"criterion": GATE, "workers": workers, "units": len(rows)},
                    threads=1)  # every unit runs single-threaded (train() and the engine's workers set it)
 
 
@@ -361,6 +360,16 @@ def random_anchor(config: SweepConfig = STUDY_SWEEP) -> dict:
                     "forward at every step without collision (Eq. 10: +1 per step)"}
 
 
+def write_anchors(results_dir, config: SweepConfig) -> None:
+    """``results_dir/anchors.json``: :func:`random_anchor` of ``config``, unless the file is there
+    (atomic: a kill leaves no half-written anchors)."""
+    path = pathlib.Path(results_dir) / "anchors.json"
+    if not path.is_file():
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(random_anchor(config), indent=2) + "\n")
+        tmp.replace(path)
+
+
 def run_study(runs_dir, results_dir, *, seeds=None, arms=ARMS, workers: int = 2, engine: str = "local",
               progress: bool = True, phases=("train", "anchor", "sweep"), config: SweepConfig = STUDY_SWEEP,
               gate: tuple[int, int] | None = None, train_overrides: dict | None = TRAIN_OVERRIDES) -> None:
@@ -375,10 +384,8 @@ def run_study(runs_dir, results_dir, *, seeds=None, arms=ARMS, workers: int = 2,
     config = config.replace(seeds=tuple(seeds) if seeds is not None else config.seeds, agents=tuple(arms))
     if "train" in phases:
         run_competence(config.agents, config.seeds, runs, config.preset, train_overrides, workers, engine, progress, gate)
-    if "anchor" in phases and not (res / "anchors.json").is_file():
-        tmp = res / "anchors.json.tmp"  # atomic: a kill leaves no half-written anchors
-        tmp.write_text(json.dumps(random_anchor(config), indent=2) + "\n")
-        tmp.replace(res / "anchors.json")
+    if "anchor" in phases:
+        write_anchors(res, config)
     if "sweep" in phases:
         run_sweep(config, checkpoint_paths(runs, config.agents, config.seeds), res / "sweep",
                   engine=get_engine(engine, workers), workers=workers, progress=progress)
@@ -397,18 +404,13 @@ def export_study(runs_dir, results_dir, argv, wall_s: float, workers: int) -> No
         shutil.copy2(runs / name, res / name)
     for r in rows:
         name = f"{r['agent']}-seed{r['seed']}"
-        (res / "runs" / name).mkdir(parents=True, exist_ok=True)
         keep = [checkpoint_file(runs / name).name] if int(r["seed"]) == SPOT_SEED else []
-        for f in ["config.json", "metrics.csv", "validation.csv"] + keep:
-            if (runs / name / f).is_file():
-                shutil.copy2(runs / name / f, res / "runs" / name / f)
+        _copy_run_files(runs / name, res / "runs" / name, ["config.json", "metrics.csv", "validation.csv"] + keep)
     arms = sorted(configs)
     write_manifest(res / "manifest.json", command="trustnav study " + " ".join(argv),
                    configs=configs, wall_s=wall_s,
                    extra={"arms": arms, "units": len(rows), "workers": workers,
-                          "gate": {"driving_fraction": CRITERION, "min_distance_m": MIN_DISTANCE_M,
-                                   "episodes": EPISODES, "max_steps": MAX_STEPS, "stream": "test"},
-                          "sweep": sweep, "spot_seed": SPOT_SEED},
+                          "gate": GATE, "sweep": sweep, "spot_seed": SPOT_SEED},
                    threads=1)
 
 
@@ -884,8 +886,6 @@ def spot_check(study, agent: str, seed: int, perturbation: str = "none", level: 
     the condition (quick builds; ignored with ``whole_unit``). Returns a dict: ``mode``, ``n``,
     ``identical`` (episodes equal in every :data:`TRAJECTORY_COLUMNS`), ``all_identical``,
     ``stored_mean``, ``rerun_mean``, ``max_abs_diff``, ``sd``, ``z``, ``same_platform``, ``wall_s``."""
-    import time
-
     import torch
 
     from trustnav_core.agents import load_agent
@@ -943,8 +943,6 @@ def spot_check(study, agent: str, seed: int, perturbation: str = "none", level: 
 def _sweep_settings(study) -> dict:
     """Episode length, perturbed part, Gaussian clipping and env of the stored sweep: ``sweep/sweep.json``
     where the study folder has it, else the anchors' ``max_steps`` and the sweep's defaults."""
-    import json
-
     path = study.path / "sweep" / "sweep.json"
     s = json.loads(path.read_text()) if path.is_file() else {}
     return {"max_steps": s.get("max_steps", study.anchors.get("max_steps")), "part": s.get("part", "all"),

@@ -227,7 +227,6 @@ class RayEngine(Engine):
         if self.address is not None:
             ray.init(address=self.address, **({} if self.address.startswith("ray://") else quiet))
             return True
-        import pathlib
 
         root = str(pathlib.Path(__file__).resolve().parents[2])  # the checkout holding trustnav_core
         paths = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
@@ -305,8 +304,6 @@ def resume_rows(rows_path, episodes_path, key: tuple[str, ...]) -> list[dict]:
     torn last line of either file (a kill during an append) is cut off, and the episode rows of a
     unit killed between its two appends — their ``key`` columns match no row — are dropped, so that
     its re-run does not write them twice."""
-    import pathlib
-
     from trustnav_core.records import read_table, repair_tail
 
     rows_path, episodes_path = pathlib.Path(rows_path), pathlib.Path(episodes_path)
