@@ -93,12 +93,12 @@ from trustnav_core.world.reward import FORWARD_REWARD
 
 __all__ = ["CRITERION", "MIN_DISTANCE_M", "EPISODES", "test_episodes", "MAX_STEPS", "evaluate_competence",
            "run_competence", "wilson_interval", "competence_summary", "ARMS", "STUDY_SWEEP", "SPOT_SEED",
-           "TRAIN_OVERRIDES", "FIRST_RUN_OVERRIDES", "random_anchor", "write_anchors", "run_study", "export_study", "ARM_LABEL",
-           "COMPARISONS", "ENDPOINTS", "STUDY_DIR_ENV", "ALPHA", "Study", "default_study_dir", "load_study",
-           "seed_scores", "endpoints", "compare_arms", "iqm_curves", "profiles", "profile_levels", "variance_test",
-           "competence_counts", "tables_beside_paper", "paper_gap", "gap_in_score_points", "verdict", "headline",
-           "attribution", "analyse", "TRAJECTORY_COLUMNS", "stored_unit", "spot_check", "PLANNED_LEVELS",
-           "SENSITIVITY", "write_synthetic_study"]
+           "TRAIN_OVERRIDES", "FIRST_RUN_OVERRIDES", "random_anchor", "write_anchors", "run_study", "export_study",
+           "ARM_LABEL", "COMPARISONS", "ENDPOINTS", "STUDY_DIR_ENV", "ALPHA", "Study", "default_study_dir",
+           "load_study", "seed_scores", "endpoints", "compare_arms", "iqm_curves", "profiles", "profile_levels",
+           "variance_test", "competence_counts", "tables_beside_paper", "paper_gap", "gap_in_score_points",
+           "verdict", "headline", "attribution", "analyse", "TRAJECTORY_COLUMNS", "stored_unit", "spot_check",
+           "PLANNED_LEVELS", "SENSITIVITY", "write_synthetic_study"]
 
 
 # -------------------------------------------------------- the competence gate (chapter 7b)

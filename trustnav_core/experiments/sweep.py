@@ -325,7 +325,7 @@ def run_units(unit: Callable, tasks: list, engine: str | Engine, workers: int | 
     ``"_episodes"`` rows to ``episodes = (path, columns)`` first, then the row to ``rows = (path,
     columns)`` — so a row on disk always has its episodes, and a re-run that skips the rows already
     there (a resumable experiment) never duplicates episodes, once the caller has dropped the episodes
-    of a unit killed between its two appends (``competence.run_competence`` does). Each append is
+    of a unit killed between its two appends (:func:`~trustnav_core.experiments.study.run_competence` does). Each append is
     atomic (:func:`trustnav_core.records.append_rows`). Headers are written when a file is new;
     ``on_row(row)`` sees each row before it is written (e.g. to move a large field elsewhere); a tqdm
     bar ``desc`` shows ``postfix(row)``. Yields the rows in finishing order."""
@@ -842,7 +842,7 @@ def run_unit(task: dict) -> list[dict]:
     True), ``eot_samples`` (EOT forwards per PGD gradient for a sampled policy), ``journal`` (a file
     to which each finished episode's row is appended at once — a killed unit keeps its finished
     episodes; the sweep folds the journal into ``results.csv``), and for traces ``frames`` (the run's
-    partial folder, :mod:`.frames`), ``trace`` (indices of ``runs`` whose frames are written there
+    partial folder, see the per-frame traces below), ``trace`` (indices of ``runs`` whose frames are written there
     as each episode ends, before its journal row) and ``frames_only`` (indices of ``runs`` whose row
     exists already: run for their frames, no row returned).
 

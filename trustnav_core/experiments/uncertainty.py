@@ -2,7 +2,7 @@
 
 The claims study (``results/canonical/PROTOCOL.md``), evaluation side.
 
-- **C5, the warning.** :func:`warning_table` reads the sweep's per-frame traces (:mod:`.frames`,
+- **C5, the warning.** :func:`warning_table` reads the sweep's per-frame traces (:func:`~.sweep.read_frames`,
   kept for ``SweepConfig.trace_conditions``, :func:`c5_trace_conditions`) and scores each per-step
   uncertainty score u_t as a predictor of "a collision within the next k steps" by its AUROC per
   (agent, training seed, k, score): ``warning.csv``.
