@@ -35,7 +35,7 @@ def book_skeleton(dst: pathlib.Path, toc: str) -> pathlib.Path:
 
 def load_tool(name: str):
     """The module ``tools/<name>.py`` or, for a research script, ``studies/<name>.py`` (neither folder
-    is a package)."""
+    is a package), registered in ``sys.modules`` as it runs (a dataclass of the script needs that)."""
     import importlib.util
 
     root = pathlib.Path(__file__).resolve().parents[1]
@@ -43,6 +43,7 @@ def load_tool(name: str):
                 root / "tools" / f"{name}.py")
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
 
