@@ -293,7 +293,7 @@ def export_results(runs_dir, results_dir, config: ActiveSlamConfig, argv, wall_s
 
     from trustnav_core.agents.checkpoint import checkpoint_file
     from trustnav_core.agents.runfiles import resolve_config
-    from trustnav_core.experiments.manifest import write_manifest
+    from trustnav_core.manifest import write_manifest
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
     rows = _read(res / "seeds.csv")
@@ -392,7 +392,7 @@ def spot_check(results_dir, arm: str, seed: int | None = None, episodes: int | N
     import pandas as pd
 
     from trustnav_core.agents.checkpoint import load_agent
-    from trustnav_core.experiments.manifest import same_platform
+    from trustnav_core.manifest import same_platform
 
     data = load_results(results_dir)
     exp = data["manifest"].get("experiment", {})
@@ -418,7 +418,7 @@ def spot_retrain(results_dir, arm: str, seed: int, runs_dir) -> dict:
     is deterministic there), otherwise a different policy within the arm's spread across seeds."""
     import pandas as pd
 
-    from trustnav_core.experiments.manifest import same_platform
+    from trustnav_core.manifest import same_platform
 
     data = load_results(results_dir)
     exp = data["manifest"].get("experiment") or FULL.to_dict()

@@ -170,7 +170,7 @@ def export(runs: pathlib.Path, results: pathlib.Path, wall_s: float) -> None:
     import pandas as pd
 
     from trustnav_core.agents.runfiles import resolve_config
-    from trustnav_core.experiments.manifest import write_manifest
+    from trustnav_core.manifest import write_manifest
 
     results.mkdir(parents=True, exist_ok=True)
     parts = [pd.read_csv(runs / name) for name in ("selection.csv", "drive.csv") if (runs / name).exists()]

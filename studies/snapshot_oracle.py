@@ -70,7 +70,7 @@ def export(out: pathlib.Path, results: pathlib.Path, reference: str | None, wall
     import pandas as pd
 
     from trustnav_core.agents.runfiles import resolve_config
-    from trustnav_core.experiments.manifest import write_manifest
+    from trustnav_core.manifest import write_manifest
 
     table = pd.read_csv(out / "oracle.csv").sort_values(["agent", "seed", "snapshot_env_steps"])
     results.mkdir(parents=True, exist_ok=True)

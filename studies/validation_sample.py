@@ -177,7 +177,7 @@ def export(out: pathlib.Path, results: pathlib.Path, wall_s: float, workers: int
     import pandas as pd
 
     from trustnav_core.agents.runfiles import resolve_config
-    from trustnav_core.experiments.manifest import write_manifest
+    from trustnav_core.manifest import write_manifest
 
     rules = pd.read_csv(out / "rules.csv")
     rules["rule"] = pd.Categorical(rules["rule"], RULES)

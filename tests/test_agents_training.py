@@ -312,7 +312,7 @@ def _committed_study(tmp_path, code: str):
 
 def test_ensure_trained_reuses_a_committed_run_of_this_code_and_config(tmp_path, monkeypatch):
     from trustnav_core.experiments import sweep as runs
-    from trustnav_core.experiments.manifest import source_hash
+    from trustnav_core.manifest import source_hash
 
     committed = _committed_study(tmp_path, source_hash())
     monkeypatch.setattr(runs, "train", lambda *a, **kw: pytest.fail("a reusable committed run was retrained"))
@@ -329,7 +329,7 @@ def test_ensure_trained_replaces_a_local_run_of_an_older_config_by_the_committed
     """The book's cache after a preset change: the local run is of the old config, the committed
     study of the new one. The committed run replaces the stale one instead of a retrain."""
     from trustnav_core.experiments import sweep as runs
-    from trustnav_core.experiments.manifest import source_hash
+    from trustnav_core.manifest import source_hash
 
     committed = _committed_study(tmp_path, source_hash())
     out = tmp_path / "book" / "det-nav-seed0"
@@ -348,7 +348,7 @@ def test_ensure_trained_replaces_a_local_run_of_an_older_config_by_the_committed
 @pytest.mark.parametrize("why", ["other code", "other config", "other seed", "live", "code changed since"])
 def test_ensure_trained_trains_when_the_committed_run_is_not_what_it_would_train(tmp_path, monkeypatch, why):
     from trustnav_core.experiments import sweep as runs
-    from trustnav_core.experiments.manifest import source_hash
+    from trustnav_core.manifest import source_hash
 
     committed = _committed_study(tmp_path, "0123456789abcdef" if why == "other code" else source_hash())
     trained = []

@@ -57,16 +57,15 @@ def test_committed_study_unit_reproduces():
             assert abs(r["z"]) <= 4, r
 
 
-@pytest.mark.parametrize("folder, overrides", [("study", "TRAIN_OVERRIDES"), ("study-eta3e-4-40960", "FIRST_RUN_OVERRIDES")])
-def test_study_train_overrides_reproduce_the_committed_runs_configs(folder, overrides):
+def test_study_train_overrides_reproduce_the_committed_runs_configs():
     """Each committed run of the study is described by its command: preset + its overrides equals every
     committed run's config.json, field by field, and the manifest records those configs (not today's
-    preset). The rerun overrides nothing; the first run is kept with the values it trained at."""
+    preset)."""
     from results_fixtures import RESULTS, committed_runs
     from trustnav_core.agents.runfiles import config_diff, resolve_config
     from trustnav_core.experiments import study
 
-    values = getattr(study, overrides)
+    values, folder = study.TRAIN_OVERRIDES, "study"
     manifest = json.loads((RESULTS / folder / "manifest.json").read_text())
     runs = committed_runs(folder)
     assert {arm for arm, *_ in runs} == set(ARMS)

@@ -19,7 +19,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 import fingerprint  # noqa: E402
 
 from trustnav_core import reproducible  # noqa: E402
-from trustnav_core.experiments.manifest import platform_fingerprint  # noqa: E402
+from trustnav_core.manifest import platform_fingerprint  # noqa: E402
 
 
 def _known_difference() -> dict | None:

@@ -1,4 +1,4 @@
-"""experiments.manifest.source_hash: the fingerprint of the code a committed result came from.
+"""trustnav_core.manifest.source_hash: the fingerprint of the code a committed result came from.
 Chapter 7b checks a committed study bit for bit only while it matches, so a reworded docstring or
 comment must keep it, and any change to what runs must move it."""
 
@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pathlib
 
-from trustnav_core.experiments.manifest import source_hash
+from trustnav_core.manifest import source_hash
 
 CODE = '''"""A module docstring."""
 
@@ -55,10 +55,10 @@ def test_a_change_to_what_runs_moves_the_hash(tmp_path):
 def test_a_manifest_records_paths_inside_the_checkout_relative_to_it(tmp_path):
     """Manifests read the same on every machine: a command naming the checkout's own folders by
     absolute path is written relative to the repository root; paths elsewhere are left as given."""
-    from trustnav_core.experiments.manifest import ROOT, repository_relative, write_manifest
+    from trustnav_core.manifest import ROOT, repository_relative, write_manifest
 
-    cmd = f"python -m trustnav_core.experiments.competence --out {ROOT}/runs/x --results {ROOT}/results/x --cwd {ROOT}"
-    assert repository_relative(cmd) == "python -m trustnav_core.experiments.competence --out runs/x --results results/x --cwd ."
+    cmd = f"trustnav competence --out {ROOT}/runs/x --results {ROOT}/results/x --cwd {ROOT}"
+    assert repository_relative(cmd) == "trustnav competence --out runs/x --results results/x --cwd ."
     assert repository_relative("trustnav train --out /elsewhere/runs") == "trustnav train --out /elsewhere/runs"
     import json
     write_manifest(tmp_path / "manifest.json", command=f"trustnav train --out {ROOT}/runs/y", configs={}, wall_s=1.0)

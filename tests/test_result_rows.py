@@ -23,7 +23,7 @@ def competence(out, overrides=SMALL, agents=("det-nav",), preset="smoke"):
 def test_competence_rows_carry_config_and_code_and_a_rerun_with_another_config_is_refused(tmp_path):
     """Issue 40, reproduction 3: a rerun with another --set into the same --out neither reuses the
     other config's rows nor retrains over its runs."""
-    from trustnav_core.experiments.manifest import config_hash, source_hash
+    from trustnav_core.manifest import config_hash, source_hash
     from trustnav_core.agents.runfiles import resolve_config
 
     out = tmp_path / "gate"

@@ -24,7 +24,7 @@ def rows(run: pathlib.Path) -> list[dict]:
 
 
 def test_a_run_folder_records_agent_preset_seed_config_and_code(tmp_path):
-    from trustnav_core.experiments.manifest import config_hash, source_hash
+    from trustnav_core.manifest import config_hash, source_hash
 
     result = train("det-nav", "smoke", 2, tmp_path / "r", progress=False, overrides=TINY)
     record = json.loads((tmp_path / "r" / "run.json").read_text())

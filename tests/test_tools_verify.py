@@ -51,7 +51,7 @@ def test_committed_sweep_written_verified_and_a_changed_row_caught(tmp_path):
     import dataclasses
     import json
 
-    from trustnav_core.experiments.manifest import source_hash
+    from trustnav_core.manifest import source_hash
     from trustnav_core.experiments.sweep import ensure_trained, get_sweep_preset
 
     tool = load_tool("verify_committed_runs")

@@ -189,7 +189,7 @@ def fingerprint(parts=PARTS) -> dict:
     import torch
 
     from trustnav_core import reproducible
-    from trustnav_core.experiments.manifest import platform_fingerprint
+    from trustnav_core.manifest import platform_fingerprint
 
     torch.set_num_threads(int(os.environ.get("FINGERPRINT_THREADS", "1")))
     if os.environ.get("FINGERPRINT_MKLDNN") == "0":
@@ -273,7 +273,7 @@ def record(now: dict, bad: list[str], cpu_label: str | None, how: str) -> None:
     import csv
     import datetime
 
-    from trustnav_core.experiments.manifest import git_commit
+    from trustnav_core.manifest import git_commit
 
     p, mode = now["platform"], now["reproducible"]
     row = {"date": datetime.date.today().isoformat(), "cpu": cpu_label or p["cpu"], "cpu_flags_sha256": p["cpu_flags_sha256"],
@@ -304,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.knobs:
         rows = knob_table({"TRUSTNAV_REPRODUCIBLE": "0" if args.knobs == "off" else "1"}, args.only)
         if args.json:
-            from trustnav_core.experiments.manifest import platform_fingerprint
+            from trustnav_core.manifest import platform_fingerprint
             table = {"baseline": f"reproducibility mode {args.knobs}", "platform": platform_fingerprint(),
                      "knobs": {name: {"env": KNOBS.get(name, {}), "differs": bad, "wall_s": round(w, 1)}
                                for name, bad, w in rows}}

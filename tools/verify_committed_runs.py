@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
                 write_sweep(ROOT / "results" / study, args.jobs, args.replace)
         return status
 
-    from trustnav_core.experiments.manifest import (git_commit, platform_fingerprint, read_manifest, same_platform,
+    from trustnav_core.manifest import (git_commit, platform_fingerprint, read_manifest, same_platform,
                                                     source_hash)
 
     runs, manifests = [], {}
@@ -217,7 +217,7 @@ def replace(studies: list[str], jobs: int, why: str) -> int:
     import shutil
 
     from trustnav_core import reproducible
-    from trustnav_core.experiments.manifest import git_commit, platform_fingerprint, read_manifest, source_hash
+    from trustnav_core.manifest import git_commit, platform_fingerprint, read_manifest, source_hash
 
     if not reproducible.status()["on"]:
         print("not in the reproducibility mode: a replacement here would be reproducible on this CPU only — nothing done")
@@ -322,7 +322,7 @@ def write_sweep(folder: pathlib.Path, jobs: int, why: str) -> None:
     import shutil
     from dataclasses import asdict
 
-    from trustnav_core.experiments.manifest import write_manifest
+    from trustnav_core.manifest import write_manifest
 
     folder = pathlib.Path(folder)
     config = sweep_config(folder)
@@ -341,7 +341,7 @@ def write_sweep(folder: pathlib.Path, jobs: int, why: str) -> None:
 def stamp_sweep(folder: pathlib.Path, how: str) -> None:
     """Record this code's hash in ``folder``'s sweep (``sweep.json``, which the sweep reuses rows by,
     and its manifest), with a dated note of how it was verified."""
-    from trustnav_core.experiments.manifest import git_commit, source_hash
+    from trustnav_core.manifest import git_commit, source_hash
 
     code, commit = source_hash(), git_commit()
     sweep_json, manifest_path = pathlib.Path(folder) / SWEEP / "sweep.json", pathlib.Path(folder) / SWEEP / "manifest.json"
@@ -361,7 +361,7 @@ def stamp_sweep(folder: pathlib.Path, how: str) -> None:
 def sweeps_only(studies: list[str], jobs: int, stamp: bool = False, replace_why: str | None = None) -> int:
     """``--sweeps-only``: each study's committed sweep re-run and compared (``stamp``: its hash moved
     if equal) or, with ``replace_why``, written afresh. The study's runs must be this code's."""
-    from trustnav_core.experiments.manifest import read_manifest, same_platform, source_hash
+    from trustnav_core.manifest import read_manifest, same_platform, source_hash
 
     code = source_hash()
     folders = [ROOT / "results" / s for s in studies if sweep_config(ROOT / "results" / s) is not None]
@@ -393,7 +393,7 @@ def sweeps_only(studies: list[str], jobs: int, stamp: bool = False, replace_why:
 def _verify(runs: list[str], code: str, jobs: int, before: pathlib.Path | None, keep: str | None) -> tuple[int, list[str]]:
     """Retrain ``runs`` (``jobs`` at a time); 0 if every one is equal (to its committed files, or
     with ``before`` to its retrain by that code), else 1."""
-    from trustnav_core.experiments.manifest import source_hash
+    from trustnav_core.manifest import source_hash
 
     what = "with the code" if before is None else f"with the code {source_hash(before)} and with"
     print(f"retraining {len(runs)} runs {what} {code} ({jobs} at a time)", flush=True)

@@ -32,8 +32,3 @@ def level(text: str) -> float:
         raise argparse.ArgumentTypeError(f"the level must be a finite number >= 0, got {text}")
     return v
 
-
-def engine_names() -> list[str]:
-    from trustnav_core.experiments.sweep import ENGINES
-
-    return sorted(ENGINES)

@@ -48,9 +48,9 @@ class FolderBusyError(RecordError):
 
 @functools.lru_cache(maxsize=1)
 def code_hash() -> str:
-    """This checkout's code hash (:func:`~trustnav_core.experiments.manifest.source_hash`), once per
+    """This checkout's code hash (:func:`~trustnav_core.manifest.source_hash`), once per
     process: hashing every module's syntax tree takes about 0.4 s."""
-    from trustnav_core.experiments.manifest import source_hash
+    from trustnav_core.manifest import source_hash
 
     return source_hash()
 

@@ -37,7 +37,7 @@ it was reproduced on.
 The variables must be set before torch, numpy and numba are imported, so ``import trustnav_core``
 sets them first thing (a process started with them in its environment — a test worker, a book
 kernel — has them from its start). A library imported before they were set keeps the kernels it
-chose (``import torch`` loads numpy too): :func:`status` says so, :func:`~trustnav_core.experiments.manifest.write_manifest` records it with every result,
+chose (``import torch`` loads numpy too): :func:`status` says so, :func:`~trustnav_core.manifest.write_manifest` records it with every result,
 and training warns. ``TRUSTNAV_REPRODUCIBLE=0`` in the environment turns the mode off (for speed,
 or to measure it); a variable the user set keeps the user's value, and :func:`status` reports it.
 """

@@ -109,7 +109,7 @@ RUN_OUTPUTS = ("run.json", "config.json", "metrics.csv", "validation.csv", "chec
 def record_run(out: pathlib.Path, cfg: TrainConfig, seed: int) -> dict:
     """Write ``out/run.json``: agent, preset, seed, config hash, code hash of the run ``out`` holds,
     and whether it trains in the reproducibility mode (:mod:`trustnav_core.reproducible`)."""
-    from trustnav_core.experiments.manifest import config_hash
+    from trustnav_core.manifest import config_hash
 
     return write_record(out, agent=cfg.agent, preset=cfg.preset, seed=seed, config_sha256=config_hash(cfg.to_dict()),
                         source_sha256=code_hash(), reproducible=reproducible.status()["on"])
@@ -123,7 +123,7 @@ def open_run_folder(out: pathlib.Path, cfg: TrainConfig, seed: int, resume: bool
     checkpoint is gone while its record matches restarts from the beginning, with a warning (the run
     is deterministic: the restart reproduces the episodes it drops). Removes the temporary files
     a kill during an atomic write left behind."""
-    from trustnav_core.experiments.manifest import config_hash
+    from trustnav_core.manifest import config_hash
 
     ckpt = out / "checkpoint.pt"
     present = [n for n in RUN_OUTPUTS if (out / n).exists()]

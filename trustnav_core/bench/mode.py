@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         _serve(args.steps)
         return 0
     from trustnav_core.bench import report
-    from trustnav_core.experiments.manifest import platform_fingerprint
+    from trustnav_core.manifest import platform_fingerprint
 
     workers = {mode: _Worker(mode, args.steps) for mode in ("on", "off")}
     ratios: dict[str, list[float]] = {}

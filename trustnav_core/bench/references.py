@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     """Recompute the chapter's references into the folder ``argv[0]``, with a manifest."""
     import torch
 
-    from trustnav_core.experiments.manifest import write_manifest
+    from trustnav_core.manifest import write_manifest
 
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1:

@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         import json
         import pathlib
 
-        from trustnav_core.experiments.manifest import git_commit, platform_fingerprint
+        from trustnav_core.manifest import git_commit, platform_fingerprint
 
         out = {"steps": args.steps, "paper_steps": args.paper_steps, "rounds": args.rounds, **git_commit(), "platform": platform_fingerprint(),
                "rates": [{"agent": a, "contender": n, "steps_per_s": r, "ms_per_step": phases[a, n]} for (a, n), r in rates.items()]}

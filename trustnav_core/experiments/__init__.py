@@ -5,7 +5,9 @@
 - :mod:`.study` — a many-seed study: the competence gate, the decisive study, its analysis;
 - :mod:`.paper` — the paper's Tables 3–4 and Figs. 3–6: its numbers, ours, ``reproduce``;
 - :mod:`.canonical` and :mod:`.claims` — the claims study: its design and phases, its verdicts;
-- :mod:`.statistics`, :mod:`.uncertainty`, :mod:`.manifest` — tests over seeds, the uncertainty
-  analyses (warning, decomposition), provenance;
+- :mod:`.statistics`, :mod:`.uncertainty` — tests over seeds, the uncertainty analyses (warning,
+  decomposition);
 - :mod:`.cli` — the ``trustnav`` commands of the above.
+
+Provenance (manifests, code hashes) is :mod:`trustnav_core.manifest`, below every layer that writes results.
 """

@@ -138,7 +138,7 @@ def export_runs(runs_dir, results_dir, command: str, wall_s: float) -> list[str]
     the training part (``manifest-training.json``). Refuses a unit that another code or config
     trained. Returns the units exported."""
     from trustnav_core.agents.checkpoint import save_policy
-    from trustnav_core.experiments.manifest import write_manifest
+    from trustnav_core.manifest import write_manifest
     from trustnav_core.experiments.study import _configs_of_rows
     from trustnav_core.experiments.sweep import read_rows, write_rows
     from trustnav_core.records import RecordError, read_record

@@ -53,11 +53,18 @@ from __future__ import annotations
 import argparse
 import sys
 
-from trustnav_core.cli_types import engine_names, level, nonneg_int, positive_int
+from trustnav_core.cli_types import level, nonneg_int, positive_int
 from trustnav_core.registry import AGENT_NAMES, PAPER_AGENTS
 
 
 # ------------------------------------------------------------------------------ trustnav evaluate
+
+def _engine_names() -> list[str]:
+    """The engines a sweep can run on (imported when a parser is built: the sweep module is heavy)."""
+    from trustnav_core.experiments.sweep import ENGINES
+
+    return sorted(ENGINES)
+
 def evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", required=True, help="a checkpoint.pt or a run directory")
     parser.add_argument("--perturbation", default="none", choices=["none", "gaussian", "fgsm", "pgd"],
@@ -132,7 +139,7 @@ def robustness_arguments(parser: argparse.ArgumentParser) -> None:
                         help="forwards averaged per PGD gradient for the sampled baselines (EOT; default 1)")
     parser.add_argument("--pgd-levels", type=level, nargs="+", default=None,
                         help="also run the 10-step PGD audit at these ε (chapter 10b)")
-    parser.add_argument("--engine", default="local", choices=engine_names(), help="where the work units run")
+    parser.add_argument("--engine", default="local", choices=_engine_names(), help="where the work units run")
     parser.add_argument("--address", default=None,
                         help="Ray cluster address for --engine ray (default: start a local Ray instance)")
     parser.add_argument("--workers", type=positive_int, default=None, help="processes (default: one per core)")
@@ -189,7 +196,7 @@ def reproduce_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per condition and seed")
     parser.add_argument("--max-steps", type=positive_int, default=None, help="evaluation episode length")
     parser.add_argument("--runs", default=None, help="where the trained agents live (default: OUT/runs)")
-    parser.add_argument("--engine", default="local", choices=engine_names())
+    parser.add_argument("--engine", default="local", choices=_engine_names())
     parser.add_argument("--address", default=None, help="Ray cluster address for --engine ray (default: a local instance)")
     parser.add_argument("--workers", type=positive_int, default=None, help="processes (default: one per core)")
     parser.add_argument("--restart-mismatched", action="store_true",
@@ -291,7 +298,7 @@ def study_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arms", nargs="+", default=list(ARMS), choices=list(ARMS))
     parser.add_argument("--phases", nargs="+", default=["train", "anchor", "sweep", "export"],
                         choices=["train", "anchor", "sweep", "export"])
-    parser.add_argument("--engine", default="local", choices=engine_names())
+    parser.add_argument("--engine", default="local", choices=_engine_names())
     parser.add_argument("--workers", type=positive_int, default=2)
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 

@@ -43,7 +43,7 @@ The folder (``results/study/`` by default, or ``$TRUSTNAV_STUDY_DIR``) holds ``c
 (one row per (agent, seed), the gate), ``sweep/results.csv`` (one row per evaluation episode,
 :data:`~trustnav_core.experiments.sweep.RESULT_COLUMNS`), ``anchors.json`` (``random_return`` and
 ``reference_return``, the normalisation anchors; ``max_steps``) and ``manifest.json`` (provenance,
-:mod:`trustnav_core.experiments.manifest`). The **unit is the training seed** (Agarwal et al.,
+:mod:`trustnav_core.manifest`). The **unit is the training seed** (Agarwal et al.,
 NeurIPS 2021; :mod:`.statistics`): episodes are averaged within a seed first, then normalised,
 s = (R̄ − R_random) / (R_reference − R_random) (random policy 0, forward-at-every-step 1; Eq. 10
 pays +1 per forward step). The pre-registered endpoints (chapter 9, written before the results)
@@ -59,7 +59,7 @@ episodes alone gives the same trajectories **up to the float32 round-off of the 
 which depends on the batch** (and can, rarely, flip a near-tie greedy action). Hence two modes:
 ``whole_unit=True`` re-runs every run of the stored unit in one lockstep — the same batches — and
 expects the stored rows **bit for bit** where the platform matches the manifest
-(:func:`~trustnav_core.experiments.manifest.same_platform`); ``whole_unit=False`` (the book's,
+(:func:`~trustnav_core.manifest.same_platform`); ``whole_unit=False`` (the book's,
 ≤ 30 s) re-runs the condition's episodes alone and checks the mean return against the condition's
 own spread (|z| ≤ 4 with z = Δmean / (sd √(2/n))), reporting how many episodes are bit-identical.
 
@@ -93,7 +93,7 @@ from trustnav_core.world.reward import FORWARD_REWARD
 
 __all__ = ["CRITERION", "MIN_DISTANCE_M", "EPISODES", "test_episodes", "MAX_STEPS", "evaluate_competence",
            "run_competence", "wilson_interval", "competence_summary", "ARMS", "STUDY_SWEEP", "SPOT_SEED",
-           "TRAIN_OVERRIDES", "FIRST_RUN_OVERRIDES", "random_anchor", "write_anchors", "run_study", "export_study",
+           "TRAIN_OVERRIDES", "random_anchor", "write_anchors", "run_study", "export_study",
            "ARM_LABEL", "COMPARISONS", "ENDPOINTS", "STUDY_DIR_ENV", "ALPHA", "Study", "default_study_dir",
            "load_study", "seed_scores", "endpoints", "compare_arms", "iqm_curves", "profiles", "profile_levels",
            "variance_test", "competence_counts", "tables_beside_paper", "paper_gap", "gap_in_score_points",
@@ -184,7 +184,7 @@ def _unit(task: tuple) -> dict:
 
 def _config_sha(agent: str, preset: str, overrides: dict | None) -> str:
     from trustnav_core.agents.runfiles import resolve_config
-    from trustnav_core.experiments.manifest import config_hash
+    from trustnav_core.manifest import config_hash
 
     return config_hash(resolve_config(agent, preset, overrides).to_dict())
 
@@ -270,7 +270,7 @@ def _configs_of_rows(out: pathlib.Path, rows: list[dict]) -> dict:
     """Each agent's config as its rows' runs trained it (their ``config.json``), checked against the
     rows' ``config_sha256``: one config per agent, or a :class:`~trustnav_core.records.RecordError`."""
     from trustnav_core.agents.presets import TrainConfig
-    from trustnav_core.experiments.manifest import config_hash
+    from trustnav_core.manifest import config_hash
     from trustnav_core.records import RecordError
 
     configs = {}
@@ -293,7 +293,7 @@ def export_results(out_dir, results_dir, rows, argv, wall_s: float, preset: str,
     what ``ensure_trained(..., committed=...)`` reuses and ``tools/verify_committed_runs.py`` retrains
     from), and ``manifest.json``."""
     from trustnav_core.agents.checkpoint import checkpoint_file
-    from trustnav_core.experiments.manifest import write_manifest
+    from trustnav_core.manifest import write_manifest
 
     out, res = pathlib.Path(out_dir), pathlib.Path(results_dir)
     res.mkdir(parents=True, exist_ok=True)
@@ -331,14 +331,9 @@ STUDY_SWEEP = SweepConfig(
 SPOT_SEED = 1  # the seed whose best.pt is committed for every arm (chapter 9's live spot check)
 # The study trains at chapter 7b's teaching preset (results/study), as the preset was when it ran:
 # best.pt kept by mean validation reward (the preset has since moved to select_on="driving",
-# chapter 7b "Which snapshot?"). Its first run trained at the preset as it was in commits 11ad870 and
-# b840f77 — η_actor = 3e-4, 500-step validation episodes, 40,960 env steps — and passed the competence
-# gate on 10, 7 and 10 of 20 seeds; it is kept in results/study-eta3e-4-40960, and these values
-# reproduce its runs (chapter 9 compares the two runs).
-# Nor did it break ties (tiebreak_episodes, chapter 7b "Adopted: the tie-break"), which needs "driving".
+# chapter 7b "Which snapshot?"). Nor did it break ties (tiebreak_episodes, chapter 7b "Adopted: the
+# tie-break"), which needs "driving".
 TRAIN_OVERRIDES: dict = {"select_on": "reward", "tiebreak_episodes": 0}
-FIRST_RUN_OVERRIDES = {"lr_actor": 3e-4, "eval_max_steps": 500, "total_steps": 40_960, "select_on": "reward",
-                       "tiebreak_episodes": 0}
 
 
 def random_anchor(config: SweepConfig = STUDY_SWEEP) -> dict:
@@ -394,7 +389,7 @@ def run_study(runs_dir, results_dir, *, seeds=None, arms=ARMS, workers: int = 2,
 def export_study(runs_dir, results_dir, argv, wall_s: float, workers: int) -> None:
     """Copy the gate's results and run logs into ``results_dir`` and write its ``manifest.json``."""
     from trustnav_core.agents.checkpoint import checkpoint_file
-    from trustnav_core.experiments.manifest import write_manifest
+    from trustnav_core.manifest import write_manifest
 
     runs, res = pathlib.Path(runs_dir), pathlib.Path(results_dir)
     rows = read_rows(runs / "competence.csv")
@@ -891,7 +886,7 @@ def spot_check(study, agent: str, seed: int, perturbation: str = "none", level: 
     from trustnav_core.agents import load_agent
     from trustnav_core.agents.checkpoint import checkpoint_file
     from trustnav_core.attacks import Perturbation
-    from trustnav_core.experiments.manifest import same_platform
+    from trustnav_core.manifest import same_platform
     from trustnav_core.experiments.evaluate import evaluate_lockstep
     from trustnav_core.experiments.sweep import run_unit
 

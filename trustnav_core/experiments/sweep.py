@@ -421,14 +421,14 @@ def reused_from(out_dir) -> dict | None:
 @functools.lru_cache(maxsize=1)
 def _code() -> str:
     """This checkout's code hash, once per process (hashing every module's syntax tree takes ≈ 0.4 s)."""
-    from trustnav_core.experiments.manifest import source_hash
+    from trustnav_core.manifest import source_hash
 
     return source_hash()
 
 
 def _reuse(committed: pathlib.Path, out: pathlib.Path, agent: str, cfg, seed: int) -> bool:
     """Copy ``committed`` into ``out`` if it is what training here would produce (see ensure_trained)."""
-    from trustnav_core.experiments.manifest import read_manifest
+    from trustnav_core.manifest import read_manifest
 
     manifest = committed.parent.parent / "manifest.json"
     if not (committed / "checkpoint.pt").is_file() or not manifest.is_file():

@@ -26,7 +26,7 @@ from trustnav_core import reproducible
 __all__ = ["platform_fingerprint", "git_commit", "source_hash", "repository_relative", "config_hash", "write_manifest", "read_manifest",
            "same_platform", "in_mode"]
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 # the fields that decide whether float results can be bit-identical
 FINGERPRINT_KEYS = ("cpu", "machine", "torch", "numpy", "torch_threads", "mkldnn", "python")
 # ... and those that still decide when both results were computed in the reproducibility mode
