@@ -189,25 +189,34 @@ def export(runs: pathlib.Path, results: pathlib.Path, wall_s: float) -> None:
                    threads=1, extra={"seeds": seeds, "rules": sorted(set(table["rule"])), "workers": 2})
 
 
-def _phase(fn, path: pathlib.Path, tasks: list, workers: int) -> None:
-    """Run ``fn`` on every task in ``workers`` processes, appending its rows to ``path`` as they come."""
-    print(f"{path.name}: {len(tasks)} units to run", flush=True)
+def run_units(fn, path: pathlib.Path, tasks: list, workers: int, describe, columns=None) -> None:
+    """Run ``fn`` on every task in ``workers`` spawned processes and append each one's rows to the CSV
+    ``path`` as it finishes (a header when the file is new: ``columns``, else the first rows' keys);
+    ``describe(rows)`` is printed beside the task's (agent, seed). The three snapshot studies share it."""
     new = not path.exists()
     with path.open("a", newline="") as f, concurrent.futures.ProcessPoolExecutor(
             workers, mp_context=mp.get_context("spawn")) as pool:
-        w = csv.DictWriter(f, COLUMNS)
-        if new:
-            w.writeheader()
+        writer = None
         futures = {pool.submit(fn, t): t for t in tasks}
         for fut in concurrent.futures.as_completed(futures):
             rows = fut.result()
-            w.writerows(rows)
+            if writer is None:
+                writer = csv.DictWriter(f, list(columns or rows[0]))
+                if new:
+                    writer.writeheader()
+            writer.writerows(rows)
             f.flush()
-            print(time.strftime("%H:%M:%S"), futures[fut][:2],
-                  " ".join(f"{r['rule']}={r['driving']:.2f}" for r in rows), flush=True)
+            print(time.strftime("%H:%M:%S"), futures[fut][:2], describe(rows), flush=True)
 
 
-def _done(path: pathlib.Path) -> set:
+def _phase(fn, path: pathlib.Path, tasks: list, workers: int) -> None:
+    """Run ``fn`` on every task in ``workers`` processes, appending its rows to ``path`` as they come."""
+    print(f"{path.name}: {len(tasks)} units to run", flush=True)
+    run_units(fn, path, tasks, workers, lambda rows: " ".join(f"{r['rule']}={r['driving']:.2f}" for r in rows), COLUMNS)
+
+
+def done_units(path: pathlib.Path) -> set:
+    """``{(agent, seed)}`` of the rows already in the CSV ``path`` (empty when there is none)."""
     if not path.exists():
         return set()
     with path.open() as f:
@@ -224,10 +233,10 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     units = [(a, s) for s in range(lo, hi + 1) for a in ("trust-nav", "det-nav")]
     if "--drive" in sys.argv:  # the "drive" rule, for the runs the first phase finished
-        trained, done = _done(out / "selection.csv"), _done(out / "drive.csv")
+        trained, done = done_units(out / "selection.csv"), done_units(out / "drive.csv")
         _phase(drive_unit, out / "drive.csv", [(a, s, str(out)) for a, s in units if (a, s) in trained - done], workers)
     else:
-        done = _done(out / "selection.csv")
+        done = done_units(out / "selection.csv")
         _phase(unit, out / "selection.csv", [(a, s, str(out)) for a, s in units if (a, s) not in done], workers)
 
 

@@ -23,8 +23,6 @@ Resumable: runs already in OUT/oracle.csv are skipped; an interrupted training r
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
-import multiprocessing as mp
 import pathlib
 import sys
 import time
@@ -32,7 +30,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # trustnav_core from this checkout
 sys.path.insert(0, str(ROOT / "studies"))  # selection_rule
-from selection_rule import NO_TIEBREAK as TRAIN  # noqa: E402  (competence-teaching's failing runs, as they ran)
+from selection_rule import NO_TIEBREAK as TRAIN, done_units, run_units  # noqa: E402  (competence-teaching's failing runs, as they ran)
 
 
 def unit(task: tuple) -> list[dict]:
@@ -114,8 +112,6 @@ def summarise(table, reference: str | None = None):
 
 
 def main(argv: list[str] | None = None) -> int:
-    import csv
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out")
     parser.add_argument("runs", nargs="*", help="AGENT:SEED")
@@ -131,33 +127,20 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     out.mkdir(parents=True, exist_ok=True)
     path = out / "oracle.csv"
-    done = set()
-    if path.exists():
-        with path.open() as f:
-            done = {(r["agent"], int(r["seed"])) for r in csv.DictReader(f)}
+    done = done_units(path)
     tasks = []
     for item in args.runs:
         agent, seed = item.split(":")
         if (agent, int(seed)) not in done:
             tasks.append((agent, int(seed), str(out), args.reference, args.preset, TRAIN))
     print(f"{len(tasks)} runs to train and gate snapshot by snapshot", flush=True)
-    new = not path.exists()
-    with path.open("a", newline="") as f, concurrent.futures.ProcessPoolExecutor(
-            args.workers, mp_context=mp.get_context("spawn")) as pool:
-        writer = None
-        futures = {pool.submit(unit, t): t for t in tasks}
-        for fut in concurrent.futures.as_completed(futures):
-            rows = fut.result()
-            if writer is None:
-                writer = csv.DictWriter(f, list(rows[0]))
-                if new:
-                    writer.writeheader()
-            writer.writerows(rows)
-            f.flush()
-            kept = next(r for r in rows if r["kept"])
-            print(time.strftime("%H:%M:%S"), futures[fut][:2], f"kept {kept['driving']:.2f}, best "
-                  f"{max(r['driving'] for r in rows):.2f}, competent snapshots {sum(r['competent'] for r in rows)}/{len(rows)}",
-                  flush=True)
+
+    def describe(rows):
+        kept = next(r for r in rows if r["kept"])
+        return (f"kept {kept['driving']:.2f}, best {max(r['driving'] for r in rows):.2f}, "
+                f"competent snapshots {sum(r['competent'] for r in rows)}/{len(rows)}")
+
+    run_units(unit, path, tasks, args.workers, describe)
     return 0
 
 

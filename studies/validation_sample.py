@@ -33,9 +33,6 @@ queued seed by seed, Trust-Nav then Det-Nav, so a stopped study has (nearly) as 
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
-import csv
-import multiprocessing as mp
 import pathlib
 import sys
 import time
@@ -48,7 +45,7 @@ EXTRA = 10  # validation episodes added to the run's own (episodes 6-15 of strea
 RULES = ("kept", "tie16", "drive16")
 # the runs keep the driving rule's snapshot, which the rules are compared with (the preset has since
 # adopted tie16 as tiebreak_episodes=10)
-from selection_rule import NO_TIEBREAK as TRAIN  # noqa: E402
+from selection_rule import NO_TIEBREAK as TRAIN, done_units, run_units  # noqa: E402
 
 
 def validation_rows(agent, cfg, seed: int, ks) -> list[dict]:
@@ -211,28 +208,12 @@ def main(argv: list[str] | None = None) -> int:
     lo, hi = (int(x) for x in args.seeds.split("-"))
     out.mkdir(parents=True, exist_ok=True)
     path = out / "rules.csv"
-    done = set()
-    if path.exists():
-        with path.open() as f:
-            done = {(r["agent"], int(r["seed"])) for r in csv.DictReader(f)}
+    done = done_units(path)
     tasks = [(a, s, str(out), "teaching", TRAIN) for s in range(lo, hi + 1) for a in ("trust-nav", "det-nav")
              if (a, s) not in done]
     print(f"{len(tasks)} runs to train, validate further and gate", flush=True)
-    new = not path.exists()
-    with path.open("a", newline="") as f, concurrent.futures.ProcessPoolExecutor(
-            args.workers, mp_context=mp.get_context("spawn")) as pool:
-        writer = None
-        futures = {pool.submit(unit, t): t for t in tasks}
-        for fut in concurrent.futures.as_completed(futures):
-            rows = fut.result()
-            if writer is None:
-                writer = csv.DictWriter(f, list(rows[0]))
-                if new:
-                    writer.writeheader()
-            writer.writerows(rows)
-            f.flush()
-            print(time.strftime("%H:%M:%S"), futures[fut][:2],
-                  " ".join(f"{r['rule']}={r['driving']:.2f}@{r['snapshot_env_steps']}" for r in rows), flush=True)
+    run_units(unit, path, tasks, args.workers,
+              lambda rows: " ".join(f"{r['rule']}={r['driving']:.2f}@{r['snapshot_env_steps']}" for r in rows))
     return 0
 
 
