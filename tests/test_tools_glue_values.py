@@ -6,12 +6,20 @@ from book_fixtures import load_tool
 
 
 def _build(tmp_path, name, values):
-    folder = tmp_path / name / "jupyter_execute" / "book"
-    folder.mkdir(parents=True)
-    outputs = [{"output_type": "display_data", "data": {"text/plain": [repr(v)]},
-                "metadata": {"scrapbook": {"name": k, "mime_prefix": ""}}} for k, v in values.items()]
+    """A build folder as Jupyter Book 1 leaves it: the executed notebook in .jupyter_cache, indexed."""
+    import sqlite3
+
+    cache = tmp_path / name / ".jupyter_cache"
+    (cache / "executed" / "k1").mkdir(parents=True)
+    prefix = "application/papermill.record/"
+    outputs = [{"output_type": "display_data", "data": {prefix + "text/plain": repr(v)},
+                "metadata": {"scrapbook": {"name": k, "mime_prefix": prefix}}} for k, v in values.items()]
     cell = {"cell_type": "code", "source": "", "metadata": {}, "outputs": outputs + [{"output_type": "stream", "text": "x"}]}
-    (folder / "09_robustness.ipynb").write_text(json.dumps({"cells": [cell], "metadata": {}, "nbformat": 4, "nbformat_minor": 5}))
+    (cache / "executed" / "k1" / "base.ipynb").write_text(json.dumps({"cells": [cell], "metadata": {}, "nbformat": 4,
+                                                                       "nbformat_minor": 5}))
+    with sqlite3.connect(cache / "global.db") as db:
+        db.execute("CREATE TABLE nbcache (pk INTEGER, hashkey TEXT, uri TEXT)")
+        db.execute("INSERT INTO nbcache VALUES (1, 'k1', '/somewhere/book/09_robustness.md')")
     return tmp_path / name
 
 

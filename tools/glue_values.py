@@ -1,7 +1,7 @@
 """Every glued value of a built book, as JSON: compare two builds number for number.
 
 ``python tools/glue_values.py _build [--out glue.json]`` reads the executed notebooks a Jupyter
-Book build leaves in ``_build/jupyter_execute`` and writes ``{chapter: {name: text}}``: each value
+Book build caches in ``_build/.jupyter_cache`` and writes ``{chapter: {name: text}}``: each value
 myst-nb's ``glue`` stored (its ``text/plain`` form, what ``{glue:text}`` prints). With ``--compare
 OTHER.json`` it prints the names whose value differs between the two builds and exits 1 if any
 does. Timings differ from build to build; ``--ignore REGEX`` leaves matching names out (a
@@ -20,19 +20,32 @@ import re
 import sys
 
 
+def _executed_notebooks(build: pathlib.Path):
+    """``(chapter, notebook dict)`` of every executed notebook the build cached: Jupyter Book 1 keeps
+    the outputs in ``.jupyter_cache`` (an SQLite index ``global.db`` of source → ``executed/<key>/``)."""
+    import sqlite3
+
+    cache = build / ".jupyter_cache"
+    with sqlite3.connect(cache / "global.db") as db:
+        for uri, key in db.execute("SELECT uri, hashkey FROM nbcache"):
+            nb = cache / "executed" / key / "base.ipynb"
+            if nb.is_file():
+                yield pathlib.Path(uri).stem, json.loads(nb.read_text())
+
+
 def glue_values(build: pathlib.Path) -> dict[str, dict[str, str]]:
-    """``{chapter: {name: text/plain}}`` of every glued output in ``build/jupyter_execute``."""
+    """``{chapter: {name: text/plain}}`` of every glued output of the book built in ``build``."""
     out: dict[str, dict[str, str]] = {}
-    for nb_path in sorted((build / "jupyter_execute").rglob("*.ipynb")):
+    for chapter, nb in sorted(_executed_notebooks(build), key=lambda item: item[0]):
         values = {}
-        for cell in json.loads(nb_path.read_text()).get("cells", []):
+        for cell in nb.get("cells", []):
             for output in cell.get("outputs", []):
-                name = output.get("metadata", {}).get("scrapbook", {}).get("name")
-                if name is not None:
-                    text = output.get("data", {}).get("text/plain", "")
-                    values[name] = "".join(text) if isinstance(text, list) else text
+                record = output.get("metadata", {}).get("scrapbook", {})
+                if "name" in record:
+                    text = output.get("data", {}).get(record.get("mime_prefix", "") + "text/plain", "")
+                    values[record["name"]] = "".join(text) if isinstance(text, list) else text
         if values:
-            out[nb_path.stem] = values
+            out[chapter] = values
     return out
 
 
@@ -52,13 +65,13 @@ def differences(a: dict, b: dict, ignore: str | None = None) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python tools/glue_values.py", description=__doc__.split("\n\n")[0])
-    parser.add_argument("build", type=pathlib.Path, help="a Jupyter Book build folder (holds jupyter_execute/)")
+    parser.add_argument("build", type=pathlib.Path, help="a Jupyter Book build folder (holds .jupyter_cache/)")
     parser.add_argument("--out", type=pathlib.Path, help="write the values here (default: stdout)")
     parser.add_argument("--compare", type=pathlib.Path, help="a JSON file of another build's values")
     parser.add_argument("--ignore", help="a regular expression of names to leave out of --compare")
     args = parser.parse_args(argv)
-    if not (args.build / "jupyter_execute").is_dir():
-        parser.error(f"{args.build} has no jupyter_execute/ folder: build the book first")
+    if not (args.build / ".jupyter_cache" / "global.db").is_file():
+        parser.error(f"{args.build} has no .jupyter_cache/global.db: build the book first")
     values = glue_values(args.build)
     text = json.dumps(values, indent=1, sort_keys=True, ensure_ascii=False) + "\n"
     if args.out:
