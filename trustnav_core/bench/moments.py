@@ -152,14 +152,11 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from trustnav_core.bench import report
-    from trustnav_core.moments import build_policy, streaming_moments
+    from trustnav_core.bench.references import policy_reference, scaled_policy
+    from trustnav_core.moments import build_policy
     from trustnav_core.moments.architectures import N_BEAMS
 
-    torch.manual_seed(args.seed)
-    net = build_policy()
-    with torch.no_grad():
-        for layer in net.variational_layers():
-            layer.weight_rho.copy_(torch.log(torch.expm1(layer.weight_var * args.var_scale)))
+    net = scaled_policy("elu", args.var_scale, args.seed)
     trunks = ["diag", "lowrank", "channel"] + (["full"] if args.with_full_trunk else [])
     nets = {}
     for trunk in trunks:
@@ -171,8 +168,7 @@ def main(argv: list[str] | None = None) -> int:
           f"float32, {args.threads} thread(s), weight variance ×{args.var_scale:g} of init")
     t0 = time.perf_counter()
     torch.set_num_threads(os.cpu_count() or 1)
-    gen = torch.Generator().manual_seed(args.seed + 1)
-    ref = streaming_moments(net, x, args.ref_samples, extra=pose, generator=gen, chunk_size=500).cov
+    ref = policy_reference(net, x, pose, args.ref_samples, args.seed + 1)
     ref_noise = math.sqrt(2.0 / args.ref_samples)
     print(f"reference: {args.ref_samples:,} weight samples on {args.states} states in {time.perf_counter() - t0:.1f} s "
           f"(its own relative noise per entry ≈ {100 * ref_noise:.2f} %)")

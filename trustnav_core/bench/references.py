@@ -36,11 +36,7 @@ def scaled_policy(activation: str, var_scale: float | None, seed: int = 0, **kwa
 
     torch.manual_seed(seed)
     net = build_policy(activation=activation, dtype=torch.float32, **kwargs)
-    if var_scale is not None:
-        with torch.no_grad():
-            for layer in net.variational_layers():
-                layer.weight_rho.copy_(torch.log(torch.expm1(layer.weight_var * var_scale)))
-    return net
+    return net if var_scale is None else net.scale_weight_variance(var_scale)
 
 
 def reference_key(net, x, pose, n_samples: int, sample_seed: int) -> str:

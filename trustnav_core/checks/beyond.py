@@ -259,9 +259,7 @@ def conv_stack(channels: int, cov: str, rank: int | None = None, noise_rank: int
         c_in = channels
     net = MomentSequential(*layers)
     if var_scale != 1.0:
-        with torch.no_grad():
-            for layer in net.variational_layers():
-                layer.weight_rho.copy_(torch.log(torch.expm1(layer.weight_var * var_scale)))
+        net.scale_weight_variance(var_scale)
     return net
 
 

@@ -828,9 +828,7 @@ def policy_case(trunk_cov: str = "full", n_beams: int = 24, seed: int = 30, laye
         torch.manual_seed(seed)
         net = build_policy(n_beams=n_beams, trunk_cov=trunk_cov, layers=layers, dtype=F64)
     gen = _gen(seed + 1)
-    with torch.no_grad():
-        for layer in net.variational_layers():
-            layer.weight_rho.copy_(torch.log(torch.expm1(layer.weight_var * var_scale)))
+    net.scale_weight_variance(var_scale)
     x = torch.rand(1, 1, n_beams, generator=gen, dtype=F64)
     pose = torch.rand(1, 3, generator=gen, dtype=F64)
     return net, x, pose

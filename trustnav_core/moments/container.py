@@ -103,6 +103,15 @@ class MomentSequential(nn.Sequential):
     def variational_layers(self) -> list[VariationalLayer]:
         return [m for m in self.modules() if isinstance(m, VariationalLayer)]
 
+    @torch.no_grad()
+    def scale_weight_variance(self, factor: float) -> "MomentSequential":
+        """Multiply every variational layer's weight variance σ² by ``factor``, in place (ρ ← log(expm1(σ²·
+        factor)), softplus inverted; at factor 1 ρ moves by rounding only). Returns ``self``. The
+        checks and benchmarks that study the moments at larger weight variances use it."""
+        for layer in self.variational_layers():
+            layer.weight_rho.copy_(torch.log(torch.expm1(layer.weight_var * factor)))
+        return self
+
     def kl(self) -> torch.Tensor:
         """Σ over variational layers of the exact KL[q ‖ N(0, c I)] (Eq. 4, corrected) [nats].
 
