@@ -39,8 +39,8 @@ def load_tool(name: str):
     import importlib.util
 
     root = pathlib.Path(__file__).resolve().parents[1]
-    path = next((p for p in (root / "tools" / f"{name}.py", root / "studies" / f"{name}.py") if p.is_file()),
-                root / "tools" / f"{name}.py")
+    path = root / "tools" / f"{name}.py"
+    path = path if path.is_file() else root / "studies" / f"{name}.py"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
