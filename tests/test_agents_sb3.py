@@ -46,3 +46,20 @@ def test_sb3_bad_arguments(tmp_path):
         load_sb3(tmp_path / "ppo.zip")
     with pytest.raises(ValueError):
         SB3Agent("sac", None, None)
+
+
+def test_stored_sb3_only_under_its_own_key(tmp_path, monkeypatch):
+    """The stored models are read back under exactly the key they were trained for, and equal the
+    training bit for bit (weight digests); another budget, seed or code hash reads nothing."""
+    from trustnav_core.agents import sb3
+    from trustnav_core.manifest import read_manifest, state_digest
+
+    manifest = sb3.store_sb3(tmp_path, ("ppo",), 128, 0, "smoke")
+    assert manifest["key"] == sb3.sb3_key(("ppo",), 128, 0, "smoke") and read_manifest(tmp_path / "manifest.json") == manifest
+    got = sb3.stored_sb3(tmp_path, ("ppo",), 128, 0, "smoke")
+    assert state_digest(got["ppo"].model.policy) == manifest["state_digests"]["ppo"]
+    assert state_digest(sb3.train_sb3("ppo", 128, 0, preset="smoke").model.policy) == manifest["state_digests"]["ppo"]
+    assert sb3.stored_sb3(tmp_path, ("ppo",), 256, 0, "smoke") is None
+    assert sb3.stored_sb3(tmp_path, ("ppo",), 128, 1, "smoke") is None
+    monkeypatch.setattr("trustnav_core.records.code_hash", lambda: "another-code")
+    assert sb3.stored_sb3(tmp_path, ("ppo",), 128, 0, "smoke") is None

@@ -166,6 +166,32 @@ def test_attack_audit_rows(agents, frames):
     assert (s["best_over_fgsm"] > 0).all() and (s.loc[s["agent"] == "trust-nav", "best_attack"] == "pgd").all()
 
 
+def test_stored_audit_round_trips_under_its_key_only(agents, tmp_path, monkeypatch):
+    """store_audit's rows read back bit for bit (float64 through CSV), only for the same settings,
+    weights and code; a changed weight or setting computes afresh."""
+    import pandas as pd
+
+    from trustnav_core.experiments.evaluate import audit_agents, store_audit, stored_audit
+
+    two = {"trust-nav": agents["trust-nav"], "det-nav": agents["det-nav"]}
+    config = dict(frames=2, eps_values=(0.05,), steps=2, every=3)
+    store_audit(tmp_path, two, **config)
+    got = stored_audit(tmp_path, two, **config)
+    pd.testing.assert_frame_equal(got, audit_agents(two, **config), check_exact=True)
+    assert stored_audit(tmp_path, two, **{**config, "steps": 3}) is None
+    assert stored_audit(tmp_path, {"trust-nav": two["trust-nav"]}, **config) is None
+    with torch.no_grad():
+        p = next(two["det-nav"].actor.parameters())
+        kept = p.clone()
+        p.add_(1.0)
+        try:
+            assert stored_audit(tmp_path, two, **config) is None
+        finally:
+            p.copy_(kept)  # the fixture's agent back, bit for bit
+    monkeypatch.setattr("trustnav_core.records.code_hash", lambda: "another-code")
+    assert stored_audit(tmp_path, two, **config) is None
+
+
 def pd_concat(frames):
     import pandas as pd
 

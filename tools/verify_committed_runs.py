@@ -24,6 +24,12 @@ It is not a retrain on the committed files' platform, and the stamped note says 
 manifest of this code, platform and mode: how the runs move to a change that moves their floats.
 In the reproducibility mode (:mod:`trustnav_core.reproducible`) a study's platform is any CPU with
 its baseline, so the plain check then runs on any such CPU.
+**Stored results.** A study may keep results computed from its runs that a chapter reads under a
+key (``results/ch10b-agents/sb3``: PPO and DQN trained by this code; ``.../audit``: the attack audit
+of its agents), each with a ``manifest.json`` whose ``key`` holds the code hash and the settings.
+After the runs and the sweep, the tool recomputes them and compares them bit for bit (the models'
+weight digests, the audit's every value); ``--stamp`` moves their keys to this code, ``--replace``
+writes them afresh.
 A study that keeps only policy files (``results/canonical``: ``policy.pt``, the kept snapshot
 without its critic) is retrained from the config and seed in them, and the retrain's kept actor is
 compared with the policy's; ``--units`` picks a sample of its runs (each is minutes of CPU).
@@ -127,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
         for study in args.studies if status == 0 else []:
             if sweep_config(ROOT / "results" / study) is not None:
                 write_sweep(ROOT / "results" / study, args.jobs, args.replace)
+            for sub in STORED_RESULTS:
+                if (ROOT / "results" / study / sub / "manifest.json").is_file():
+                    write_stored(ROOT / "results" / study / sub, args.replace)
         return status
 
     from trustnav_core.manifest import (git_commit, platform_fingerprint, read_manifest, same_platform,
@@ -187,6 +196,23 @@ def main(argv: list[str] | None = None) -> int:
                   "(--replace WHY rewrites it)")
             return 1
         sweeps.append(folder)
+    stored = []
+    for study in args.studies:
+        for sub in STORED_RESULTS:
+            folder = ROOT / "results" / study / sub
+            if not (folder / "manifest.json").is_file():
+                continue
+            if not same_platform(read_manifest(folder / "manifest.json")):
+                print(f"  {study}/{sub}: made on another platform, not recomputed here; not stamped")
+                continue
+            t0 = time.perf_counter()
+            diffs = stored_differences(folder)
+            print(f"  {study}/{sub}: {'equal' if not diffs else 'DIFFERS: ' + '; '.join(diffs[:10])} "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+            if diffs:
+                print(f"the stored {sub} of {study} is not what this code computes — nothing stamped (--replace WHY rewrites it)")
+                return 1
+            stored.append(folder)
     if args.stamp:
         commit = git_commit()
         today = datetime.date.today().isoformat()
@@ -204,6 +230,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{study}: manifest stamped with {code}")
         for folder in sweeps:
             stamp_sweep(folder, how)
+        for folder in stored:
+            stamp_stored(folder, how)
     return 0
 
 
@@ -356,6 +384,83 @@ def stamp_sweep(folder: pathlib.Path, how: str) -> None:
     sweep_json.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
     print(f"{pathlib.Path(folder).name}/{SWEEP}: stamped with {code}")
+
+
+STORED_RESULTS = ("sb3", "audit")  # results/<study>/<name>: computed from the runs, read by a chapter under a key
+
+
+def _stored_agents(folder: pathlib.Path, key: dict) -> dict:
+    """The study's committed agents an audit key names, loaded from ``<study>/runs/<agent>-seed0``."""
+    from trustnav_core.agents import load_agent
+
+    return {name: load_agent(folder.parent / "runs" / f"{name}-seed0") for name in key["policies"]}
+
+
+def _recompute(folder: pathlib.Path, out: pathlib.Path, why: str = "") -> dict:
+    """Recompute the stored result ``folder`` from its manifest's key into ``out``; its new manifest."""
+    from trustnav_core.agents.sb3 import store_sb3
+    from trustnav_core.experiments.evaluate import store_audit
+    from trustnav_core.manifest import read_manifest
+
+    key = read_manifest(folder / "manifest.json")["key"]
+    command = f"python tools/verify_committed_runs.py {folder.parent.name} --replace WHY"
+    if key["computation"] == "train_sb3":
+        return store_sb3(out, key["algos"], key["total_steps"], key["seed"], key["preset"], command=command)
+    if key["computation"] == "audit_agents":
+        return store_audit(out, _stored_agents(folder, key), command=command, **key["config"])
+    raise ValueError(f"{folder}: unknown stored computation {key['computation']!r}")
+
+
+def stored_differences(folder: pathlib.Path) -> list[str]:
+    """Recompute a stored result here and list what differs from it (empty: bit for bit): the
+    models' weight digests, or every value of the audit's rows."""
+    import pandas as pd
+
+    from trustnav_core.experiments.evaluate import AUDIT_FLOATS
+    from trustnav_core.manifest import read_manifest
+
+    old = read_manifest(folder / "manifest.json")
+    with tempfile.TemporaryDirectory() as tmp:
+        new = _recompute(folder, pathlib.Path(tmp))
+        if old["key"]["computation"] == "train_sb3":
+            return [f"{algo}: weights {new['state_digests'][algo]} now, {digest} stored"
+                    for algo, digest in old["state_digests"].items() if new["state_digests"][algo] != digest]
+        a = pd.read_csv(pathlib.Path(tmp) / "audit.csv", float_precision="round_trip", dtype=AUDIT_FLOATS)
+        b = pd.read_csv(folder / "audit.csv", float_precision="round_trip", dtype=AUDIT_FLOATS)
+    if a.shape != b.shape or list(a.columns) != list(b.columns):
+        return [f"audit.csv: shape {a.shape} now, {b.shape} stored"]
+    return [f"audit row {i}: {c} {a.at[i, c]!r} now, {b.at[i, c]!r} stored"
+            for c in a.columns for i in a.index if a.at[i, c] != b.at[i, c]]
+
+
+def write_stored(folder: pathlib.Path, why: str) -> None:
+    """Recompute a stored result and put it in place, its manifest noting ``why``."""
+    import shutil
+
+    with tempfile.TemporaryDirectory() as tmp:
+        manifest = _recompute(folder, pathlib.Path(tmp))
+        manifest["written"] = f"{datetime.date.today().isoformat()}: {why}"
+        (pathlib.Path(tmp) / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
+        for path in pathlib.Path(tmp).iterdir():
+            shutil.copy2(path, folder / path.name)
+    print(f"{folder.parent.name}/{folder.name}: written afresh", flush=True)
+
+
+def stamp_stored(folder: pathlib.Path, how: str) -> None:
+    """Move a stored result's key to this code (its recomputation was equal), with a dated note."""
+    from trustnav_core.manifest import git_commit, read_manifest, source_hash
+
+    code, commit = source_hash(), git_commit()
+    manifest = read_manifest(folder / "manifest.json")
+    if manifest["key"].get("source_sha256") == code:
+        return
+    note = (f"{datetime.date.today().isoformat()}: key moved from {manifest['key'].get('source_sha256')} to {code} by "
+            f"tools/verify_committed_runs.py at {str(commit['commit'])[:10]}{' (uncommitted changes)' if commit['dirty'] else ''}: "
+            f"{how}; recomputed bit for bit")
+    manifest["key"]["source_sha256"] = manifest["source_sha256"] = code
+    manifest["source_sha256_note"] = "; ".join(filter(None, [manifest.get("source_sha256_note"), note]))
+    (folder / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
+    print(f"{folder.parent.name}/{folder.name}: stamped with {code}")
 
 
 def sweeps_only(studies: list[str], jobs: int, stamp: bool = False, replace_why: str | None = None) -> int:

@@ -16,10 +16,10 @@ from trustnav_core import __version__
 # command name -> (module or module:name, help): see the module docstring
 COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("trustnav_core.bench", "Benchmarks that print side-by-side ratios."),
-    "train": ("trustnav_core.agents.cli", "Train Trust-Nav or Det-Nav (checkpoints, metrics, resume)."),
+    "train": ("trustnav_core.agents.cli:train", "Train Trust-Nav or Det-Nav (checkpoints, metrics, resume)."),
     "evaluate": ("trustnav_core.experiments.cli:evaluate", "Evaluate a checkpoint under Gaussian noise or FGSM (one row per episode)."),
     "robustness": ("trustnav_core.experiments.cli:robustness", "The robustness sweep: both agents x every Table 2 level (resumable, parallel)."),
-    "export": ("trustnav_core.agents.cli_export", "Export a checkpoint's policy to TorchScript: obs -> (action mean, covariance)."),
+    "export": ("trustnav_core.agents.cli:export", "Export a checkpoint's policy to TorchScript: obs -> (action mean, covariance)."),
     "competence": ("trustnav_core.experiments.cli:competence", "The competence gate: train every (agent, seed), 20 greedy test episodes each, one row per unit (resumable)."),
     "study": ("trustnav_core.experiments.cli:study", "The decisive study: 3 arms x 20 seeds, competence gate, every level, a committed result."),
     "reproduce": ("trustnav_core.experiments.cli:reproduce", "Train, sweep, and write Tables 3-4 and Figs. 3-6 (end to end, resumable)."),

@@ -24,7 +24,7 @@ import sys
 from trustnav_core import reproducible
 
 __all__ = ["platform_fingerprint", "git_commit", "source_hash", "repository_relative", "config_hash", "write_manifest", "read_manifest",
-           "same_platform", "in_mode"]
+           "same_platform", "in_mode", "state_digest", "stored_matches"]
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # the fields that decide whether float results can be bit-identical
@@ -107,6 +107,25 @@ def repository_relative(command: str, root: pathlib.Path = ROOT) -> str:
 def config_hash(config: dict) -> str:
     """SHA-256 (first 16 hex digits) of a config dict in canonical JSON."""
     return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def state_digest(module) -> str:
+    """SHA-256 (first 16 hex digits) of a torch module's state dict — every name, dtype, shape and
+    byte: the weights a stored result was computed from, as a key (:func:`stored_matches`)."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(module.state_dict().items()):
+        t = tensor.detach().cpu().contiguous()
+        digest.update(f"{name}:{t.dtype}:{tuple(t.shape)}:".encode())
+        digest.update(t.numpy().tobytes() if t.numel() else b"")
+    return digest.hexdigest()[:16]
+
+
+def stored_matches(folder, key: dict) -> bool:
+    """Whether ``folder/manifest.json`` was written for exactly ``key`` (its ``"key"`` field): the
+    code hash, configuration and weight digests a stored result was computed from. A chapter reads
+    a stored result only under its own key, and computes it otherwise."""
+    path = pathlib.Path(folder) / "manifest.json"
+    return path.is_file() and json.loads(json.dumps(key, sort_keys=True, default=str)) == read_manifest(path).get("key")
 
 
 def write_manifest(path, *, command: str, configs: dict, wall_s: float, extra: dict | None = None,

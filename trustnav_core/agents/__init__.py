@@ -15,7 +15,7 @@ Book chapter 7. Modules (one concept each):
 - :mod:`.checkpoint`   atomic, ``weights_only``-loadable checkpoints, :func:`load_agent`
 - :mod:`.sb3`          PPO and DQN from stable-baselines3 behind the evaluation API (context, chapter 10b)
 - :mod:`.export`       :func:`export_torchscript` — TorchScript policy (mean, cov) for deployment
-- :mod:`.cli`          ``trustnav train …``; :mod:`.cli_export` ``trustnav export …``
+- :mod:`.cli`          ``trustnav train …`` and ``trustnav export …``
 
 Names are imported lazily, so ``trustnav --help`` does not import torch.
 """

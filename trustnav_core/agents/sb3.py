@@ -31,7 +31,7 @@ from trustnav_core.agents.base import Agent
 from trustnav_core.agents.presets import get_preset, require_int
 from trustnav_core.moments import Gaussian
 
-__all__ = ["SB3_ALGOS", "SB3Agent", "train_sb3", "load_sb3"]
+__all__ = ["SB3_ALGOS", "SB3Agent", "train_sb3", "load_sb3", "sb3_key", "store_sb3", "stored_sb3"]
 
 SB3_ALGOS = ("ppo", "dqn")
 # Departures from SB3's defaults, each for the step budgets used here (thousands, not millions):
@@ -130,6 +130,8 @@ def train_sb3(algo: str, total_steps: int, seed: int = 0, out_dir=None, *, prese
         else:
             model = sb3.DQN("MlpPolicy", env, seed=seed, device="cpu",
                             **{**DQN_KWARGS, "learning_starts": min(DQN_KWARGS["learning_starts"], total_steps)})
+        # SB3's default logger makes an empty /tmp/SB3-<date> folder per run; this one writes nowhere
+        model.set_logger(sb3.common.logger.Logger(folder=None, output_formats=[]))
         model.learn(total_timesteps=total_steps, progress_bar=False)
     finally:
         torch.set_num_threads(threads)
@@ -152,3 +154,38 @@ def load_sb3(path, algo: str | None = None, *, preset: str = "teaching") -> SB3A
     sb3 = _import_sb3()
     model = (sb3.PPO if algo == "ppo" else sb3.DQN).load(path, device="cpu")
     return SB3Agent(algo, model, get_preset(preset, "det-nav"))
+
+
+def sb3_key(algos, total_steps: int, seed: int = 0, preset: str = "teaching") -> dict:
+    """What trained models stored by :func:`store_sb3` depend on: this code, stable-baselines3's
+    version, the algorithms, the step budget, the seed and the preset (its env settings)."""
+    from trustnav_core.records import code_hash
+
+    return {"computation": "train_sb3", "algos": list(algos), "total_steps": int(total_steps), "seed": int(seed),
+            "preset": preset, "stable_baselines3": _import_sb3().__version__, "source_sha256": code_hash()}
+
+
+def store_sb3(folder, algos=SB3_ALGOS, total_steps: int = 10_000, seed: int = 0, preset: str = "teaching",
+              command: str = "") -> dict:
+    """Train every algorithm of ``algos`` and store ``folder/<algo>.zip`` with a manifest under
+    :func:`sb3_key` (and each policy's :func:`~trustnav_core.manifest.state_digest`); returns the manifest."""
+    import time
+
+    from trustnav_core.manifest import state_digest, write_manifest
+
+    t0, digests = time.perf_counter(), {}
+    for algo in algos:
+        digests[algo] = state_digest(train_sb3(algo, total_steps, seed, folder, preset=preset).model.policy)
+    key = sb3_key(algos, total_steps, seed, preset)
+    return write_manifest(pathlib.Path(folder) / "manifest.json", command=command, configs={"sb3": key},
+                          wall_s=time.perf_counter() - t0, threads=1, extra={"key": key, "state_digests": digests})
+
+
+def stored_sb3(folder, algos, total_steps: int, seed: int = 0, preset: str = "teaching") -> dict | None:
+    """``{algo: SB3Agent}`` from ``folder`` when :func:`store_sb3` stored them under exactly this
+    code and these settings (what training here would reproduce), else None."""
+    from trustnav_core.manifest import stored_matches
+
+    if not stored_matches(folder, sb3_key(algos, total_steps, seed, preset)):
+        return None
+    return {algo: load_sb3(pathlib.Path(folder) / f"{algo}.zip", preset=preset) for algo in algos}

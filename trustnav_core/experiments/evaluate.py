@@ -42,6 +42,8 @@ attack.
 
 from __future__ import annotations
 
+import pathlib
+
 import numpy as np
 
 from trustnav_core.attacks.transforms import Perturbation, apply_perturbations
@@ -50,7 +52,7 @@ from trustnav_core.runtime.vector import make_env
 
 __all__ = ["evaluate_agent", "summarise", "EPISODE_KEYS", "default_env_kwargs", "MAX_SLOTS", "evaluate_lockstep",
            "collect_states", "policy_moments", "policy_readings", "perturbing_decider", "FRAME_COLUMNS",
-           "LOCKSTEP_KEYS", "TRACE_SCORES", "ATTACK_NAMES", "attack_audit", "audit_summary"]
+           "LOCKSTEP_KEYS", "TRACE_SCORES", "ATTACK_NAMES", "attack_audit", "audit_agents", "audit_key", "store_audit", "stored_audit", "audit_summary"]
 
 
 # --------------------------------------------------- clean, or with an observation hook
@@ -394,6 +396,65 @@ def attack_audit(agent, frames: np.ndarray, eps_values=(0.01, 0.05, 0.1), *, ste
     if sampled:
         agent.reseed(None)
     return pd.DataFrame(rows)
+
+
+def audit_agents(agents: dict, *, frames: int = 16, eps_values=(0.01, 0.03, 0.1), steps: int = 10,
+                 eot_samples: int = 8, eval_samples: int = 32, frame_seed: int = 3, every: int = 5):
+    """:func:`attack_audit` of every agent of ``{name: agent}`` on ``frames`` states its own greedy
+    policy visits (:func:`collect_states` of test seed ``frame_seed``, every ``every``-th frame), a
+    sampled agent reseeded to 0 first: the rows of book chapter 10b's audit, in the order of ``agents``."""
+    import pandas as pd
+
+    tables = []
+    for agent in agents.values():
+        if getattr(agent, "sampled_policy", False):
+            agent.reseed(0)
+        states = collect_states(agent, frames, seed=frame_seed, every=every)
+        tables.append(attack_audit(agent, states, eps_values, steps=steps, eot_samples=eot_samples, eval_samples=eval_samples))
+    return pd.concat(tables, ignore_index=True)
+
+
+# attack_audit's float columns: a rate of exactly 0 is written "0" and would read back as an integer
+AUDIT_FLOATS = dict.fromkeys(("eps", "objective_clean", "objective_after", "drop", "flip_rate", "flip_floor"), float)
+
+
+def audit_key(agents: dict, **config) -> dict:
+    """What an :func:`audit_agents` table depends on: this code, the audit's settings ``config``
+    (its keyword arguments), and every agent's actor weights and training config (digests)."""
+    from trustnav_core.manifest import config_hash, state_digest
+    from trustnav_core.records import code_hash
+
+    return {"computation": "audit_agents", "config": dict(sorted(config.items())), "source_sha256": code_hash(),
+            "policies": {name: {"actor": state_digest(agent.actor), "config": config_hash(agent.config.to_dict())}
+                         for name, agent in agents.items()}}
+
+
+def store_audit(folder, agents: dict, command: str = "", **config) -> dict:
+    """:func:`audit_agents` of ``agents`` stored as ``folder/audit.csv`` with a manifest under
+    :func:`audit_key`; returns the manifest."""
+    import time
+
+    from trustnav_core.manifest import write_manifest
+
+    t0 = time.perf_counter()
+    folder = pathlib.Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    audit_agents(agents, **config).to_csv(folder / "audit.csv", index=False, float_format="%.17g")
+    key = audit_key(agents, **config)
+    return write_manifest(folder / "manifest.json", command=command, configs={"audit": key["config"]},
+                          wall_s=time.perf_counter() - t0, threads=1, extra={"key": key})
+
+
+def stored_audit(folder, agents: dict, **config):
+    """The stored :func:`store_audit` table when it was computed by this code, with these settings,
+    from exactly these weights; else None."""
+    import pandas as pd
+
+    from trustnav_core.manifest import stored_matches
+
+    if not stored_matches(folder, audit_key(agents, **config)):
+        return None
+    return pd.read_csv(pathlib.Path(folder) / "audit.csv", float_precision="round_trip", dtype=AUDIT_FLOATS)
 
 
 def audit_summary(audit):
