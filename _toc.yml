@@ -28,6 +28,7 @@ parts:
   - caption: Appendix
     chapters:
       - file: book/appendix_teaching_preset
+      - file: book/appendix_reproducibility
       - file: book/appendix_errata
       - file: book/glossary
       - file: book/course

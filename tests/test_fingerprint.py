@@ -1,5 +1,5 @@
 """The platform fingerprint: this CPU reproduces the committed reference bit for bit, in the
-reproducibility mode, and the fingerprint is sharp enough to see one ulp (book chapter 7b, "The same
+reproducibility mode, and the fingerprint is sharp enough to see one ulp (the book's appendix "The same
 numbers on every CPU"; ``tools/fingerprint.py``)."""
 
 from __future__ import annotations

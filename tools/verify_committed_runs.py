@@ -393,7 +393,7 @@ def _stored_agents(folder: pathlib.Path, key: dict) -> dict:
     """The study's committed agents an audit key names, loaded from ``<study>/runs/<agent>-seed0``."""
     from trustnav_core.agents import load_agent
 
-    return {name: load_agent(folder.parent / "runs" / f"{name}-seed0") for name in key["policies"]}
+    return {name: load_agent(folder.parent / "runs" / f"{name}-seed0") for name in key["order"]}
 
 
 def _recompute(folder: pathlib.Path, out: pathlib.Path, why: str = "") -> dict:
@@ -425,8 +425,8 @@ def stored_differences(folder: pathlib.Path) -> list[str]:
         if old["key"]["computation"] == "train_sb3":
             return [f"{algo}: weights {new['state_digests'][algo]} now, {digest} stored"
                     for algo, digest in old["state_digests"].items() if new["state_digests"][algo] != digest]
-        a = pd.read_csv(pathlib.Path(tmp) / "audit.csv", float_precision="round_trip", dtype=AUDIT_FLOATS)
-        b = pd.read_csv(folder / "audit.csv", float_precision="round_trip", dtype=AUDIT_FLOATS)
+        a = pd.read_csv(pathlib.Path(tmp) / "audit.csv", dtype=AUDIT_FLOATS)
+        b = pd.read_csv(folder / "audit.csv", dtype=AUDIT_FLOATS)
     if a.shape != b.shape or list(a.columns) != list(b.columns):
         return [f"audit.csv: shape {a.shape} now, {b.shape} stored"]
     return [f"audit row {i}: {c} {a.at[i, c]!r} now, {b.at[i, c]!r} stored"

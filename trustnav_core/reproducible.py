@@ -30,7 +30,7 @@ the host), MKL's instruction cap (``MKL_ENABLE_INSTRUCTIONS=AVX2``: no change), 
 C, no dispatch). A process that sets more torch threads itself (``torch.set_num_threads``) leaves
 the mode: :func:`status` checks the count.
 
-Book chapter 7b ("The same numbers on every CPU") measures which knob changes which result and what
+The book's appendix "The same numbers on every CPU" measures which knob changes which result and what
 the mode costs; ``tools/fingerprint.py`` and ``results/fingerprint/`` hold the check and the CPUs
 it was reproduced on.
 

@@ -425,6 +425,7 @@ def audit_key(agents: dict, **config) -> dict:
     from trustnav_core.records import code_hash
 
     return {"computation": "audit_agents", "config": dict(sorted(config.items())), "source_sha256": code_hash(),
+            "order": list(agents),  # the rows' order (the manifest's JSON sorts the keys of "policies")
             "policies": {name: {"actor": state_digest(agent.actor), "config": config_hash(agent.config.to_dict())}
                          for name, agent in agents.items()}}
 
@@ -454,7 +455,7 @@ def stored_audit(folder, agents: dict, **config):
 
     if not stored_matches(folder, audit_key(agents, **config)):
         return None
-    return pd.read_csv(pathlib.Path(folder) / "audit.csv", float_precision="round_trip", dtype=AUDIT_FLOATS)
+    return pd.read_csv(pathlib.Path(folder) / "audit.csv", dtype=AUDIT_FLOATS)  # %.17g: the float64 values exactly
 
 
 def audit_summary(audit):

@@ -132,10 +132,11 @@ LEVEL_LABEL = {"gaussian": "std", "fgsm": "ε", "pgd": "ε"}
 
 
 def load_results(path):
-    """``results.csv`` as a DataFrame (floats read back exactly)."""
+    """``results.csv`` as a DataFrame (floats read back exactly: pandas 3's default parser rounds
+    correctly, and its ``float_precision`` argument is deprecated)."""
     import pandas as pd
 
-    return pd.read_csv(path, float_precision="round_trip")
+    return pd.read_csv(path)
 
 
 def _std(x) -> float:

@@ -101,7 +101,7 @@ def portable_sqrt(x: torch.Tensor) -> torch.Tensor:
     ``torch.sqrt`` of this torch build runs through MKL's vector maths, whose code uses the CPU's
     *approximate* reciprocal square root; its low bits are the vendor's own, so ``torch.sqrt`` gave
     other bits on an emulated Intel CPU than on an AMD one (about 15 % of float32 elements), even on
-    MKL's COMPATIBLE branch (:mod:`trustnav_core.reproducible`; book chapter 7b).
+    MKL's COMPATIBLE branch (:mod:`trustnav_core.reproducible`; the book's appendix "The same numbers on every CPU").
     """
     return torch.reciprocal(torch.rsqrt(x))
 
