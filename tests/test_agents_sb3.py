@@ -58,6 +58,7 @@ def test_stored_sb3_only_under_its_own_key(tmp_path, monkeypatch):
     assert manifest["key"] == sb3.sb3_key(("ppo",), 128, 0, "smoke") and read_manifest(tmp_path / "manifest.json") == manifest
     got = sb3.stored_sb3(tmp_path, ("ppo",), 128, 0, "smoke")
     assert state_digest(got["ppo"].model.policy) == manifest["state_digests"]["ppo"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["manifest.json", "ppo.pt"]  # weights only, no optimizer
     assert state_digest(sb3.train_sb3("ppo", 128, 0, preset="smoke").model.policy) == manifest["state_digests"]["ppo"]
     assert sb3.stored_sb3(tmp_path, ("ppo",), 256, 0, "smoke") is None
     assert sb3.stored_sb3(tmp_path, ("ppo",), 128, 1, "smoke") is None

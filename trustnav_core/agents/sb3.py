@@ -125,11 +125,7 @@ def train_sb3(algo: str, total_steps: int, seed: int = 0, out_dir=None, *, prese
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        if algo == "ppo":
-            model = sb3.PPO("MlpPolicy", env, seed=seed, device="cpu", **PPO_KWARGS)
-        else:
-            model = sb3.DQN("MlpPolicy", env, seed=seed, device="cpu",
-                            **{**DQN_KWARGS, "learning_starts": min(DQN_KWARGS["learning_starts"], total_steps)})
+        model = _model(sb3, algo, env, seed, total_steps)
         # SB3's default logger makes an empty /tmp/SB3-<date> folder per run; this one writes nowhere
         model.set_logger(sb3.common.logger.Logger(folder=None, output_formats=[]))
         model.learn(total_timesteps=total_steps, progress_bar=False)
@@ -141,6 +137,14 @@ def train_sb3(algo: str, total_steps: int, seed: int = 0, out_dir=None, *, prese
         out.mkdir(parents=True, exist_ok=True)
         model.save(out / f"{algo}.zip")
     return SB3Agent(algo, model, cfg)
+
+
+def _model(sb3, algo: str, env, seed: int, total_steps: int):
+    """An untrained SB3 model of ``algo`` (``MlpPolicy``, this module's settings) on ``env``."""
+    if algo == "ppo":
+        return sb3.PPO("MlpPolicy", env, seed=seed, device="cpu", **PPO_KWARGS)
+    return sb3.DQN("MlpPolicy", env, seed=seed, device="cpu",
+                   **{**DQN_KWARGS, "learning_starts": min(DQN_KWARGS["learning_starts"], total_steps)})
 
 
 def load_sb3(path, algo: str | None = None, *, preset: str = "teaching") -> SB3Agent:
@@ -167,17 +171,23 @@ def sb3_key(algos, total_steps: int, seed: int = 0, preset: str = "teaching") ->
 
 def store_sb3(folder, algos=SB3_ALGOS, total_steps: int = 10_000, seed: int = 0, preset: str = "teaching",
               command: str = "") -> dict:
-    """Train every algorithm of ``algos`` and store ``folder/<algo>.zip`` with a manifest under
-    :func:`sb3_key` (and each policy's :func:`~trustnav_core.manifest.state_digest`); returns the manifest."""
+    """Train every algorithm of ``algos`` and store its policy's weights, ``folder/<algo>.pt`` (the
+    state dict alone, float32: what evaluating needs, without the optimizer's state), with a
+    manifest under :func:`sb3_key` and each policy's :func:`~trustnav_core.manifest.state_digest`;
+    returns the manifest."""
     import time
 
     from trustnav_core.manifest import state_digest, write_manifest
 
+    folder = pathlib.Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
     t0, digests = time.perf_counter(), {}
     for algo in algos:
-        digests[algo] = state_digest(train_sb3(algo, total_steps, seed, folder, preset=preset).model.policy)
+        policy = train_sb3(algo, total_steps, seed, preset=preset).model.policy
+        torch.save(policy.state_dict(), folder / f"{algo}.pt")
+        digests[algo] = state_digest(policy)
     key = sb3_key(algos, total_steps, seed, preset)
-    return write_manifest(pathlib.Path(folder) / "manifest.json", command=command, configs={"sb3": key},
+    return write_manifest(folder / "manifest.json", command=command, configs={"sb3": key},
                           wall_s=time.perf_counter() - t0, threads=1, extra={"key": key, "state_digests": digests})
 
 
@@ -188,4 +198,11 @@ def stored_sb3(folder, algos, total_steps: int, seed: int = 0, preset: str = "te
 
     if not stored_matches(folder, sb3_key(algos, total_steps, seed, preset)):
         return None
-    return {algo: load_sb3(pathlib.Path(folder) / f"{algo}.zip", preset=preset) for algo in algos}
+    sb3, agents = _import_sb3(), {}
+    for algo in algos:
+        env, cfg = _env(preset, seed, None)
+        model = _model(sb3, algo, env, seed, total_steps)
+        env.close()
+        model.policy.load_state_dict(torch.load(pathlib.Path(folder) / f"{algo}.pt", weights_only=True))
+        agents[algo] = SB3Agent(algo, model, cfg)
+    return agents
