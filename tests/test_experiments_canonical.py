@@ -144,3 +144,29 @@ def test_the_books_seed_1_agents_are_the_canonical_seed_1(arm):
     a, b = load_checkpoint(book / "best.pt")["actor"], load_checkpoint(canon / "policy.pt")["actor"]
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     assert (book / "validation.csv").read_bytes() == (canon / "validation.csv").read_bytes()
+
+
+def test_the_committed_audit_covers_every_exported_main_unit():
+    """``audit.csv`` (chapter 10b) holds FGSM and PGD at every ε for each exported unit of the main
+    arms, and nothing else; recomputing one Det-Nav unit here gives its rows bit for bit."""
+    import shutil
+    import tempfile
+
+    import pandas as pd
+
+    res = pathlib.Path(__file__).resolve().parents[1] / "results" / "canonical"
+    if not (res / "audit.csv").is_file():
+        pytest.skip("no committed audit yet")
+    audit = pd.read_csv(res / "audit.csv")
+    have = cs.exported_units(res)
+    want = {(arm, int(s)) for arm in cs.MAIN_ARMS for s in have.get(arm, ())}
+    assert set(zip(audit["agent"], audit["train_seed"].astype(int))) == want
+    per_unit = audit.groupby(["agent", "train_seed"]).apply(lambda g: sorted(zip(g["attack"], g["eps"])), include_groups=False)
+    expected = sorted((a, e) for a in ("fgsm", "pgd") for e in cs.AUDIT_SETTINGS["eps_values"])
+    assert all(rows == expected for rows in per_unit)
+    seed = min(s for arm, s in want if arm == "det-nav")
+    kept = audit[(audit["agent"] == "det-nav") & (audit["train_seed"] == seed)].reset_index(drop=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        shutil.copytree(res / "runs" / f"det-nav-seed{seed}", pathlib.Path(tmp) / "runs" / f"det-nav-seed{seed}")
+        again = pd.read_csv(cs.run_audit(tmp, arms=("det-nav",)))
+    pd.testing.assert_frame_equal(again.reset_index(drop=True), kept, check_exact=True)

@@ -17,7 +17,10 @@ skips what is done, so the study can be run, and committed, in parts:
 5. **sweep** — every exported unit under the primary conditions (:func:`primary_config`): LiDAR
    ranges only, zero-mean Gaussian noise, FGSM on each agent's own objective;
 6. **secondary** — clipped noise on the ranges and clipped noise on the whole state
-   (:data:`SECONDARY`) on the main arms' seeds 0–9.
+   (:data:`SECONDARY`) on the main arms' seeds 0–9;
+7. **decomposition** — C4's mechanism on every exported Trust-Nav seed (:func:`run_decomposition`);
+8. **audit** — exploratory, not a registered claim: chapter 10b's attack audit, FGSM against PGD,
+   on every exported main-arm unit (:func:`run_audit`).
 
 The sweeps evaluate the committed policy files themselves, so the checkpoint hashes their
 ``sweep.json`` records are those of the files in git.
@@ -36,7 +39,8 @@ import time
 
 __all__ = ["committed_units", "rerun_differences", "SWEEPS", "EVAL_DIR", "expected_conditions", "export_sweeps", "MAIN_ARMS", "SAMPLING_ARMS", "ARM_SEEDS", "PRESET", "EPISODES", "EPISODE_STEPS", "TABLE2",
            "BAND_CANDIDATES", "BAND_RULE", "PILOT_ARM", "PILOT_SEEDS", "SECONDARY", "TRAINING_COMMIT",
-           "pilot_config", "band_levels", "primary_config", "exported_units", "export_runs", "run_phases", "main"]
+           "pilot_config", "band_levels", "primary_config", "exported_units", "export_runs", "run_decomposition",
+           "AUDIT_SETTINGS", "run_audit", "run_phases", "main"]
 
 MAIN_ARMS = ("trust-nav", "det-nav", "det-nav-gauss")  # Trust-Nav, Det-Nav, the control
 SAMPLING_ARMS = ("bbb", "mc-dropout")  # the sampling-based Bayesian baselines (C6)
@@ -320,6 +324,43 @@ def rerun_differences(unit: dict) -> list[str]:
     return diffs
 
 
+AUDIT_SETTINGS = dict(frames=16, eps_values=(0.01, 0.03, 0.1), steps=10)  # chapter 10b's audit; the main arms sample nothing
+
+
+def run_audit(results_dir, arms=MAIN_ARMS) -> pathlib.Path:
+    """The attack audit of chapter 10b (:func:`~trustnav_core.experiments.evaluate.attack_audit`: FGSM
+    against 10-step PGD at :data:`AUDIT_SETTINGS`) on every exported unit of ``arms``, on 16 states its
+    greedy policy visits in the evaluation seed's episodes of :data:`EPISODE_STEPS` steps (every 5th
+    frame). Exploratory, not a registered claim: it says whether FGSM, the attack of C2, is weak on
+    these agents. Writes and returns ``audit.csv`` (one row per unit, attack and ε; units already
+    there are kept, a unit is added whole)."""
+    import pandas as pd
+
+    from trustnav_core.agents.checkpoint import load_agent
+    from trustnav_core.experiments.evaluate import attack_audit, collect_states, default_env_kwargs
+    from trustnav_core.experiments.sweep import EVAL_SEED
+
+    res = pathlib.Path(results_dir)
+    path = res / "audit.csv"
+    old = pd.read_csv(path) if path.is_file() else pd.DataFrame()
+    done = set(zip(old["agent"], old["train_seed"].astype(int))) if len(old) else set()
+    frames, have = [old], exported_units(res)
+    for arm in arms:
+        for seed in have.get(arm, ()):
+            if (arm, int(seed)) in done:
+                continue
+            agent = load_agent(res / "runs" / f"{arm}-seed{seed}")
+            states = collect_states(agent, AUDIT_SETTINGS["frames"], seed=EVAL_SEED, every=5,
+                                    env_kwargs={"max_episode_steps": EPISODE_STEPS, **default_env_kwargs(agent)})
+            rows = attack_audit(agent, states, AUDIT_SETTINGS["eps_values"], steps=AUDIT_SETTINGS["steps"])
+            frames.append(rows.assign(train_seed=int(seed)))
+    out = pd.concat([f for f in frames if len(f)], ignore_index=True).sort_values(["agent", "train_seed", "eps", "attack"])
+    tmp = path.with_suffix(".tmp")
+    out.to_csv(tmp, index=False, float_format="%.17g")
+    tmp.replace(path)
+    return path
+
+
 def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str = "local", progress: bool = True,
                argv=(), address: str | None = None) -> None:
     """Run the named phases in order (see the module docstring); each skips what is done. The
@@ -375,9 +416,11 @@ def run_phases(runs_dir, results_dir, phases, *, workers: int = 2, engine: str =
                                                        "candidates": BAND_CANDIDATES, "kept": band}, indent=2) + "\n")
     if "decomposition" in phases:
         run_decomposition(res)
+    if "audit" in phases:
+        run_audit(res)
 
 
-PHASES = ("train", "export", "anchor", "pilot", "sweep", "secondary", "decomposition")
+PHASES = ("train", "export", "anchor", "pilot", "sweep", "secondary", "decomposition", "audit")
 
 
 def main(argv: list[str] | None = None) -> int:
