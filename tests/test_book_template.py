@@ -246,3 +246,12 @@ def test_a_chapter_missing_a_part_fails(tmp_path, expected):
     path.write_text(GOOD.replace(old, new))
     failures = template_failures(path)
     assert any(f.startswith(expected) for f in failures), failures
+
+
+def test_the_course_plan_covers_every_chapter():
+    """``course.md``'s syllabus names every page of the table of contents (a lecture, a half-week or
+    the background of one), except the front matter and the glossary it refers to throughout."""
+    syllabus = (ROOT / "book" / "course.md").read_text().split("## Syllabus", 1)[1].split("\n## ", 1)[0]
+    named = set(re.findall(r"\{doc\}`([^`]+)`", syllabus))
+    pages = {pathlib.Path(f).stem for f in toc_chapters()} - {"intro", "course", "glossary"}
+    assert pages - named == set(), f"chapters without a week in course.md: {sorted(pages - named)}"
