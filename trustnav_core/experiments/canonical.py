@@ -337,7 +337,7 @@ def run_audit(results_dir, arms=MAIN_ARMS) -> pathlib.Path:
     import pandas as pd
 
     from trustnav_core.agents.checkpoint import load_agent
-    from trustnav_core.experiments.evaluate import attack_audit, collect_states, default_env_kwargs
+    from trustnav_core.experiments.evaluate import audit_agents
     from trustnav_core.experiments.sweep import EVAL_SEED
 
     res = pathlib.Path(results_dir)
@@ -349,10 +349,8 @@ def run_audit(results_dir, arms=MAIN_ARMS) -> pathlib.Path:
         for seed in have.get(arm, ()):
             if (arm, int(seed)) in done:
                 continue
-            agent = load_agent(res / "runs" / f"{arm}-seed{seed}")
-            states = collect_states(agent, AUDIT_SETTINGS["frames"], seed=EVAL_SEED, every=5,
-                                    env_kwargs={"max_episode_steps": EPISODE_STEPS, **default_env_kwargs(agent)})
-            rows = attack_audit(agent, states, AUDIT_SETTINGS["eps_values"], steps=AUDIT_SETTINGS["steps"])
+            agent = {arm: load_agent(res / "runs" / f"{arm}-seed{seed}")}
+            rows = audit_agents(agent, **AUDIT_SETTINGS, frame_seed=EVAL_SEED, every=5, max_episode_steps=EPISODE_STEPS)
             frames.append(rows.assign(train_seed=int(seed)))
     out = pd.concat([f for f in frames if len(f)], ignore_index=True).sort_values(["agent", "train_seed", "eps", "attack"])
     tmp = path.with_suffix(".tmp")

@@ -399,17 +399,20 @@ def attack_audit(agent, frames: np.ndarray, eps_values=(0.01, 0.05, 0.1), *, ste
 
 
 def audit_agents(agents: dict, *, frames: int = 16, eps_values=(0.01, 0.03, 0.1), steps: int = 10,
-                 eot_samples: int = 8, eval_samples: int = 32, frame_seed: int = 3, every: int = 5):
+                 eot_samples: int = 8, eval_samples: int = 32, frame_seed: int = 3, every: int = 5,
+                 max_episode_steps: int | None = None):
     """:func:`attack_audit` of every agent of ``{name: agent}`` on ``frames`` states its own greedy
-    policy visits (:func:`collect_states` of test seed ``frame_seed``, every ``every``-th frame), a
-    sampled agent reseeded to 0 first: the rows of book chapter 10b's audit, in the order of ``agents``."""
+    policy visits (:func:`collect_states` of test seed ``frame_seed``, every ``every``-th frame, in
+    episodes of ``max_episode_steps`` steps or the agent's own length), a sampled agent reseeded to 0
+    first: the rows of book chapter 10b's audit, in the order of ``agents``."""
     import pandas as pd
 
     tables = []
     for agent in agents.values():
         if getattr(agent, "sampled_policy", False):
             agent.reseed(0)
-        states = collect_states(agent, frames, seed=frame_seed, every=every)
+        env_kwargs = None if max_episode_steps is None else {"max_episode_steps": max_episode_steps, **default_env_kwargs(agent)}
+        states = collect_states(agent, frames, seed=frame_seed, every=every, env_kwargs=env_kwargs)
         tables.append(attack_audit(agent, states, eps_values, steps=steps, eot_samples=eot_samples, eval_samples=eval_samples))
     return pd.concat(tables, ignore_index=True)
 
