@@ -215,17 +215,14 @@ def main(argv: list[str] | None = None) -> int:
             stored.append(folder)
     if args.stamp:
         commit = git_commit()
-        today = datetime.date.today().isoformat()
         how = ("its runs with a checkpoint.pt retrained bit for bit" if before is None else
                f"differential check on {platform_fingerprint()['cpu']} (not this study's platform): each run with a "
                f"checkpoint.pt trained by the code at {args.against[:10]} and by this code, the two bit for bit equal")
         for study, manifest in manifests.items():
             if manifest.get("source_sha256") == code:
                 continue
-            note = (f"{today}: moved from {manifest.get('source_sha256')} to {code} by tools/verify_committed_runs.py "
-                    f"at {str(commit['commit'])[:10]}{' (uncommitted changes)' if commit['dirty'] else ''}: {how}")
+            note_move(manifest, "moved", manifest.get("source_sha256"), code, commit, how)
             manifest["source_sha256"] = code
-            manifest["source_sha256_note"] = "; ".join(filter(None, [manifest.get("source_sha256_note"), note]))
             (ROOT / "results" / study / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
             print(f"{study}: manifest stamped with {code}")
         for folder in sweeps:
@@ -366,6 +363,15 @@ def write_sweep(folder: pathlib.Path, jobs: int, why: str) -> None:
     print(f"{folder.name}/{SWEEP}: {len(df)} rows written ({wall:.0f} s)", flush=True)
 
 
+def note_move(manifest: dict, what: str, old: str | None, code: str, commit: dict, how: str) -> None:
+    """Append the dated note of a hash move (``what`` from ``old`` to ``code``, how it was verified)
+    to ``manifest["source_sha256_note"]``: one wording for the runs, the sweeps and the stored results."""
+    dirty = " (uncommitted changes)" if commit["dirty"] else ""
+    note = (f"{datetime.date.today().isoformat()}: {what} from {old} to {code} by tools/verify_committed_runs.py "
+            f"at {str(commit['commit'])[:10]}{dirty}: {how}")
+    manifest["source_sha256_note"] = "; ".join(filter(None, [manifest.get("source_sha256_note"), note]))
+
+
 def stamp_sweep(folder: pathlib.Path, how: str) -> None:
     """Record this code's hash in ``folder``'s sweep (``sweep.json``, which the sweep reuses rows by,
     and its manifest), with a dated note of how it was verified."""
@@ -376,11 +382,8 @@ def stamp_sweep(folder: pathlib.Path, how: str) -> None:
     meta, manifest = json.loads(sweep_json.read_text()), json.loads(manifest_path.read_text())
     if meta.get("source_sha256") == code and manifest.get("source_sha256") == code:
         return
-    note = (f"{datetime.date.today().isoformat()}: moved from {meta.get('source_sha256')} to {code} by "
-            f"tools/verify_committed_runs.py at {str(commit['commit'])[:10]}{' (uncommitted changes)' if commit['dirty'] else ''}: "
-            f"{how}; its rows re-run bit for bit")
+    note_move(manifest, "moved", meta.get("source_sha256"), code, commit, f"{how}; its rows re-run bit for bit")
     meta["source_sha256"] = manifest["source_sha256"] = code
-    manifest["source_sha256_note"] = "; ".join(filter(None, [manifest.get("source_sha256_note"), note]))
     sweep_json.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
     print(f"{pathlib.Path(folder).name}/{SWEEP}: stamped with {code}")
@@ -454,11 +457,8 @@ def stamp_stored(folder: pathlib.Path, how: str) -> None:
     manifest = read_manifest(folder / "manifest.json")
     if manifest["key"].get("source_sha256") == code:
         return
-    note = (f"{datetime.date.today().isoformat()}: key moved from {manifest['key'].get('source_sha256')} to {code} by "
-            f"tools/verify_committed_runs.py at {str(commit['commit'])[:10]}{' (uncommitted changes)' if commit['dirty'] else ''}: "
-            f"{how}; recomputed bit for bit")
+    note_move(manifest, "key moved", manifest["key"].get("source_sha256"), code, commit, f"{how}; recomputed bit for bit")
     manifest["key"]["source_sha256"] = manifest["source_sha256"] = code
-    manifest["source_sha256_note"] = "; ".join(filter(None, [manifest.get("source_sha256_note"), note]))
     (folder / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
     print(f"{folder.parent.name}/{folder.name}: stamped with {code}")
 
